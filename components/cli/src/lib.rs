@@ -1,0 +1,76 @@
+//! The `parta` command: launch a graph, run the runtime's probe nodes, benchmark.
+
+pub mod bench_ipc;
+mod launch_cmd;
+pub mod probe;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// parta: part-aware door and drawer opening, as a graph of zero-copy processes.
+#[derive(Parser)]
+#[command(name = "parta", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a graph from a launch file (or only validate it with --check).
+    Launch {
+        /// The launch file (TOML, see docs/launch.md).
+        file: PathBuf,
+        /// Validate the file and exit: nothing is started.
+        #[arg(long)]
+        check: bool,
+        /// Use this namespace instead of the file's (runs side by side with other graphs).
+        #[arg(long)]
+        namespace: Option<String>,
+    },
+    /// Nodes of the runtime test graph (launch/runtime-test.toml).
+    Probe {
+        #[command(subcommand)]
+        node: probe::ProbeNode,
+    },
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// One-way latency and throughput: parta vs raw iceoryx2 vs a Unix socket.
+    Ipc(bench_ipc::IpcBenchArgs),
+    /// Receiving side of `bench ipc` (started by it; not for direct use).
+    #[command(hide = true)]
+    IpcPeer(bench_ipc::PeerArgs),
+}
+
+/// Parses the command line and runs it.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Launch {
+            file,
+            check,
+            namespace,
+        } => launch_cmd::run(&file, check, namespace),
+        Command::Probe { node } => probe::run(node),
+        Command::Bench { which } => match which {
+            BenchCommand::Ipc(args) => bench_ipc::run(args),
+            BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),
+        },
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,105 @@
+//! Deadline accounting and the `health` service.
+
+use std::time::Duration;
+
+use parta_schemas::topics::HealthTopic;
+use parta_schemas::{HealthKind, HealthReport, PlainHeader, wire_name};
+use tracing::warn;
+
+use crate::{Publisher, Runtime, RuntimeError, now_ns};
+
+/// Publishes this node's [`HealthReport`]s: heartbeats and deadline misses.
+pub struct HealthReporter {
+    publisher: Publisher<HealthTopic>,
+    node: [u8; parta_schemas::WIRE_NAME_LEN],
+}
+
+impl HealthReporter {
+    /// Opens the `health` publisher for this node.
+    pub fn new(rt: &Runtime) -> Result<Self, RuntimeError> {
+        Ok(Self {
+            publisher: rt.publisher::<HealthTopic>().create()?,
+            node: wire_name(rt.name()),
+        })
+    }
+
+    fn publish(&mut self, kind: HealthKind, subject: &str, misses: u64, invalid: u64) {
+        let report = HealthReport {
+            node: self.node,
+            subject: wire_name(subject),
+            kind: kind as u8,
+            deadline_misses: misses,
+            invalid_messages: invalid,
+            pid: std::process::id(),
+            ..Default::default()
+        };
+        let now = now_ns();
+        if let Err(e) = self
+            .publisher
+            .publish_copy(PlainHeader::default(), &[report], now)
+        {
+            warn!("health report not published: {e}");
+        }
+    }
+}
+
+/// Counts missed deadlines and invalid messages, logs each and reports it on `health`.
+pub struct DeadlineMonitor {
+    health: Option<HealthReporter>,
+    misses: u64,
+    invalid: u64,
+}
+
+impl DeadlineMonitor {
+    /// A monitor that reports through `health` (or only logs, when `None`).
+    pub fn new(health: Option<HealthReporter>) -> Self {
+        Self {
+            health,
+            misses: 0,
+            invalid: 0,
+        }
+    }
+
+    /// Records that `subject` (a topic or stage) missed `deadline`.
+    pub fn missed(&mut self, subject: &str, deadline: Duration) {
+        self.misses += 1;
+        warn!(
+            subject,
+            deadline_ms = deadline.as_secs_f64() * 1e3,
+            total = self.misses,
+            "deadline missed"
+        );
+        let (misses, invalid) = (self.misses, self.invalid);
+        if let Some(health) = &mut self.health {
+            health.publish(HealthKind::DeadlineMiss, subject, misses, invalid);
+        }
+    }
+
+    /// Records that a message on `subject` was dropped as invalid.
+    pub fn invalid_message(&mut self, subject: &str, reason: &dyn core::fmt::Display) {
+        self.invalid += 1;
+        warn!(subject, total = self.invalid, "dropped message: {reason}");
+        let (misses, invalid) = (self.misses, self.invalid);
+        if let Some(health) = &mut self.health {
+            health.publish(HealthKind::InvalidMessage, subject, misses, invalid);
+        }
+    }
+
+    /// Publishes a heartbeat with the running counters.
+    pub fn heartbeat(&mut self) {
+        let (misses, invalid) = (self.misses, self.invalid);
+        if let Some(health) = &mut self.health {
+            health.publish(HealthKind::Heartbeat, "", misses, invalid);
+        }
+    }
+
+    /// Deadline misses so far.
+    pub fn misses(&self) -> u64 {
+        self.misses
+    }
+
+    /// Invalid messages so far.
+    pub fn invalid(&self) -> u64 {
+        self.invalid
+    }
+}

@@ -1,0 +1,74 @@
+//! # parta-runtime
+//!
+//! The process runtime every parta component stands on:
+//!
+//! - [`Runtime`]: one iceoryx2 node per process, named and namespaced by the launcher, that
+//!   cleans up the resources of dead nodes when it starts;
+//! - [`Publisher`] / [`Subscriber`]: typed, zero-copy publish-subscribe over a
+//!   [`Topic`](parta_schemas::Topic), stamping headers on send, validating and recording per-hop
+//!   and end-to-end latency on receive, and waking subscribers through iceoryx2 events;
+//! - [`WaitSet`]: event-driven waiting with deadlines and intervals (never busy polling), which
+//!   also returns on SIGINT/SIGTERM so every process shuts down gracefully;
+//! - [`DeadlineMonitor`] and [`HealthReporter`]: count missed deadlines, log them and publish
+//!   them on the `health` service;
+//! - [`telemetry`]: tracing setup (env filter, optional Chrome/Perfetto trace file);
+//! - [`launch`] and [`supervisor`]: the launch-file model and the process supervisor behind
+//!   `parta launch`.
+//!
+//! ## A publisher and a subscriber in one process
+//! ```
+//! use parta_runtime::Runtime;
+//! use parta_schemas::topics::RobotStateTopic;
+//! use parta_schemas::RobotState;
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let namespace = format!("parta-doc-{}", std::process::id());
+//! let rt = Runtime::builder("doc-example").namespace(&namespace).create()?;
+//! let mut publisher = rt.publisher::<RobotStateTopic>().create()?;
+//! let subscriber = rt.subscriber::<RobotStateTopic>().create()?;
+//!
+//! publisher.publish_copy(Default::default(), &[RobotState::default()], parta_runtime::now_ns())?;
+//!
+//! let waitset = parta_runtime::waitset()?;
+//! let guard = waitset.attach_notification(subscriber.listener())?;
+//! let mut received = 0;
+//! waitset.wait_and_process_once_with_timeout(
+//!     |id| {
+//!         if id.has_event_from(&guard) {
+//!             while let Ok(Some(sample)) = subscriber.receive() {
+//!                 assert_eq!(sample.payload().len(), 1);
+//!                 received += 1;
+//!             }
+//!         }
+//!         parta_runtime::CallbackProgression::Continue
+//!     },
+//!     std::time::Duration::from_secs(1),
+//! )?;
+//! assert_eq!(received, 1);
+//! # Ok(())
+//! # }
+//! ```
+
+mod clock;
+mod deadline;
+mod error;
+pub mod latency;
+pub mod launch;
+mod node;
+mod pubsub;
+pub mod supervisor;
+pub mod telemetry;
+
+pub use clock::now_ns;
+pub use deadline::{DeadlineMonitor, HealthReporter};
+pub use error::RuntimeError;
+pub use iceoryx2::prelude::CallbackProgression;
+pub use latency::{LatencyRecorder, LatencySummary};
+pub use node::{Runtime, RuntimeBuilder, WaitSet, waitset};
+pub use pubsub::{
+    Publisher, PublisherBuilder, ReceiveError, Received, SendError, Subscriber, SubscriberBuilder,
+    SubscriberStats,
+};
+
+/// The iceoryx2 service flavour parta uses: inter-process, shared memory.
+pub type Ipc = iceoryx2::service::ipc::Service;

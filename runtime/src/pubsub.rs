@@ -1,0 +1,469 @@
+//! Typed, zero-copy publish-subscribe over a [`Topic`].
+//!
+//! A topic is two iceoryx2 services: publish-subscribe `{ns}/{topic}` carrying
+//! `[T::Item]` with `T::Header` as user header, and event `{ns}/{topic}/~event`, which the
+//! publisher notifies after each send so subscribers sleep in a [`WaitSet`](crate::WaitSet)
+//! instead of polling. The subscriber reads the publisher's shared memory in place: nothing on
+//! the way copies or serializes the payload.
+
+use core::cell::{Cell, RefCell};
+use core::mem::MaybeUninit;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
+use parta_schemas::{Stamped, Topic, ValidationError};
+use tracing::debug;
+
+use iceoryx2::identifiers::UniquePublisherId;
+
+use crate::{Ipc, LatencyRecorder, LatencySummary, Runtime, RuntimeError, now_ns};
+
+/// Most publishers one service accepts (a restarted process briefly overlaps its dead self).
+const MAX_PUBLISHERS: usize = 4;
+/// Most subscribers one service accepts (graph consumers plus recorders and profilers).
+const MAX_SUBSCRIBERS: usize = 8;
+/// Samples a subscriber queues before the oldest is overwritten.
+const DEFAULT_QUEUE_DEPTH: usize = 4;
+/// Samples a subscriber may hold at once.
+const MAX_BORROWED: usize = 4;
+
+/// A payload slice loaned from shared memory, not yet initialised.
+pub type LoanUninit<T> =
+    SampleMutUninit<Ipc, [MaybeUninit<<T as Topic>::Item>], <T as Topic>::Header>;
+/// A payload slice loaned from shared memory, ready to send.
+pub type Loan<T> = SampleMut<Ipc, [<T as Topic>::Item], <T as Topic>::Header>;
+
+/// Why a message could not be published.
+#[derive(Debug, thiserror::Error)]
+pub enum SendError {
+    /// The payload is longer than the publisher was configured for.
+    #[error("{topic}: message of {len} items exceeds this publisher's maximum of {max}")]
+    TooLarge {
+        /// Topic name.
+        topic: &'static str,
+        /// Requested items.
+        len: usize,
+        /// Configured maximum.
+        max: usize,
+    },
+    /// iceoryx2 could not loan or deliver the sample.
+    #[error("{topic}: {what} failed: {detail}")]
+    Ipc {
+        /// Topic name.
+        topic: &'static str,
+        /// "loan" or "send".
+        what: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+/// Why a receive produced no usable message.
+#[derive(Debug, thiserror::Error)]
+pub enum ReceiveError {
+    /// The message failed validation and was dropped.
+    #[error("dropped invalid message: {0}")]
+    Invalid(#[from] ValidationError),
+    /// iceoryx2 failed to receive.
+    #[error("{topic}: receive failed: {detail}")]
+    Ipc {
+        /// Topic name.
+        topic: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+type DataService<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+    Ipc,
+    [<T as Topic>::Item],
+    <T as Topic>::Header,
+>;
+type EventService = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
+type TopicSample<T> = Sample<Ipc, [<T as Topic>::Item], <T as Topic>::Header>;
+
+fn open_services<T: Topic>(rt: &Runtime) -> Result<(DataService<T>, EventService), RuntimeError> {
+    let data_name = rt.service_name(T::NAME);
+    let service_name = ServiceName::new(&data_name)
+        .map_err(|e| RuntimeError::ipc("service name", &data_name, e))?;
+    let data = rt
+        .node()
+        .service_builder(&service_name)
+        .publish_subscribe::<[T::Item]>()
+        .user_header::<T::Header>()
+        .max_publishers(MAX_PUBLISHERS)
+        .max_subscribers(MAX_SUBSCRIBERS)
+        .subscriber_max_buffer_size(DEFAULT_QUEUE_DEPTH)
+        .subscriber_max_borrowed_samples(MAX_BORROWED)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| RuntimeError::ipc("publish-subscribe service", &data_name, e))?;
+    let event_name = rt.event_service_name(T::NAME);
+    let event_service_name = ServiceName::new(&event_name)
+        .map_err(|e| RuntimeError::ipc("service name", &event_name, e))?;
+    let event = rt
+        .node()
+        .service_builder(&event_service_name)
+        .event()
+        .open_or_create()
+        .map_err(|e| RuntimeError::ipc("event service", &event_name, e))?;
+    Ok((data, event))
+}
+
+/// Configures a [`Publisher`].
+pub struct PublisherBuilder<'rt, T: Topic> {
+    rt: &'rt Runtime,
+    max_len: usize,
+    _topic: core::marker::PhantomData<T>,
+}
+
+impl<'rt, T: Topic> PublisherBuilder<'rt, T> {
+    pub(crate) fn new(rt: &'rt Runtime) -> Self {
+        Self {
+            rt,
+            max_len: T::DEFAULT_MAX_LEN,
+            _topic: core::marker::PhantomData,
+        }
+    }
+
+    /// The longest payload this publisher will send, in items (default `T::DEFAULT_MAX_LEN`).
+    /// Shared memory for it is reserved up front; longer messages fail with
+    /// [`SendError::TooLarge`].
+    pub fn max_len(mut self, items: usize) -> Self {
+        self.max_len = items.max(1);
+        self
+    }
+
+    /// Creates the publisher (and the services, if this is the first port on them).
+    pub fn create(self) -> Result<Publisher<T>, RuntimeError> {
+        let (data, event) = open_services::<T>(self.rt)?;
+        let name = self.rt.service_name(T::NAME);
+        let inner = data
+            .publisher_builder()
+            .initial_max_slice_len(self.max_len)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| RuntimeError::ipc("publisher", &name, e))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| RuntimeError::ipc("notifier", &name, e))?;
+        Ok(Publisher {
+            inner,
+            notifier,
+            sequence: 0,
+            max_len: self.max_len,
+        })
+    }
+}
+
+/// Publishes `T` messages: loan shared memory, write into it, send. Sending stamps the header
+/// (schema version, sequence, origin and publish stamps) and wakes the subscribers.
+pub struct Publisher<T: Topic> {
+    inner: iceoryx2::port::publisher::Publisher<Ipc, [T::Item], T::Header>,
+    notifier: Notifier<Ipc>,
+    sequence: u64,
+    max_len: usize,
+}
+
+impl<T: Topic> Publisher<T> {
+    /// The longest payload this publisher sends, in items.
+    pub fn max_len(&self) -> usize {
+        self.max_len
+    }
+
+    /// Sequence number the next message will carry.
+    pub fn next_sequence(&self) -> u64 {
+        self.sequence
+    }
+
+    /// Loans `len` uninitialised items of shared memory. Write them (`write_from_fn`,
+    /// `write_from_slice`, or `payload_mut` + `assume_init`), then [`send`](Self::send).
+    pub fn loan_uninit(&mut self, len: usize) -> Result<LoanUninit<T>, SendError> {
+        if len > self.max_len {
+            return Err(SendError::TooLarge {
+                topic: T::NAME,
+                len,
+                max: self.max_len,
+            });
+        }
+        self.inner
+            .loan_slice_uninit(len)
+            .map_err(|e| SendError::Ipc {
+                topic: T::NAME,
+                what: "loan",
+                detail: e.to_string(),
+            })
+    }
+
+    /// Loans `len` items of shared memory set to their default value.
+    pub fn loan(&mut self, len: usize) -> Result<Loan<T>, SendError> {
+        Ok(self.loan_uninit(len)?.write_from_fn(|_| T::Item::default()))
+    }
+
+    /// Stamps and sends a loaned sample; returns how many subscribers it reached.
+    /// `origin_stamp_ns` is when the camera frame (or sensor sample) behind it was taken.
+    pub fn send(&mut self, mut sample: Loan<T>, origin_stamp_ns: u64) -> Result<usize, SendError> {
+        let header = sample.user_header_mut().message_mut();
+        header.schema_version = parta_schemas::SCHEMA_VERSION;
+        header.sequence = self.sequence;
+        header.origin_stamp_ns = origin_stamp_ns;
+        // Stamped last so the hop latency measures transport, not the writer's work.
+        header.publish_stamp_ns = now_ns();
+        let reached = sample.send().map_err(|e| SendError::Ipc {
+            topic: T::NAME,
+            what: "send",
+            detail: e.to_string(),
+        })?;
+        self.sequence += 1;
+        if let Err(e) = self.notifier.notify() {
+            // Data is delivered even when nobody can be woken; subscribers also poll on wake.
+            debug!(topic = T::NAME, "notify failed: {e:?}");
+        }
+        Ok(reached)
+    }
+
+    /// Copies `header` and `items` into shared memory and sends them. For small messages; large
+    /// producers write into [`loan_uninit`](Self::loan_uninit) directly.
+    pub fn publish_copy(
+        &mut self,
+        header: T::Header,
+        items: &[T::Item],
+        origin_stamp_ns: u64,
+    ) -> Result<usize, SendError> {
+        let mut sample = self.loan_uninit(items.len())?;
+        *sample.user_header_mut() = header;
+        let sample = sample.write_from_slice(items);
+        self.send(sample, origin_stamp_ns)
+    }
+}
+
+/// Configures a [`Subscriber`].
+pub struct SubscriberBuilder<'rt, T: Topic> {
+    rt: &'rt Runtime,
+    queue_depth: usize,
+    polling: bool,
+    _topic: core::marker::PhantomData<T>,
+}
+
+impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
+    pub(crate) fn new(rt: &'rt Runtime) -> Self {
+        Self {
+            rt,
+            queue_depth: DEFAULT_QUEUE_DEPTH,
+            polling: false,
+            _topic: core::marker::PhantomData,
+        }
+    }
+
+    /// For a consumer that spins on [`Subscriber::receive`] instead of sleeping in a WaitSet:
+    /// receiving then never consumes wake-up notifications, which would cost a syscall per
+    /// empty poll. Event-driven consumers (the default) must not set this, or their WaitSet
+    /// keeps waking on notifications nobody consumed.
+    pub fn polling(mut self) -> Self {
+        self.polling = true;
+        self
+    }
+
+    /// How many messages queue before the oldest is overwritten (1..=4, default 4).
+    pub fn queue_depth(mut self, depth: usize) -> Self {
+        self.queue_depth = depth.clamp(1, DEFAULT_QUEUE_DEPTH);
+        self
+    }
+
+    /// Creates the subscriber (and the services, if this is the first port on them).
+    pub fn create(self) -> Result<Subscriber<T>, RuntimeError> {
+        let (data, event) = open_services::<T>(self.rt)?;
+        let name = self.rt.service_name(T::NAME);
+        let inner = data
+            .subscriber_builder()
+            .buffer_size(self.queue_depth)
+            .create()
+            .map_err(|e| RuntimeError::ipc("subscriber", &name, e))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| RuntimeError::ipc("listener", &name, e))?;
+        Ok(Subscriber {
+            inner,
+            listener,
+            latency: RefCell::new(LatencyRecorder::new()),
+            counters: Cell::new(Counters::default()),
+            polling: self.polling,
+        })
+    }
+}
+
+/// A received, validated message. Holding it keeps the publisher's memory borrowed; drop it
+/// promptly (a subscriber may hold at most 4).
+pub struct Received<T: Topic> {
+    sample: TopicSample<T>,
+    hop_ns: u64,
+}
+
+impl<T: Topic> Received<T> {
+    /// The topic header.
+    pub fn header(&self) -> &T::Header {
+        self.sample.user_header()
+    }
+
+    /// The payload, read in place from the publisher's shared memory.
+    pub fn payload(&self) -> &[T::Item] {
+        self.sample.payload()
+    }
+
+    /// Publish-to-receive latency of this hop, ns.
+    pub fn hop_ns(&self) -> u64 {
+        self.hop_ns
+    }
+}
+
+/// Counters and latency of one subscriber since it started (or since the last
+/// [`Subscriber::reset_latency`] for the latency part).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SubscriberStats {
+    /// Valid messages received.
+    pub received: u64,
+    /// Messages a publisher sent that this subscriber never saw (queue overflow).
+    pub lost: u64,
+    /// Messages superseded by newer ones in [`Subscriber::receive_latest`].
+    pub skipped: u64,
+    /// Messages dropped because they failed validation.
+    pub invalid: u64,
+    /// Publish-to-receive latency.
+    pub hop: LatencySummary,
+    /// Origin-to-receive latency.
+    pub end_to_end: LatencySummary,
+}
+
+#[derive(Default)]
+struct Counters {
+    last: Option<(UniquePublisherId, u64)>,
+    received: u64,
+    lost: u64,
+    skipped: u64,
+    invalid: u64,
+}
+
+/// Receives `T` messages: validated, latency-recorded, with lost and invalid messages counted.
+///
+/// Receiving takes `&self` so a subscriber can be received from inside a WaitSet callback while
+/// its listener stays attached; the counters live in cells (single-threaded, never a lock).
+pub struct Subscriber<T: Topic> {
+    inner: iceoryx2::port::subscriber::Subscriber<Ipc, [T::Item], T::Header>,
+    listener: Listener<Ipc>,
+    latency: RefCell<LatencyRecorder>,
+    counters: Cell<Counters>,
+    polling: bool,
+}
+
+impl<T: Topic> Subscriber<T> {
+    /// The listener to attach to a [`WaitSet`](crate::WaitSet) (as notification or deadline).
+    pub fn listener(&self) -> &Listener<Ipc> {
+        &self.listener
+    }
+
+    fn take_sample(&self) -> Result<Option<TopicSample<T>>, ReceiveError> {
+        self.inner.receive().map_err(|e| ReceiveError::Ipc {
+            topic: T::NAME,
+            detail: e.to_string(),
+        })
+    }
+
+    /// Takes the next queued message. Invalid messages are dropped, counted and returned as
+    /// [`ReceiveError::Invalid`]; call again to get the next one.
+    pub fn receive(&self) -> Result<Option<Received<T>>, ReceiveError> {
+        let sample = match self.take_sample()? {
+            Some(sample) => sample,
+            None if self.polling => return Ok(None),
+            None => {
+                // Consume wake-ups only once the queue looks empty, then look once more: a
+                // message that lands after this second look brings its own notification, so
+                // none is missed, and a full queue costs no syscall before the data.
+                let _ = self.listener.try_wait(|_| {});
+                match self.take_sample()? {
+                    Some(sample) => sample,
+                    None => return Ok(None),
+                }
+            }
+        };
+        let now = now_ns();
+        let mut counters = self.counters.take();
+        if let Err(e) = T::validate(sample.user_header(), sample.payload()) {
+            counters.invalid += 1;
+            self.counters.set(counters);
+            return Err(ReceiveError::Invalid(e));
+        }
+        let message = *sample.user_header().message();
+        let origin = sample.origin();
+        if let Some((last_origin, last_sequence)) = counters.last
+            && last_origin == origin
+            && message.sequence > last_sequence + 1
+        {
+            counters.lost += message.sequence - last_sequence - 1;
+        }
+        counters.last = Some((origin, message.sequence));
+        counters.received += 1;
+        self.counters.set(counters);
+        let hop_ns = now.saturating_sub(message.publish_stamp_ns);
+        self.latency
+            .borrow_mut()
+            .record(hop_ns, now.saturating_sub(message.origin_stamp_ns));
+        Ok(Some(Received { sample, hop_ns }))
+    }
+
+    /// Takes the newest queued message and drops older ones (counted as skipped, not lost):
+    /// for consumers that must never work on stale frames.
+    pub fn receive_latest(&self) -> Result<Option<Received<T>>, ReceiveError> {
+        let mut newest = None;
+        let mut first_error = None;
+        loop {
+            match self.receive() {
+                Ok(Some(sample)) => {
+                    if newest.replace(sample).is_some() {
+                        let mut counters = self.counters.take();
+                        counters.skipped += 1;
+                        self.counters.set(counters);
+                    }
+                }
+                Ok(None) => break,
+                Err(e @ ReceiveError::Invalid(_)) => {
+                    first_error.get_or_insert(e);
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        match (newest, first_error) {
+            (Some(sample), _) => Ok(Some(sample)),
+            (None, Some(e)) => Err(e),
+            (None, None) => Ok(None),
+        }
+    }
+
+    /// Counters and latency so far.
+    pub fn stats(&self) -> SubscriberStats {
+        let counters = self.counters.take();
+        let latency = self.latency.borrow();
+        let stats = SubscriberStats {
+            received: counters.received,
+            lost: counters.lost,
+            skipped: counters.skipped,
+            invalid: counters.invalid,
+            hop: latency.hop(),
+            end_to_end: latency.end_to_end(),
+        };
+        self.counters.set(counters);
+        stats
+    }
+
+    /// Forgets the latency recorded so far (counters keep running), e.g. after a report.
+    pub fn reset_latency(&self) {
+        self.latency.borrow_mut().reset();
+    }
+}

@@ -1,0 +1,190 @@
+//! Helpers for end-to-end tests: find the built binaries, run `parta launch` as a child with
+//! its output collected line by line, snapshot iceoryx2's files.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::time::{Duration, Instant};
+
+/// The workspace root.
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ sits in the workspace root")
+        .to_owned()
+}
+
+/// A binary of the workspace, from the same profile as this test (`target/<profile>/<name>`).
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    // target/<profile>/deps/<test-binary>
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test binary lives in target/<profile>/deps");
+    let path = profile_dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: run the whole workspace's tests (cargo test --release --workspace), \
+         which builds every binary first",
+        path.display()
+    );
+    path
+}
+
+/// A running `parta launch`, with its stdout and stderr lines collected.
+pub struct Launch {
+    child: Child,
+    lines: Receiver<String>,
+    /// Every line seen so far (stdout and stderr interleaved as they arrived).
+    pub seen: Vec<String>,
+}
+
+impl Launch {
+    /// Starts `parta launch FILE --namespace NS` (relative files are taken from the workspace root).
+    pub fn start(file: &Path, namespace: &str) -> Self {
+        let mut child = Command::new(binary("parta"))
+            .arg("launch")
+            .arg(workspace_root().join(file))
+            .args(["--namespace", namespace])
+            .env("RUST_LOG", "info")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("starting parta launch");
+        let (tx, rx) = channel();
+        for stream in [
+            Box::new(child.stdout.take().expect("piped")) as Box<dyn std::io::Read + Send>,
+            Box::new(child.stderr.take().expect("piped")),
+        ] {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines() {
+                    let Ok(line) = line else { break };
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        Launch {
+            child,
+            lines: rx,
+            seen: Vec::new(),
+        }
+    }
+
+    /// Waits up to `timeout` for a line satisfying `pred`; returns it.
+    pub fn wait_for(&mut self, timeout: Duration, pred: impl Fn(&str) -> bool) -> Option<String> {
+        let until = Instant::now() + timeout;
+        loop {
+            let left = until.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    self.seen.push(line.clone());
+                    if pred(&line) {
+                        return Some(line);
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {
+                    return None;
+                }
+            }
+        }
+    }
+
+    /// Sends a signal to the launcher.
+    pub fn signal(&self, signal: i32) {
+        // SAFETY: plain syscall on our own child's pid.
+        unsafe { libc::kill(self.child.id() as i32, signal) };
+    }
+
+    /// Waits for the launcher to exit (killing it after `timeout`); collects the remaining
+    /// output and returns the exit code.
+    pub fn finish(&mut self, timeout: Duration) -> Option<i32> {
+        let until = Instant::now() + timeout;
+        let status = loop {
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                break status;
+            }
+            if Instant::now() > until {
+                let _ = self.child.kill();
+                break self.child.wait().expect("wait after kill");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        while let Ok(line) = self.lines.recv_timeout(Duration::from_millis(200)) {
+            self.seen.push(line);
+        }
+        status.code()
+    }
+
+    /// The whole output so far, for assertion messages.
+    pub fn transcript(&self) -> String {
+        self.seen.join("\n")
+    }
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            self.signal(libc::SIGTERM);
+            let _ = self.finish(Duration::from_secs(5));
+        }
+    }
+}
+
+/// The pid the launcher logged for `node` in its latest "started" line.
+pub fn started_pid(line: &str, node: &str) -> Option<i32> {
+    if !line.contains("started") || !line.contains(&format!("node={node} ")) {
+        return None;
+    }
+    line.split_whitespace()
+        .find_map(|word| word.strip_prefix("pid="))
+        .and_then(|pid| pid.parse().ok())
+}
+
+/// True when a process with this pid exists (and is not a zombie).
+pub fn process_alive(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => !stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+/// Every file iceoryx2 keeps on this host: shared memory in /dev/shm and its directory tree.
+pub fn iceoryx2_files() -> Vec<String> {
+    let mut files = Vec::new();
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if name.starts_with("iox2") {
+                files.push(format!("/dev/shm/{name}"));
+            }
+        }
+    }
+    fn walk(dir: &Path, out: &mut Vec<String>) {
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for entry in entries.flatten() {
+                let path = entry.path();
+                out.push(path.display().to_string());
+                if path.is_dir() {
+                    walk(&path, out);
+                }
+            }
+        }
+    }
+    walk(Path::new("/tmp/iceoryx2"), &mut files);
+    files.sort();
+    files
+}
+
+/// A namespace no other test or process uses.
+pub fn unique_namespace(test: &str) -> String {
+    format!("parta-test/{test}-{}", std::process::id())
+}
