@@ -1,0 +1,416 @@
+//! URDF objects (PartNet-Mobility / GAPartNet layout) through `rapier3d-urdf`.
+//!
+//! Every URDF link with collision geometry becomes one part whose id (and per-pixel label) is
+//! its index among the loaded links plus one. The part class comes from, in order:
+//! 1. `link_annotation_gapartnet.json` beside the URDF (GAPartNet: a list of
+//!    `{"link_name", "is_gapart", "category"}`), when present;
+//! 2. `semantics.txt` beside the URDF (PartNet-Mobility: lines `link_name joint_type label`),
+//!    where labels containing `drawer`, `door`, `lid`, `handle` or `knob` map to GAPartNet classes;
+//! 3. otherwise [`PartClass::Other`].
+//!
+//! Revolute, continuous and prismatic joints get the same dry friction as procedural objects:
+//! a zero-velocity motor capped at `<dynamics friction>` (or
+//! [`WorldConfig::urdf_default_friction`]). Roots are fixed; contacts between jointed links are
+//! off. The URDF's frame is taken as the object frame (so a `z`-up asset stands upright).
+//! Mesh geometry needs one of `rapier3d-urdf`'s mesh features, which this crate does not
+//! enable: such links load without colliders.
+
+use std::path::{Path, PathBuf};
+
+use rapier3d::math::{Pose, Vector};
+use rapier3d::prelude::{ColliderBuilder, JointAxis, MotorModel, PhysicsWorld, RigidBodyBuilder};
+use rapier3d_urdf::urdf_rs::{self, JointType, Robot};
+use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
+use serde::Deserialize;
+
+use crate::error::{Result, WorldError};
+use crate::spec::{CanonicalFrame, JointKind, PartAnnotation, PartClass};
+use crate::world::{JointRt, LinkRt, WorldConfig};
+
+fn urdf_err(path: &Path, reason: impl Into<String>) -> WorldError {
+    WorldError::Urdf {
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    }
+}
+
+/// Checks the link/joint graph so that the loader (which indexes by name) cannot panic.
+fn validate_robot(path: &Path, robot: &Robot) -> Result<()> {
+    if robot.links.is_empty() {
+        return Err(urdf_err(path, "no <link> element"));
+    }
+    let mut names = std::collections::HashMap::new();
+    for (i, l) in robot.links.iter().enumerate() {
+        if names.insert(l.name.as_str(), i).is_some() {
+            return Err(urdf_err(
+                path,
+                format!("link `{}` is defined twice", l.name),
+            ));
+        }
+    }
+    let mut parent_of = vec![None; robot.links.len()];
+    for j in &robot.joints {
+        let p = names.get(j.parent.link.as_str()).ok_or_else(|| {
+            urdf_err(
+                path,
+                format!(
+                    "joint `{}`: parent link `{}` does not exist",
+                    j.name, j.parent.link
+                ),
+            )
+        })?;
+        let c = names.get(j.child.link.as_str()).ok_or_else(|| {
+            urdf_err(
+                path,
+                format!(
+                    "joint `{}`: child link `{}` does not exist",
+                    j.name, j.child.link
+                ),
+            )
+        })?;
+        if parent_of[*c].replace(*p).is_some() {
+            return Err(urdf_err(
+                path,
+                format!(
+                    "joint `{}`: link `{}` has two parents",
+                    j.name, j.child.link
+                ),
+            ));
+        }
+        if matches!(j.joint_type, JointType::Revolute | JointType::Prismatic)
+            && !(j.limit.lower.is_finite()
+                && j.limit.upper.is_finite()
+                && j.limit.lower <= j.limit.upper)
+        {
+            return Err(urdf_err(
+                path,
+                format!(
+                    "joint `{}`: limit [{}, {}] is not an interval",
+                    j.name, j.limit.lower, j.limit.upper
+                ),
+            ));
+        }
+    }
+    // Every link must reach a root (no cycles).
+    for start in 0..robot.links.len() {
+        let (mut at, mut hops) = (start, 0);
+        while let Some(p) = parent_of[at] {
+            at = p;
+            hops += 1;
+            if hops > robot.links.len() {
+                return Err(urdf_err(
+                    path,
+                    format!(
+                        "link `{}` is part of a joint cycle",
+                        robot.links[start].name
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+#[derive(Deserialize)]
+struct GapartnetLink {
+    link_name: String,
+    #[serde(default)]
+    is_gapart: bool,
+    #[serde(default)]
+    category: String,
+}
+
+/// Part classes by URDF link name, from the annotation files beside `urdf`.
+fn read_classes(urdf: &Path) -> Result<Vec<(String, PartClass)>> {
+    let dir = urdf.parent().unwrap_or(Path::new("."));
+    let gapart = dir.join("link_annotation_gapartnet.json");
+    if gapart.is_file() {
+        let text = std::fs::read_to_string(&gapart).map_err(|source| WorldError::Io {
+            path: gapart.clone(),
+            source,
+        })?;
+        let links: Vec<GapartnetLink> =
+            serde_json::from_str(&text).map_err(|e| urdf_err(&gapart, e.to_string()))?;
+        return Ok(links
+            .into_iter()
+            .map(|l| {
+                let class = if l.is_gapart {
+                    PartClass::from_gapartnet_name(&l.category).unwrap_or(PartClass::Other)
+                } else {
+                    PartClass::Other
+                };
+                (l.link_name, class)
+            })
+            .collect());
+    }
+    let semantics = dir.join("semantics.txt");
+    if semantics.is_file() {
+        let text = std::fs::read_to_string(&semantics).map_err(|source| WorldError::Io {
+            path: semantics.clone(),
+            source,
+        })?;
+        return Ok(text
+            .lines()
+            .filter_map(|line| {
+                let mut it = line.split_whitespace();
+                let name = it.next()?;
+                let joint = it.next().unwrap_or("");
+                let label = it.next().unwrap_or("");
+                let class = if label.contains("drawer") {
+                    PartClass::SliderDrawer
+                } else if label.contains("lid") {
+                    if joint.contains("slider") {
+                        PartClass::SliderLid
+                    } else {
+                        PartClass::HingeLid
+                    }
+                } else if label.contains("door") {
+                    PartClass::HingeDoor
+                } else if label.contains("knob") {
+                    PartClass::HingeKnob
+                } else if label.contains("handle") {
+                    PartClass::LineFixedHandle
+                } else {
+                    PartClass::Other
+                };
+                Some((name.to_string(), class))
+            })
+            .collect());
+    }
+    Ok(Vec::new())
+}
+
+/// A movable URDF joint: child link index, kind, limits (m or rad), friction (N or N·m).
+type JointInfo = (usize, JointKind, [f32; 2], f32);
+
+/// Loads the URDF at `path` into `phys`; returns the links (in loader order) and annotations.
+pub(crate) fn insert_urdf(
+    path: &Path,
+    config: &WorldConfig,
+    phys: &mut PhysicsWorld,
+) -> Result<(Vec<LinkRt>, Vec<PartAnnotation>)> {
+    let text = std::fs::read_to_string(path).map_err(|source| WorldError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let robot = urdf_rs::read_from_string(&text).map_err(|e| urdf_err(path, e.to_string()))?;
+    validate_robot(path, &robot)?;
+    let classes = read_classes(path)?;
+    let object_pose = config.object_pose();
+    let options = UrdfLoaderOptions {
+        make_roots_fixed: true,
+        enable_joint_collisions: false,
+        shift: object_pose,
+        // Links without <inertial> still get a mass from a light, panel-like density.
+        collider_blueprint: ColliderBuilder::default()
+            .density(200.0)
+            .friction(config.part_friction),
+        rigid_body_blueprint: RigidBodyBuilder::dynamic()
+            .gravity_scale(0.0)
+            .can_sleep(false)
+            .linear_damping(0.5)
+            .angular_damping(0.5),
+        ..UrdfLoaderOptions::default()
+    };
+    let mesh_dir: PathBuf = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let loaded = UrdfRobot::from_robot(&robot, options, &mesh_dir);
+    let link_names: Vec<String> = loaded
+        .links
+        .iter()
+        .map(|l| {
+            robot
+                .links
+                .get(l.urdf_link_index)
+                .map(|r| r.name.clone())
+                .unwrap_or_default()
+        })
+        .collect();
+    let rest_poses: Vec<Pose> = loaded.links.iter().map(|l| *l.body.position()).collect();
+    // Per loaded joint, in loader order: (child link index, kind, limits, friction).
+    let joint_info: Vec<Option<JointInfo>> = loaded
+        .joints
+        .iter()
+        .map(|j| {
+            let src = robot.joints.get(j.source_urdf_joint_index())?;
+            let friction = src
+                .dynamics
+                .as_ref()
+                .map(|d| d.friction as f32)
+                .filter(|f| *f > 0.0)
+                .unwrap_or(config.urdf_default_friction);
+            let (kind, axis) = match src.joint_type {
+                JointType::Revolute | JointType::Continuous => {
+                    (JointKind::Revolute, JointAxis::AngX)
+                }
+                JointType::Prismatic => (JointKind::Prismatic, JointAxis::LinX),
+                _ => return None,
+            };
+            let limits = match src.joint_type {
+                JointType::Continuous => [-std::f32::consts::PI, std::f32::consts::PI],
+                _ => j
+                    .joint
+                    .limits(axis)
+                    .map(|l| [l.min, l.max])
+                    .unwrap_or([src.limit.lower as f32, src.limit.upper as f32]),
+            };
+            Some((j.link2, kind, limits, friction))
+        })
+        .collect();
+    let handles = loaded.insert_using_impulse_joints(
+        &mut phys.bodies,
+        &mut phys.colliders,
+        &mut phys.impulse_joints,
+    );
+    let mut links: Vec<LinkRt> = handles
+        .links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| LinkRt {
+            name: link_names[i].clone(),
+            body: l.body,
+            rest_pose: rest_poses[i],
+            joint: None,
+        })
+        .collect();
+    for (jh, info) in handles.joints.iter().zip(&joint_info) {
+        let Some((child, kind, limits, friction)) = *info else {
+            continue;
+        };
+        let axis = match kind {
+            JointKind::Revolute => JointAxis::AngX,
+            JointKind::Prismatic => JointAxis::LinX,
+        };
+        if let Some(j) = phys.impulse_joints.get_mut(jh.joint, false) {
+            j.data
+                .set_motor_model(axis, MotorModel::ForceBased)
+                .set_motor_velocity(axis, 0.0, config.joint_friction_factor)
+                .set_motor_max_force(axis, friction);
+        }
+        if let Some(l) = links.get_mut(child) {
+            l.joint = Some(JointRt {
+                handle: jh.joint,
+                kind,
+                limits,
+            });
+        }
+    }
+    // Labels and annotations: one part per link with colliders.
+    let mut annotations = Vec::new();
+    for (i, l) in handles.links.iter().enumerate() {
+        if l.colliders.is_empty() {
+            continue;
+        }
+        let id = (i + 1) as u16;
+        let mut lo = Vector::splat(f32::INFINITY);
+        let mut hi = Vector::splat(f32::NEG_INFINITY);
+        for ch in &l.colliders {
+            if let Some(co) = phys.colliders.get_mut(ch.handle) {
+                co.user_data = id as u128;
+                let local = co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+                let in_object = object_pose.inv_mul(&(rest_poses[i] * local));
+                let aabb = co.shape().compute_aabb(&in_object);
+                lo = lo.min(aabb.mins);
+                hi = hi.max(aabb.maxs);
+            }
+        }
+        let name = link_names[i].clone();
+        let class = classes
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, c)| *c)
+            .unwrap_or(PartClass::Other);
+        annotations.push(PartAnnotation {
+            id,
+            name,
+            class,
+            link: i,
+            frame: CanonicalFrame::from_aabb(lo.to_array(), hi.to_array(), class),
+            joint: None,
+        });
+    }
+    Ok((links, annotations))
+}
+
+/// The URDF text of the test fixture: a `z`-up box cabinet (0.45 × 0.6 × 0.8 m) with a
+/// left-hinged door (revolute, `[0, 1.57]` rad) over a drawer (prismatic, `[0, 0.3]` m), both
+/// with bar handles. `tests/fixtures/cabinet/` holds this text and its annotation file.
+pub fn fixture_cabinet_urdf() -> String {
+    fn bx(xyz: [f32; 3], size: [f32; 3]) -> String {
+        format!(
+            "    <collision><origin xyz=\"{} {} {}\" rpy=\"0 0 0\"/><geometry><box size=\"{} {} {}\"/></geometry></collision>\n",
+            xyz[0], xyz[1], xyz[2], size[0], size[1], size[2]
+        )
+    }
+    fn inertial(mass: f32) -> String {
+        format!(
+            "    <inertial><origin xyz=\"0 0 0\" rpy=\"0 0 0\"/><mass value=\"{mass}\"/><inertia ixx=\"0.05\" ixy=\"0\" ixz=\"0\" iyy=\"0.05\" iyz=\"0\" izz=\"0.05\"/></inertial>\n"
+        )
+    }
+    let (d, w, h, t) = (0.45f32, 0.6f32, 0.8f32, 0.018f32);
+    let mut s = String::from("<?xml version=\"1.0\"?>\n<robot name=\"fixture_cabinet\">\n");
+    s += "  <link name=\"base\">\n";
+    s += &inertial(20.0);
+    s += &bx([-0.5 * d + 0.5 * t, 0.0, 0.5 * h], [t, w, h]);
+    s += &bx([0.0, -0.5 * w + 0.5 * t, 0.5 * h], [d, t, h]);
+    s += &bx([0.0, 0.5 * w - 0.5 * t, 0.5 * h], [d, t, h]);
+    s += &bx([0.0, 0.0, 0.5 * t], [d, w - 2.0 * t, t]);
+    s += &bx([0.0, 0.0, h - 0.5 * t], [d, w - 2.0 * t, t]);
+    s += &bx([0.0, 0.0, 0.4], [d, w - 2.0 * t, t]);
+    s += "  </link>\n";
+    // Door over the upper cell, hinge on the left (-y) edge.
+    s += "  <link name=\"link_door\">\n";
+    s += &inertial(2.0);
+    s += &bx([0.01, 0.298, 0.0], [0.02, 0.592, 0.392]);
+    s += &bx([0.0610, 0.548, 0.0], [0.012, 0.012, 0.14]);
+    s += &bx([0.0375, 0.548, 0.063], [0.035, 0.01, 0.01]);
+    s += &bx([0.0375, 0.548, -0.063], [0.035, 0.01, 0.01]);
+    s += "  </link>\n";
+    s += "  <joint name=\"joint_door\" type=\"revolute\">\n    <origin xyz=\"0.225 -0.298 0.6\" rpy=\"0 0 0\"/>\n    <parent link=\"base\"/>\n    <child link=\"link_door\"/>\n    <axis xyz=\"0 0 -1\"/>\n    <limit lower=\"0\" upper=\"1.57\" effort=\"10\" velocity=\"2\"/>\n    <dynamics damping=\"0\" friction=\"0.5\"/>\n  </joint>\n";
+    // Drawer in the lower cell.
+    s += "  <link name=\"link_drawer\">\n";
+    s += &inertial(1.5);
+    s += &bx([0.01, 0.0, 0.0], [0.02, 0.592, 0.392]);
+    s += &bx([-0.18, 0.0, -0.16], [0.36, 0.54, 0.01]);
+    s += &bx([-0.18, 0.265, -0.05], [0.36, 0.01, 0.22]);
+    s += &bx([-0.18, -0.265, -0.05], [0.36, 0.01, 0.22]);
+    s += &bx([-0.355, 0.0, -0.05], [0.01, 0.52, 0.22]);
+    s += &bx([0.0610, 0.0, 0.0], [0.012, 0.16, 0.012]);
+    s += &bx([0.0375, 0.073, 0.0], [0.035, 0.01, 0.01]);
+    s += &bx([0.0375, -0.073, 0.0], [0.035, 0.01, 0.01]);
+    s += "  </link>\n";
+    s += "  <joint name=\"joint_drawer\" type=\"prismatic\">\n    <origin xyz=\"0.225 0 0.2\" rpy=\"0 0 0\"/>\n    <parent link=\"base\"/>\n    <child link=\"link_drawer\"/>\n    <axis xyz=\"1 0 0\"/>\n    <limit lower=\"0\" upper=\"0.3\" effort=\"10\" velocity=\"1\"/>\n    <dynamics damping=\"0\" friction=\"2\"/>\n  </joint>\n";
+    s += "</robot>\n";
+    s
+}
+
+/// The GAPartNet link annotation file of the fixture (`link_annotation_gapartnet.json`).
+pub fn fixture_cabinet_annotation() -> String {
+    concat!(
+        "[\n",
+        "  {\"link_name\": \"base\", \"is_gapart\": false, \"category\": \"\"},\n",
+        "  {\"link_name\": \"link_door\", \"is_gapart\": true, \"category\": \"hinge_door\"},\n",
+        "  {\"link_name\": \"link_drawer\", \"is_gapart\": true, \"category\": \"slider_drawer\"}\n",
+        "]\n"
+    )
+    .to_string()
+}
+
+/// Writes the fixture (`cabinet.urdf` and `link_annotation_gapartnet.json`) into `dir`.
+pub fn write_fixture(dir: impl AsRef<Path>) -> Result<PathBuf> {
+    let dir = dir.as_ref();
+    std::fs::create_dir_all(dir).map_err(|source| WorldError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let urdf = dir.join("cabinet.urdf");
+    for (p, text) in [
+        (urdf.clone(), fixture_cabinet_urdf()),
+        (
+            dir.join("link_annotation_gapartnet.json"),
+            fixture_cabinet_annotation(),
+        ),
+    ] {
+        std::fs::write(&p, text).map_err(|source| WorldError::Io { path: p, source })?;
+    }
+    Ok(urdf)
+}
