@@ -125,47 +125,84 @@ pub struct CloudPoint {
     pub reserved: u16,
 }
 
-/// GAPartNet-style part classes. Travels as `u8`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// GAPartNet's part classes, plus [`PartClass::Other`] for the body and non-actionable parts.
+/// Travels as `u8` (the discriminant); serialises by its GAPartNet name (`line_fixed_handle`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
 #[repr(u8)]
 pub enum PartClass {
-    /// Not an actionable part (frame, body, background).
+    /// Everything else: the object's body, control panels, legs, background.
     Other = 0,
-    /// A bar handle.
-    LineHandle = 1,
-    /// A knob.
-    RoundHandle = 2,
+    /// A straight fixed handle (bar).
+    LineFixedHandle = 1,
+    /// A round fixed handle (knob).
+    RoundFixedHandle = 2,
+    /// A push button on a slider.
+    SliderButton = 3,
     /// A door on a revolute joint.
-    HingeDoor = 3,
+    HingeDoor = 4,
     /// A drawer on a prismatic joint.
-    SliderDrawer = 4,
-    /// A lid on a revolute joint (top-hinged door).
-    HingeLid = 5,
+    SliderDrawer = 5,
+    /// A lid on a prismatic joint.
+    SliderLid = 6,
+    /// A lid on a revolute joint.
+    HingeLid = 7,
+    /// A knob on a revolute joint.
+    HingeKnob = 8,
+    /// A handle on a revolute joint.
+    RevoluteHandle = 9,
 }
 
 impl PartClass {
-    /// All classes, in wire order.
-    pub const ALL: [PartClass; 6] = [
+    /// All classes, in wire order (`ALL[i] as u8 == i`).
+    pub const ALL: [PartClass; 10] = [
         PartClass::Other,
-        PartClass::LineHandle,
-        PartClass::RoundHandle,
+        PartClass::LineFixedHandle,
+        PartClass::RoundFixedHandle,
+        PartClass::SliderButton,
         PartClass::HingeDoor,
         PartClass::SliderDrawer,
+        PartClass::SliderLid,
         PartClass::HingeLid,
+        PartClass::HingeKnob,
+        PartClass::RevoluteHandle,
     ];
     /// Number of classes.
     pub const COUNT: usize = Self::ALL.len();
 
-    /// A short lowercase name, as used in logs and launch files.
-    pub fn name(self) -> &'static str {
+    /// The class's wire value, also its index for networks' class heads.
+    pub fn index(self) -> u8 {
+        self as u8
+    }
+
+    /// The name GAPartNet's annotation files use (e.g. `line_fixed_handle`).
+    pub fn gapartnet_name(self) -> &'static str {
         match self {
             PartClass::Other => "other",
-            PartClass::LineHandle => "line_handle",
-            PartClass::RoundHandle => "round_handle",
+            PartClass::LineFixedHandle => "line_fixed_handle",
+            PartClass::RoundFixedHandle => "round_fixed_handle",
+            PartClass::SliderButton => "slider_button",
             PartClass::HingeDoor => "hinge_door",
             PartClass::SliderDrawer => "slider_drawer",
+            PartClass::SliderLid => "slider_lid",
             PartClass::HingeLid => "hinge_lid",
+            PartClass::HingeKnob => "hinge_knob",
+            PartClass::RevoluteHandle => "revolute_handle",
         }
+    }
+
+    /// The class for a GAPartNet name; `None` for unknown names.
+    pub fn from_gapartnet_name(name: &str) -> Option<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.gapartnet_name() == name.trim())
+    }
+
+    /// Whether a gripper acts on parts of this class (handles, doors, drawers, lids...).
+    pub fn is_actionable(self) -> bool {
+        self != PartClass::Other
     }
 }
 

@@ -3,6 +3,7 @@
 pub mod bench_ipc;
 mod launch_cmd;
 pub mod probe;
+mod render;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -35,6 +36,8 @@ enum Command {
         #[command(subcommand)]
         node: probe::ProbeNode,
     },
+    /// Render a scene: depth and label images as PNG (and the cloud as PLY).
+    Render(render::RenderArgs),
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -61,6 +64,7 @@ pub fn main() -> ExitCode {
             namespace,
         } => launch_cmd::run(&file, check, namespace),
         Command::Probe { node } => probe::run(node),
+        Command::Render(args) => render::run(args),
         Command::Bench { which } => match which {
             BenchCommand::Ipc(args) => bench_ipc::run(args),
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),

@@ -184,6 +184,20 @@ impl Camera {
         if frame.width != k.width || frame.height != k.height || frame.depth.len() != w * h {
             *frame = DepthFrame::new(&k);
         }
+        self.render_into(world, &mut frame.depth, &mut frame.labels);
+    }
+
+    /// Renders `world` into caller-owned buffers (e.g. shared memory loaned from a publisher),
+    /// row-major, `width * height` each: depth (m along camera `z`, 0 = no hit) and labels.
+    /// Every element is written.
+    ///
+    /// # Panics
+    /// If a buffer's length is not `width * height`: callers size them from the intrinsics.
+    pub fn render_into(&self, world: &World, depth: &mut [f32], labels: &mut [u16]) {
+        let k = self.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        assert_eq!(depth.len(), w * h, "depth buffer size");
+        assert_eq!(labels.len(), w * h, "label buffer size");
         let phys = world.physics();
         let cam_inv = self.pose.inverse();
         let mut prims: Vec<Prim> = Vec::with_capacity(phys.colliders.len());
@@ -262,10 +276,9 @@ impl Camera {
         let rot = self.pose.rotation;
         let (ax, ay, az) = (rot * Vector::X, rot * Vector::Y, rot * Vector::Z);
         let max_depth = self.max_depth;
-        frame
-            .depth
+        depth
             .par_chunks_mut(w)
-            .zip(frame.labels.par_chunks_mut(w))
+            .zip(labels.par_chunks_mut(w))
             .enumerate()
             .for_each_init(Vec::new, |cand: &mut Vec<usize>, (row, (depth, labels))| {
                 let vi = row as i32;

@@ -1,0 +1,418 @@
+//! # parta-sim
+//!
+//! The physics process and the reference implementation of the driver contract
+//! (`docs/driver-contract.md`): it publishes `camera/depth` (+ `camera/labels`), `robot/state`
+//! and `sim/object_state`, and follows `robot/setpoint`.
+//!
+//! Two clocks ([`Clock`]):
+//! - **realtime**: physics steps at a fixed rate paced by the wall clock (catching up after a
+//!   render, within a bound); the newest setpoint is applied before each batch of steps.
+//! - **lockstep**: the sim advances only when setpoints arrive: each setpoint is applied and
+//!   followed by `steps_per_setpoint` physics steps, then the sim publishes what it owes
+//!   (camera frames that came due, object state, and last `robot/state`, which is the peer's
+//!   cue to send the next setpoint). The same seed and setpoint sequence give bit-identical
+//!   streams.
+//!
+//! [`Scene::build`] (object, world and camera from [`SimSettings`]) is shared with
+//! `parta render` and data collection, so every tool sees the same scene for the same settings.
+
+mod convert;
+mod scene;
+
+use std::time::{Duration, Instant};
+
+use parta_runtime::{
+    CallbackProgression, DeadlineMonitor, HealthReporter, Publisher, ReceiveError, Runtime,
+    RuntimeError, SendError, Subscriber, WaitSetRunResult, now_ns,
+};
+use parta_schemas::topics::{
+    DepthTopic, LabelTopic, ObjectStateTopic, RobotSetpointTopic, RobotStateTopic,
+};
+use parta_schemas::{
+    DepthFrameHeader, Intrinsics as WireIntrinsics, JointKind as WireJointKind, LabelFrameHeader,
+    ObjectStateHeader, PartJointState, PlainHeader, RobotSetpoint, RobotState, Topic,
+};
+use parta_world::{JointKind, World, WorldError};
+use tracing::{info, warn};
+
+pub use convert::{pose_from_wire, pose_to_wire};
+pub use scene::{CameraSettings, Clock, ObjectSettings, Scene, SimSettings};
+
+/// Failures of the sim process.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// A setting is invalid; names the key.
+    #[error("settings.{field}: {message}")]
+    Settings {
+        /// Dotted key.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The object or world could not be built.
+    #[error(transparent)]
+    World(#[from] WorldError),
+    /// Runtime setup failed.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// Publishing failed.
+    #[error(transparent)]
+    Send(#[from] SendError),
+    /// Receiving failed (other than an invalid message, which is dropped and counted).
+    #[error(transparent)]
+    Receive(#[from] ReceiveError),
+}
+
+/// Runs the sim process: settings from the launcher, until SIGINT/SIGTERM.
+pub fn run_node() -> anyhow::Result<()> {
+    let rt = Runtime::builder("sim").create()?;
+    let settings: SimSettings = rt.settings()?;
+    let scene = Scene::build(&settings)?;
+    info!(
+        object = %scene.object_name,
+        clock = ?settings.clock,
+        physics_hz = settings.physics_hz,
+        camera_hz = settings.camera_hz,
+        width = settings.camera.width,
+        height = settings.camera.height,
+        "sim up"
+    );
+    let result = run(&rt, &settings, scene)?;
+    info!("stopping: {result:?}");
+    Ok(())
+}
+
+/// Publishers and the world: what one sim step touches.
+struct Core {
+    scene: Scene,
+    depth: Publisher<DepthTopic>,
+    labels: Option<Publisher<LabelTopic>>,
+    state: Publisher<RobotStateTopic>,
+    object_state: Publisher<ObjectStateTopic>,
+    steps: u64,
+    dt: f64,
+    camera_period_steps: u64,
+    next_frame_step: u64,
+    previous_positions: Vec<f64>,
+    joint_states: Vec<PartJointState>,
+    label_scratch: Vec<u16>,
+}
+
+impl Core {
+    fn new(rt: &Runtime, settings: &SimSettings, scene: Scene) -> Result<Self, SimError> {
+        let pixels = settings.camera.width as usize * settings.camera.height as usize;
+        let depth = rt.publisher::<DepthTopic>().max_len(pixels).create()?;
+        let labels = if settings.publish_labels {
+            Some(rt.publisher::<LabelTopic>().max_len(pixels).create()?)
+        } else {
+            None
+        };
+        let state = rt.publisher::<RobotStateTopic>().create()?;
+        let object_state = rt.publisher::<ObjectStateTopic>().create()?;
+        let dt = 1.0 / settings.physics_hz;
+        let camera_period_steps =
+            (settings.physics_hz / settings.camera_hz).round().max(1.0) as u64;
+        let joint_states = joint_states(&scene.world);
+        let previous_positions = joint_states.iter().map(|j| j.position).collect();
+        Ok(Self {
+            scene,
+            depth,
+            labels,
+            state,
+            object_state,
+            steps: 0,
+            dt,
+            camera_period_steps,
+            next_frame_step: 0,
+            previous_positions,
+            joint_states,
+            label_scratch: Vec::new(),
+        })
+    }
+
+    fn sim_time_ns(&self) -> u64 {
+        (self.steps as f64 * self.dt * 1e9).round() as u64
+    }
+
+    fn apply(&mut self, setpoint: &RobotSetpoint) {
+        let pose = pose_from_wire(&setpoint.pose);
+        let max = self.scene.world.config().gripper.max_opening;
+        let width =
+            (setpoint.finger_positions[0] + setpoint.finger_positions[1]).clamp(0.0, max as f64);
+        self.scene.world.set_gripper_target(pose, width as f32);
+    }
+
+    fn step(&mut self) {
+        self.scene.world.step();
+        self.steps += 1;
+    }
+
+    /// Publishes a camera frame (labels first, then depth) if one is due or `force`d.
+    fn publish_frame_if_due(&mut self, force: bool) -> Result<(), SimError> {
+        if !force && self.steps < self.next_frame_step {
+            return Ok(());
+        }
+        self.next_frame_step = self.steps + self.camera_period_steps;
+        let k = self.scene.camera.intrinsics;
+        let pixels = k.width as usize * k.height as usize;
+        let exposure = now_ns();
+        let sim_time_ns = self.sim_time_ns();
+        let mut depth = self.depth.loan(pixels)?;
+        match &mut self.labels {
+            Some(label_publisher) => {
+                let mut labels = label_publisher.loan(pixels)?;
+                self.scene.camera.render_into(
+                    &self.scene.world,
+                    depth.payload_mut(),
+                    labels.payload_mut(),
+                );
+                *labels.user_header_mut() = LabelFrameHeader {
+                    width: k.width,
+                    height: k.height,
+                    ..Default::default()
+                };
+                label_publisher.send(labels, exposure)?;
+            }
+            None => {
+                // The ray caster produces labels anyway; without a publisher they go nowhere.
+                self.label_scratch.resize(pixels, 0);
+                self.scene.camera.render_into(
+                    &self.scene.world,
+                    depth.payload_mut(),
+                    &mut self.label_scratch,
+                );
+            }
+        }
+        *depth.user_header_mut() = DepthFrameHeader {
+            width: k.width,
+            height: k.height,
+            intrinsics: WireIntrinsics {
+                fx: k.fx as f64,
+                fy: k.fy as f64,
+                cx: k.cx as f64,
+                cy: k.cy as f64,
+            },
+            world_from_camera: pose_to_wire(&self.scene.camera.pose),
+            sim_time_ns,
+            ..Default::default()
+        };
+        self.depth.send(depth, exposure)?;
+        Ok(())
+    }
+
+    fn publish_object_state(&mut self) -> Result<(), SimError> {
+        let world = &self.scene.world;
+        for (state, previous) in self
+            .joint_states
+            .iter_mut()
+            .zip(&mut self.previous_positions)
+        {
+            let q = world.part_joint_position(state.part_id).unwrap_or(0.0) as f64;
+            state.velocity = (q - *previous) / self.dt;
+            state.position = q;
+            *previous = q;
+        }
+        let header = ObjectStateHeader {
+            sim_time_ns: self.sim_time_ns(),
+            ..Default::default()
+        };
+        self.object_state
+            .publish_copy(header, &self.joint_states, now_ns())?;
+        Ok(())
+    }
+
+    fn publish_robot_state(&mut self) -> Result<(), SimError> {
+        let world = &self.scene.world;
+        let g = world.gripper_state();
+        let v = g.linear_velocity;
+        let w = g.angular_velocity;
+        let state = RobotState {
+            pose: pose_to_wire(&g.pose),
+            linear_velocity: [v.x as f64, v.y as f64, v.z as f64],
+            angular_velocity: [w.x as f64, w.y as f64, w.z as f64],
+            finger_positions: g.finger_positions.map(f64::from),
+            grip_force: 0.0,
+            in_contact: u32::from(!world.gripper_contacts().is_empty()),
+            driver_time_ns: self.sim_time_ns(),
+            ..Default::default()
+        };
+        let now = now_ns();
+        self.state
+            .publish_copy(PlainHeader::default(), &[state], now)?;
+        Ok(())
+    }
+}
+
+/// One [`PartJointState`] per annotated part that sits on a joint, in annotation order.
+fn joint_states(world: &World) -> Vec<PartJointState> {
+    world
+        .annotations()
+        .iter()
+        .filter_map(|a| {
+            let joint = a.joint.as_ref()?;
+            Some(PartJointState {
+                part_id: a.id,
+                joint: match joint.kind {
+                    JointKind::Revolute => WireJointKind::Revolute,
+                    JointKind::Prismatic => WireJointKind::Prismatic,
+                } as u8,
+                class: a.class as u8,
+                position: world.part_joint_position(a.id).unwrap_or(0.0) as f64,
+                lower: joint.limits[0] as f64,
+                upper: joint.limits[1] as f64,
+                ..Default::default()
+            })
+        })
+        .collect()
+}
+
+/// Runs the sim loop on `rt` until a termination request; returns how it ended.
+pub fn run(
+    rt: &Runtime,
+    settings: &SimSettings,
+    scene: Scene,
+) -> Result<WaitSetRunResult, SimError> {
+    settings.validate()?;
+    let mut core = Core::new(rt, settings, scene)?;
+    let setpoints = rt.subscriber::<RobotSetpointTopic>().create()?;
+    let mut monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
+    let waitset = parta_runtime::waitset()?;
+    let mut failure: Option<SimError> = None;
+
+    core.publish_frame_if_due(true)?;
+    core.publish_object_state()?;
+    core.publish_robot_state()?;
+
+    let result = match settings.clock {
+        Clock::Realtime => {
+            let tick = waitset
+                .attach_interval(Duration::from_secs_f64(core.dt))
+                .map_err(|e| RuntimeError::Ipc {
+                    what: "interval",
+                    name: "sim".into(),
+                    detail: format!("{e:?}"),
+                })?;
+            let mut clock_zero = Instant::now();
+            let max_catch_up = settings.max_catch_up_steps.max(1) as u64;
+            waitset.wait_and_process(|id| {
+                if !id.has_event_from(&tick) {
+                    return CallbackProgression::Continue;
+                }
+                match newest_setpoint(&setpoints, &mut monitor) {
+                    Ok(Some(setpoint)) => core.apply(&setpoint),
+                    Ok(None) => {}
+                    Err(e) => {
+                        failure = Some(e);
+                        return CallbackProgression::Stop;
+                    }
+                }
+                let due = (clock_zero.elapsed().as_secs_f64() / core.dt) as u64;
+                let mut stepped = 0;
+                while core.steps < due && stepped < max_catch_up {
+                    core.step();
+                    stepped += 1;
+                }
+                if core.steps < due {
+                    // Too far behind to catch up: re-anchor the clock instead of racing.
+                    monitor.missed("physics step", Duration::from_secs_f64(core.dt));
+                    clock_zero += Duration::from_secs_f64((due - core.steps) as f64 * core.dt);
+                }
+                let published = core
+                    .publish_frame_if_due(false)
+                    .and_then(|_| core.publish_object_state())
+                    .and_then(|_| core.publish_robot_state());
+                if let Err(e) = published {
+                    failure = Some(e);
+                    return CallbackProgression::Stop;
+                }
+                CallbackProgression::Continue
+            })
+        }
+        Clock::Lockstep => {
+            let on_setpoint = waitset
+                .attach_notification(setpoints.listener())
+                .map_err(|e| RuntimeError::Ipc {
+                    what: "notification",
+                    name: RobotSetpointTopic::NAME.into(),
+                    detail: format!("{e:?}"),
+                })?;
+            let heartbeat = waitset
+                .attach_interval(Duration::from_millis(settings.heartbeat_ms.max(1)))
+                .map_err(|e| RuntimeError::Ipc {
+                    what: "interval",
+                    name: "sim".into(),
+                    detail: format!("{e:?}"),
+                })?;
+            let mut stepped_since_heartbeat = false;
+            waitset.wait_and_process(|id| {
+                let outcome = (|| -> Result<(), SimError> {
+                    if id.has_event_from(&on_setpoint) {
+                        loop {
+                            let setpoint = match setpoints.receive() {
+                                Ok(Some(sample)) => sample.payload()[0],
+                                Ok(None) => break,
+                                Err(ReceiveError::Invalid(e)) => {
+                                    monitor.invalid_message(RobotSetpointTopic::NAME, &e);
+                                    continue;
+                                }
+                                Err(e) => return Err(e.into()),
+                            };
+                            core.apply(&setpoint);
+                            for _ in 0..settings.steps_per_setpoint.max(1) {
+                                core.step();
+                            }
+                            core.publish_frame_if_due(false)?;
+                            core.publish_object_state()?;
+                            core.publish_robot_state()?;
+                            stepped_since_heartbeat = true;
+                        }
+                    }
+                    if id.has_event_from(&heartbeat) {
+                        if !stepped_since_heartbeat {
+                            // Idle: repeat the state (and, before the first step, the first
+                            // frame) so peers that connected late can start.
+                            if core.steps == 0 {
+                                core.publish_frame_if_due(true)?;
+                            }
+                            core.publish_robot_state()?;
+                        }
+                        stepped_since_heartbeat = false;
+                    }
+                    Ok(())
+                })();
+                match outcome {
+                    Ok(()) => CallbackProgression::Continue,
+                    Err(e) => {
+                        failure = Some(e);
+                        CallbackProgression::Stop
+                    }
+                }
+            })
+        }
+    }
+    .map_err(|e| RuntimeError::Ipc {
+        what: "waitset",
+        name: "sim".into(),
+        detail: format!("{e:?}"),
+    })?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    if monitor.misses() > 0 {
+        warn!(misses = monitor.misses(), "sim fell behind the wall clock");
+    }
+    Ok(result)
+}
+
+fn newest_setpoint(
+    setpoints: &Subscriber<RobotSetpointTopic>,
+    monitor: &mut DeadlineMonitor,
+) -> Result<Option<RobotSetpoint>, SimError> {
+    loop {
+        match setpoints.receive_latest() {
+            Ok(sample) => return Ok(sample.map(|s| s.payload()[0])),
+            Err(ReceiveError::Invalid(e)) => monitor.invalid_message(RobotSetpointTopic::NAME, &e),
+            Err(e) => return Err(e.into()),
+        }
+    }
+}

@@ -1,0 +1,334 @@
+//! Sim settings and the scene they describe: object, world and camera.
+
+use std::path::PathBuf;
+
+use parta_schemas::topics::MAX_DEPTH_PIXELS;
+use parta_world::rng::Rng;
+use parta_world::{
+    Camera, Category, Generator, GeneratorConfig, Intrinsics, ObjectSpec, Split, ViewSampler,
+    World, WorldConfig,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+
+/// How sim time advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clock {
+    /// Paced to the wall clock.
+    Realtime,
+    /// Advances only as setpoints arrive: deterministic.
+    Lockstep,
+}
+
+/// Which object to load. Paths are relative to the process's working directory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObjectSettings {
+    /// An object spec saved as JSON (`ObjectSpec::save`).
+    pub spec_file: Option<PathBuf>,
+    /// A URDF (PartNet-Mobility layout); `link_annotation_gapartnet.json` beside it, if any,
+    /// names the part classes.
+    pub urdf_file: Option<PathBuf>,
+    /// Without a file: the procedural category...
+    pub category: Category,
+    /// ...its split...
+    pub split: Split,
+    /// ...and seed. The defaults (storage furniture, train, seed 0) are the embedded default
+    /// object.
+    pub seed: u64,
+}
+
+impl Default for ObjectSettings {
+    fn default() -> Self {
+        Self {
+            spec_file: None,
+            urdf_file: None,
+            category: Category::StorageFurniture,
+            split: Split::Train,
+            seed: 0,
+        }
+    }
+}
+
+/// The depth camera.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraSettings {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Focal length, pixels (default 0.875 × width: about 60° horizontal field of view).
+    pub focal: Option<f32>,
+    /// Where the viewpoint is sampled, in front of the object (seeded by `SimSettings::seed`).
+    pub view: ViewSampler,
+    /// Farthest depth reported, m.
+    pub max_depth: f32,
+    /// Whether the gripper shows in the images.
+    pub include_gripper: bool,
+}
+
+impl Default for CameraSettings {
+    fn default() -> Self {
+        Self {
+            width: 800,
+            height: 800,
+            focal: None,
+            view: ViewSampler::default(),
+            max_depth: 10.0,
+            include_gripper: true,
+        }
+    }
+}
+
+impl CameraSettings {
+    /// Pinhole intrinsics with the principal point at the image centre.
+    pub fn intrinsics(&self) -> Intrinsics {
+        let f = self.focal.unwrap_or(0.875 * self.width as f32);
+        Intrinsics {
+            width: self.width,
+            height: self.height,
+            fx: f,
+            fy: f,
+            cx: (self.width as f32 - 1.0) / 2.0,
+            cy: (self.height as f32 - 1.0) / 2.0,
+        }
+    }
+}
+
+/// Settings of the sim process (`[node.settings]` of a launch file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimSettings {
+    /// realtime or lockstep.
+    pub clock: Clock,
+    /// Seeds the camera viewpoint.
+    pub seed: u64,
+    /// Physics steps per simulated second.
+    pub physics_hz: f64,
+    /// Camera frames per simulated second.
+    pub camera_hz: f64,
+    /// Publish `camera/labels` (privileged sim truth) with every depth frame.
+    pub publish_labels: bool,
+    /// Lockstep: physics steps per received setpoint.
+    pub steps_per_setpoint: u32,
+    /// Realtime: most steps run at once to catch up after a slow cycle (a render); beyond
+    /// that the clock is re-anchored and a deadline miss is reported.
+    pub max_catch_up_steps: u32,
+    /// Lockstep: while no setpoint arrives, `robot/state` is repeated this often (ms) so late
+    /// peers can start.
+    pub heartbeat_ms: u64,
+    /// The object.
+    pub object: ObjectSettings,
+    /// The camera.
+    pub camera: CameraSettings,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        Self {
+            clock: Clock::Realtime,
+            seed: 0,
+            physics_hz: 240.0,
+            camera_hz: 10.0,
+            publish_labels: true,
+            steps_per_setpoint: 1,
+            max_catch_up_steps: 48,
+            heartbeat_ms: 100,
+            object: ObjectSettings::default(),
+            camera: CameraSettings::default(),
+        }
+    }
+}
+
+fn invalid(field: &str, message: impl Into<String>) -> SimError {
+    SimError::Settings {
+        field: field.to_owned(),
+        message: message.into(),
+    }
+}
+
+impl SimSettings {
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<(), SimError> {
+        if !(self.physics_hz.is_finite() && self.physics_hz > 0.0 && self.physics_hz <= 10_000.0) {
+            return Err(invalid(
+                "physics_hz",
+                format!("{} must be in (0, 10000]", self.physics_hz),
+            ));
+        }
+        if !(self.camera_hz.is_finite()
+            && self.camera_hz > 0.0
+            && self.camera_hz <= self.physics_hz)
+        {
+            return Err(invalid(
+                "camera_hz",
+                format!("{} must be in (0, physics_hz]", self.camera_hz),
+            ));
+        }
+        let pixels = self.camera.width as usize * self.camera.height as usize;
+        if pixels == 0 || pixels > MAX_DEPTH_PIXELS {
+            return Err(invalid(
+                "camera.width",
+                format!(
+                    "{}x{} must be non-empty and at most {MAX_DEPTH_PIXELS} pixels",
+                    self.camera.width, self.camera.height
+                ),
+            ));
+        }
+        if let Some(f) = self.camera.focal
+            && !(f.is_finite() && f > 0.0)
+        {
+            return Err(invalid("camera.focal", format!("{f} must be > 0")));
+        }
+        if !(self.camera.max_depth.is_finite() && self.camera.max_depth > 0.0) {
+            return Err(invalid("camera.max_depth", "must be > 0"));
+        }
+        self.camera
+            .view
+            .validate()
+            .map_err(|e| invalid("camera.view", e.to_string()))?;
+        if self.object.spec_file.is_some() && self.object.urdf_file.is_some() {
+            return Err(invalid("object", "give spec_file or urdf_file, not both"));
+        }
+        if self.steps_per_setpoint == 0 {
+            return Err(invalid("steps_per_setpoint", "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
+/// What the sim simulates and how it looks at it.
+pub struct Scene {
+    /// The physics world with the object and the gripper.
+    pub world: World,
+    /// The depth camera, posed.
+    pub camera: Camera,
+    /// The object's spec (None for URDF objects).
+    pub spec: Option<ObjectSpec>,
+    /// A name for logs.
+    pub object_name: String,
+}
+
+impl Scene {
+    /// Builds the object, the world and the camera that `settings` describe.
+    pub fn build(settings: &SimSettings) -> Result<Scene, SimError> {
+        settings.validate()?;
+        let world_config = WorldConfig {
+            dt: (1.0 / settings.physics_hz) as f32,
+            ..WorldConfig::default()
+        };
+        let object = &settings.object;
+        let (world, spec, object_name) = match (&object.spec_file, &object.urdf_file) {
+            (Some(path), _) => {
+                let spec = ObjectSpec::load(path)?;
+                let name = spec.name.clone();
+                (World::from_spec(&spec, world_config)?, Some(spec), name)
+            }
+            (None, Some(path)) => (
+                World::from_urdf(path, world_config)?,
+                None,
+                path.display().to_string(),
+            ),
+            (None, None) => {
+                let generator = Generator::new(GeneratorConfig::default())?;
+                let spec = generator.generate(object.category, object.split, object.seed);
+                let name = spec.name.clone();
+                (World::from_spec(&spec, world_config)?, Some(spec), name)
+            }
+        };
+        let pose = settings
+            .camera
+            .view
+            .sample(&mut Rng::new(settings.seed), &world);
+        let mut camera = Camera::new(settings.camera.intrinsics(), pose);
+        camera.max_depth = settings.camera.max_depth;
+        camera.include_gripper = settings.camera.include_gripper;
+        Ok(Scene {
+            world,
+            camera,
+            spec,
+            object_name,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_scene_builds_with_actionable_parts() {
+        let scene = Scene::build(&SimSettings::default()).expect("default scene");
+        assert!(
+            scene
+                .world
+                .annotations()
+                .iter()
+                .any(|a| a.joint.is_some() && a.class.is_actionable())
+        );
+        assert_eq!(scene.camera.intrinsics.width, 800);
+    }
+
+    #[test]
+    fn bad_settings_name_their_key() {
+        let cases: [(&str, SimSettings); 4] = [
+            (
+                "physics_hz",
+                SimSettings {
+                    physics_hz: 0.0,
+                    ..Default::default()
+                },
+            ),
+            (
+                "camera_hz",
+                SimSettings {
+                    camera_hz: 1000.0,
+                    ..Default::default()
+                },
+            ),
+            (
+                "camera.width",
+                SimSettings {
+                    camera: CameraSettings {
+                        width: 0,
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                },
+            ),
+            (
+                "object",
+                SimSettings {
+                    object: ObjectSettings {
+                        spec_file: Some("a.json".into()),
+                        urdf_file: Some("b.urdf".into()),
+                        ..Default::default()
+                    },
+                    ..Default::default()
+                },
+            ),
+        ];
+        for (field, settings) in cases {
+            let err = settings.validate().expect_err(field).to_string();
+            assert!(err.starts_with(&format!("settings.{field}:")), "{err}");
+        }
+    }
+
+    #[test]
+    fn missing_spec_file_is_an_error_naming_it() {
+        let settings = SimSettings {
+            object: ObjectSettings {
+                spec_file: Some("/no/such/object.json".into()),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let Err(err) = Scene::build(&settings) else {
+            panic!("a missing spec file must not build");
+        };
+        assert!(err.to_string().contains("/no/such/object.json"), "{err}");
+    }
+}
