@@ -54,7 +54,7 @@ impl LatencyRecorder {
 }
 
 /// Percentiles of a latency histogram, nanoseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LatencySummary {
     /// Number of samples.
     pub count: u64,

@@ -8,7 +8,8 @@
 //!   [`Topic`](parta_schemas::Topic), stamping headers on send, validating and recording per-hop
 //!   and end-to-end latency on receive, and waking subscribers through iceoryx2 events;
 //! - [`WaitSet`]: event-driven waiting with deadlines and intervals (never busy polling), which
-//!   also returns on SIGINT/SIGTERM so every process shuts down gracefully;
+//!   also returns on SIGINT/SIGTERM so every process shuts down gracefully; [`Ticker`] for
+//!   control loops that need sub-millisecond periods;
 //! - [`DeadlineMonitor`] and [`HealthReporter`]: count missed deadlines, log them and publish
 //!   them on the `health` service;
 //! - [`telemetry`]: tracing setup (env filter, optional Chrome/Perfetto trace file);
@@ -58,17 +59,20 @@ mod node;
 mod pubsub;
 pub mod supervisor;
 pub mod telemetry;
+mod ticker;
 
 pub use clock::now_ns;
 pub use deadline::{DeadlineMonitor, HealthReporter};
 pub use error::RuntimeError;
 pub use iceoryx2::prelude::CallbackProgression;
+pub use iceoryx2::waitset::WaitSetRunResult;
 pub use latency::{LatencyRecorder, LatencySummary};
 pub use node::{Runtime, RuntimeBuilder, WaitSet, waitset};
 pub use pubsub::{
     Publisher, PublisherBuilder, ReceiveError, Received, SendError, Subscriber, SubscriberBuilder,
     SubscriberStats,
 };
+pub use ticker::Ticker;
 
 /// The iceoryx2 service flavour parta uses: inter-process, shared memory.
 pub type Ipc = iceoryx2::service::ipc::Service;

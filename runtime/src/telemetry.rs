@@ -10,6 +10,23 @@ use tracing_subscriber::{EnvFilter, fmt};
 /// Environment variable naming the directory for Chrome/Perfetto trace files.
 pub const TRACE_DIR_ENV: &str = "PARTA_TRACE_DIR";
 
+/// Environment variable naming a file where a node writes its exit report (JSON), for
+/// benchmarks and tests that run the real binary and read what it measured.
+pub const REPORT_FILE_ENV: &str = "PARTA_REPORT_FILE";
+
+/// Writes `report` as JSON to `$PARTA_REPORT_FILE`, if set (write to a temporary name, then
+/// rename, so a reader never sees half a report).
+pub fn write_report<T: serde::Serialize>(report: &T) -> std::io::Result<()> {
+    let Some(path) = std::env::var_os(REPORT_FILE_ENV) else {
+        return Ok(());
+    };
+    let path = std::path::PathBuf::from(path);
+    let text = serde_json::to_string_pretty(report).map_err(std::io::Error::other)?;
+    let partial = path.with_extension("partial");
+    std::fs::write(&partial, text)?;
+    std::fs::rename(&partial, &path)
+}
+
 /// Keeps the trace file open; flushes it when dropped. Hold it for the life of `main`.
 pub struct TelemetryGuard {
     _chrome: Option<tracing_chrome::FlushGuard>,

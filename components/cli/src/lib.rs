@@ -1,6 +1,7 @@
 //! The `parta` command: launch a graph, run the runtime's probe nodes, benchmark.
 
 pub mod bench_ipc;
+mod bench_trajectory;
 mod launch_cmd;
 pub mod probe;
 mod render;
@@ -49,6 +50,8 @@ enum Command {
 enum BenchCommand {
     /// One-way latency and throughput: parta vs raw iceoryx2 vs a Unix socket.
     Ipc(bench_ipc::IpcBenchArgs),
+    /// Per-cycle compute and jitter of the parta-trajectory process at its control rate.
+    Trajectory(bench_trajectory::TrajectoryBenchArgs),
     /// Receiving side of `bench ipc` (started by it; not for direct use).
     #[command(hide = true)]
     IpcPeer(bench_ipc::PeerArgs),
@@ -68,6 +71,7 @@ pub fn main() -> ExitCode {
         Command::Bench { which } => match which {
             BenchCommand::Ipc(args) => bench_ipc::run(args),
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),
+            BenchCommand::Trajectory(args) => bench_trajectory::run(args),
         },
     };
     match result {

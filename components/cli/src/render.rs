@@ -92,7 +92,11 @@ fn label_colour(id: u16) -> [u8; 3] {
         return [0, 0, 0];
     }
     let h = (id as u32).wrapping_mul(2_654_435_761);
-    [(h >> 24) as u8 | 0x40, (h >> 16) as u8 | 0x40, (h >> 8) as u8 | 0x40]
+    [
+        (h >> 24) as u8 | 0x40,
+        (h >> 16) as u8 | 0x40,
+        (h >> 8) as u8 | 0x40,
+    ]
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
@@ -116,7 +120,11 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
         .context("depth image size")?
         .save(&depth_path)
         .with_context(|| format!("writing {}", depth_path.display()))?;
-    let label_rgb: Vec<u8> = frame.labels.iter().flat_map(|&id| label_colour(id)).collect();
+    let label_rgb: Vec<u8> = frame
+        .labels
+        .iter()
+        .flat_map(|&id| label_colour(id))
+        .collect();
     let labels_path = args.out.join("labels.png");
     image::RgbImage::from_raw(k.width, k.height, label_rgb)
         .context("label image size")?
@@ -134,6 +142,10 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
         "{}: {}x{} rendered in {render_ms:.1} ms, {hit} pixels hit, parts visible: {visible:?}",
         scene.object_name, k.width, k.height
     );
-    println!("wrote {} and {}", depth_path.display(), labels_path.display());
+    println!(
+        "wrote {} and {}",
+        depth_path.display(),
+        labels_path.display()
+    );
     Ok(ExitCode::SUCCESS)
 }

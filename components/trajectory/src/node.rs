@@ -1,0 +1,854 @@
+//! The `parta-trajectory` process: `motion/goal` + `robot/state` in, `robot/setpoint` at the
+//! control rate and `motion/status` out.
+//!
+//! ## Loop
+//! One thread, one iceoryx2 WaitSet: an interval attachment at the control period runs the
+//! cycle; the `motion/goal` and `robot/state` subscribers are attached as notifications. The
+//! cycle schedule is `t0 + k · period` (`t0` taken just before the interval is attached, so
+//! the due times computed here are never later than the WaitSet's own). On each tick the node
+//! serves every cycle that has come due since the last one: the WaitSet's epoll timeout has
+//! millisecond resolution, so at 1 kHz it sometimes merges two ticks, and the generator then
+//! runs two updates and publishes the second setpoint; each setpoint is the trajectory sampled
+//! at its cycle's due time, which it carries as its `origin_stamp_ns`.
+//!
+//! ## Start-up
+//! No setpoint is published before the first valid `robot/state`: the generator is created at
+//! the measured pose (at rest) when it arrives.
+//!
+//! ## Safety
+//! - Cycle overrun: a tick that finds its oldest unserved cycle more than
+//!   [`TrajectorySettings::max_late_cycles`] periods late counts a deadline miss
+//!   ([`DeadlineMonitor`] → `health`) and brakes ([`MotionReason::CycleDeadlineMissed`]).
+//! - Robot state lost: no valid `robot/state` for [`TrajectorySettings::robot_state_timeout_ms`]
+//!   → brake ([`MotionReason::RobotStateLost`]); goals are refused until it is back, and the
+//!   generator is then re-synchronized to the measured pose once it is at rest.
+//! - Stale goal: a goal received after its `start_deadline_ns`, or older than `max_goal_age_s`,
+//!   is rejected ([`MotionReason::Stale`]) and, since the policy evidently lags, the running goal
+//!   is aborted with a brake too.
+//! - Bad goals (non-finite values, outside the workspace, finger or speed values out of range,
+//!   schema validation failures) are rejected; the running motion goes on.
+//! - Goal stream lost: see below.
+//!
+//! Every brake is a Ruckig stop within the configured (unscaled) limits, and its goal ends with
+//! `Aborted` + the reason on `motion/status`.
+//!
+//! ## Goal-stream loss detection
+//! iceoryx2 0.10 offers three signals; this node uses the first two.
+//! 1. The goal service's publisher count (`dynamic_config().number_of_publishers()`, a read of
+//!    shared memory): drops at once when a goal publisher is dropped, i.e. on a clean exit or a
+//!    panic that unwinds.
+//! 2. For a publisher whose process was killed (SIGKILL, abort, OOM) its port stays registered
+//!    until some node cleans up dead nodes (the supervisor only does that at graph stop or when
+//!    the restarted node starts). So the node also checks that the process of every registered
+//!    goal publisher is alive: the pid is encoded in iceoryx2's node id
+//!    (`UniqueNodeId::pid`), and `kill(pid, 0)` is one syscall without allocation. The pids are
+//!    re-read (iceoryx2's `list_publishers` allocates a snapshot) only when a goal is accepted or
+//!    the publisher count changes, never per cycle; liveness is checked every
+//!    [`TrajectorySettings::goal_stream_check_ms`] while a goal runs.
+//! 3. Not used: the event service's `notifier_dead_event` is only emitted when someone runs the
+//!    dead-node cleanup (the same delay as in 2.), and parta-runtime creates `~event` services
+//!    with iceoryx2's defaults, which configure no such event.
+//!
+//! Limits of the check: a killed process that is not yet reaped by its parent (a zombie) still
+//!    counts as alive; pids are those of this host's pid namespace (iceoryx2 is host-local
+//!    anyway). The runtime does not expose which publisher sent a message, so the stream counts
+//!    as lost when *no* live goal publisher is left, not when the one that sent the running goal
+//!    is gone.
+//!
+//! ## Allocation
+//! The per-cycle path (tick, state and goal handling without state changes) allocates nothing
+//! in this crate: fixed buffers, loaned samples, histograms sized up front; logs only on state
+//! changes. iceoryx2 0.10's `WaitSet::wait_and_process_once_with_timeout` itself pushes the
+//! triggered file descriptors into a fresh `Vec` on each wake that has a notification.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use hdrhistogram::Histogram;
+use iceoryx2::prelude::*;
+use parta_runtime::{
+    DeadlineMonitor, HealthReporter, Ipc, LatencySummary, Publisher, ReceiveError, Runtime,
+    RuntimeError, SendError, Subscriber, Ticker, now_ns,
+};
+use parta_schemas::topics::{
+    MotionGoalTopic, MotionStatusTopic, RobotSetpointTopic, RobotStateTopic,
+};
+use parta_schemas::{
+    MotionGoalHeader, MotionReason, MotionState as WireState, MotionStatus, PlainHeader,
+    RobotState, Topic,
+};
+use serde::{Deserialize, Serialize};
+use tracing::{error, info, warn};
+
+use crate::wire;
+use crate::{
+    AxisLimits, BrakeReason, ConfigError, CycleInput, FingerRange, Goal, GoalError, MAX_WAYPOINTS,
+    MotionGenerator, MotionState, Setpoint, TrajectoryConfig, Waypoint, Workspace,
+};
+
+/// Subject of cycle-overrun reports on `health`.
+pub const CYCLE_SUBJECT: &str = "trajectory/cycle";
+/// Goals have no completion deadline on the wire; the core's is set this far ahead (s).
+const NO_DEADLINE_S: f64 = 1e9;
+/// Goal publishers whose pids are tracked (iceoryx2 services here accept 4).
+const MAX_TRACKED_PUBLISHERS: usize = 8;
+
+/// Settings of the `parta-trajectory` node (launch file `[node.settings]`, TOML). Every key is
+/// optional; the motion defaults are those of [`TrajectoryConfig::default`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajectorySettings {
+    /// Control rate (Hz): one setpoint per period. Default 1000.
+    pub control_rate_hz: f64,
+    /// Rate of `Running` status messages while a goal runs (Hz); state changes are always
+    /// published at once. Default 50.
+    pub status_rate_hz: f64,
+    /// `robot/state` older than this (ms, since the last valid message was received) is lost:
+    /// brake. Default 100.
+    pub robot_state_timeout_ms: f64,
+    /// A cycle that starts more than this many periods after it was due is a missed deadline:
+    /// brake. Default 3.
+    pub max_late_cycles: u32,
+    /// Period of the goal-publisher liveness check while a goal runs (ms). Default 10.
+    pub goal_stream_check_ms: f64,
+    /// Brake when the last goal publisher disappears mid-motion. Default true.
+    pub brake_on_goal_stream_loss: bool,
+    /// Period of the heartbeat on `health` (s). Default 1.
+    pub heartbeat_period_s: f64,
+    /// Limits of x, y, z (m/s, m/s², m/s³). See [`TrajectoryConfig::linear`].
+    pub linear: AxisLimits,
+    /// Limits of each rotation-vector component (rad/s, rad/s², rad/s³). See
+    /// [`TrajectoryConfig::angular`].
+    pub angular: AxisLimits,
+    /// Limits of each finger (m/s, m/s², m/s³).
+    pub finger: AxisLimits,
+    /// Box the TCP must stay in (m, world frame).
+    pub workspace: Workspace,
+    /// Allowed finger positions (m).
+    pub finger_range: FingerRange,
+    /// Goals whose publish stamp is older than this on arrival are stale (s). Default 0.5.
+    pub max_goal_age_s: f64,
+    /// SCHED_FIFO priority (1..=99) for the node's thread, with a 1 ns timer slack; 0 keeps the
+    /// normal scheduler. Default 0. On a shared machine under load the normal scheduler
+    /// preempts the node for several ms at a time (cycle overruns); if the process may not
+    /// raise its priority, a warning is logged and it runs on.
+    pub realtime_priority: u8,
+}
+
+impl Default for TrajectorySettings {
+    fn default() -> Self {
+        let c = TrajectoryConfig::default();
+        Self {
+            control_rate_hz: 1.0 / c.cycle_time,
+            status_rate_hz: 50.0,
+            robot_state_timeout_ms: 100.0,
+            max_late_cycles: 3,
+            goal_stream_check_ms: 10.0,
+            brake_on_goal_stream_loss: true,
+            heartbeat_period_s: 1.0,
+            linear: c.linear,
+            angular: c.angular,
+            finger: c.finger,
+            workspace: c.workspace,
+            finger_range: c.finger_range,
+            max_goal_age_s: c.max_goal_age,
+            realtime_priority: 0,
+        }
+    }
+}
+
+/// Why [`TrajectorySettings`] were refused.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum SettingsError {
+    /// A rate or duration is not finite and > 0.
+    #[error("settings.{key} = {value} must be finite and > 0")]
+    NotPositive {
+        /// The settings key.
+        key: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// `max_late_cycles` is 0.
+    #[error("settings.max_late_cycles must be at least 1")]
+    MaxLateCycles,
+    /// `realtime_priority` is above 99.
+    #[error("settings.realtime_priority = {0} must be 0 (off) or 1..=99")]
+    RealtimePriority(u8),
+    /// The motion limits are invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
+
+impl TrajectorySettings {
+    /// The validated motion config these settings describe.
+    pub fn motion_config(&self) -> Result<TrajectoryConfig, SettingsError> {
+        for (key, value) in [
+            ("control_rate_hz", self.control_rate_hz),
+            ("status_rate_hz", self.status_rate_hz),
+            ("robot_state_timeout_ms", self.robot_state_timeout_ms),
+            ("goal_stream_check_ms", self.goal_stream_check_ms),
+            ("heartbeat_period_s", self.heartbeat_period_s),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(SettingsError::NotPositive { key, value });
+            }
+        }
+        if self.max_late_cycles == 0 {
+            return Err(SettingsError::MaxLateCycles);
+        }
+        if self.realtime_priority > 99 {
+            return Err(SettingsError::RealtimePriority(self.realtime_priority));
+        }
+        let config = TrajectoryConfig {
+            cycle_time: 1.0 / self.control_rate_hz,
+            linear: self.linear,
+            angular: self.angular,
+            finger: self.finger,
+            workspace: self.workspace,
+            finger_range: self.finger_range,
+            max_goal_age: self.max_goal_age_s,
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    fn period_ns(&self) -> u64 {
+        ((1e9 / self.control_rate_hz).round() as u64).max(1)
+    }
+}
+
+/// Why the node could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// Node, service or port setup failed.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// The settings are invalid.
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    /// The WaitSet could not attach or wait.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+    /// The goal service could not be opened for the liveness check.
+    #[error("opening {service} for the goal-stream check: {detail}")]
+    GoalService {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+/// What one run of the node did; returned when it stops.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct NodeReport {
+    /// Ticks that ran at least one generator update.
+    pub cycles: u64,
+    /// Setpoints published.
+    pub setpoints: u64,
+    /// Extra generator updates run for cycles whose ticks the WaitSet merged into a later one.
+    pub catch_up_updates: u64,
+    /// Cycle overruns (more than `max_late_cycles` periods late).
+    pub deadline_misses: u64,
+    /// Wake time minus due time of the oldest unserved cycle, per tick (ns).
+    pub jitter: LatencySummary,
+    /// Compute time of the tick handler: watchdogs, updates, setpoint and status publishing (ns).
+    pub compute: LatencySummary,
+    /// Goals accepted.
+    pub goals_accepted: u64,
+    /// Goals rejected (including schema-invalid messages).
+    pub goals_rejected: u64,
+    /// Setpoints or statuses that could not be published.
+    pub send_failures: u64,
+}
+
+impl std::fmt::Display for NodeReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "cycles={} setpoints={} catch_up={} deadline_misses={} goals accepted={} rejected={} \
+             send_failures={} | jitter {} | compute {}",
+            self.cycles,
+            self.setpoints,
+            self.catch_up_updates,
+            self.deadline_misses,
+            self.goals_accepted,
+            self.goals_rejected,
+            self.send_failures,
+            self.jitter,
+            self.compute
+        )
+    }
+}
+
+/// Tracks whether any process still publishes goals (see the module docs).
+struct GoalStreamWatch {
+    service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+        Ipc,
+        [parta_schemas::Waypoint],
+        MotionGoalHeader,
+    >,
+    pids: [i32; MAX_TRACKED_PUBLISHERS],
+    tracked: usize,
+    known_count: usize,
+}
+
+impl GoalStreamWatch {
+    fn open(rt: &Runtime) -> Result<Self, NodeError> {
+        let service = rt.service_name(MotionGoalTopic::NAME);
+        let err = |detail: String| NodeError::GoalService {
+            service: service.clone(),
+            detail,
+        };
+        let name = ServiceName::new(&service).map_err(|e| err(format!("{e:?}")))?;
+        let factory = rt
+            .node()
+            .service_builder(&name)
+            .publish_subscribe::<[parta_schemas::Waypoint]>()
+            .user_header::<MotionGoalHeader>()
+            .open()
+            .map_err(|e| err(format!("{e:?}")))?;
+        let mut watch = Self {
+            service: factory,
+            pids: [0; MAX_TRACKED_PUBLISHERS],
+            tracked: 0,
+            known_count: usize::MAX,
+        };
+        watch.rescan();
+        Ok(watch)
+    }
+
+    /// Re-reads the publishers' pids. Allocates (iceoryx2 snapshot): events only.
+    fn rescan(&mut self) {
+        let dynamic = self.service.dynamic_config();
+        self.known_count = dynamic.number_of_publishers();
+        let (pids, tracked) = (&mut self.pids, &mut self.tracked);
+        *tracked = 0;
+        dynamic.list_publishers(|details| {
+            if let Ok(pid) = details.node_id.pid::<Ipc>()
+                && *tracked < MAX_TRACKED_PUBLISHERS
+            {
+                pids[*tracked] = pid.value();
+                *tracked += 1;
+            }
+            CallbackProgression::Continue
+        });
+    }
+
+    /// Whether a live process still publishes goals. Allocation-free unless the publisher count
+    /// changed since the last look.
+    fn alive(&mut self) -> bool {
+        let count = self.service.dynamic_config().number_of_publishers();
+        if count != self.known_count {
+            self.rescan();
+        }
+        count > 0
+            && self.pids[..self.tracked]
+                .iter()
+                .any(|&pid| process_alive(pid))
+    }
+}
+
+fn process_alive(pid: i32) -> bool {
+    if pid <= 0 {
+        return false;
+    }
+    // SAFETY: signal 0 performs only the existence and permission check.
+    let rc = unsafe { libc::kill(pid, 0) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
+/// Puts the calling thread on SCHED_FIFO at `priority` with a 1 ns timer slack.
+fn enter_realtime(priority: u8) {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: plain syscalls on the calling thread with a valid parameter struct.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        // SAFETY: as above; PR_SET_TIMERSLACK takes the slack in ns.
+        unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1u64, 0u64, 0u64, 0u64) };
+        info!(priority, "running on SCHED_FIFO");
+    } else {
+        warn!(
+            priority,
+            "cannot enter SCHED_FIFO ({}); running on the normal scheduler",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
+fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant histogram bounds are valid")
+}
+
+/// Everything the callbacks mutate. Subscribers live outside (the WaitSet borrows them).
+struct Core {
+    settings: TrajectorySettings,
+    config: TrajectoryConfig,
+    setpoints: Publisher<RobotSetpointTopic>,
+    status: Publisher<MotionStatusTopic>,
+    monitor: DeadlineMonitor,
+    watch: GoalStreamWatch,
+    generator: Option<MotionGenerator>,
+    init_error_logged: bool,
+    setpoint: Setpoint,
+    waypoints: [Waypoint; MAX_WAYPOINTS],
+    t0: u64,
+    period_ns: u64,
+    k_last: u64,
+    state: RobotState,
+    state_rx_ns: u64,
+    state_lost: bool,
+    resync_pending: bool,
+    running: Option<(u64, u64)>,
+    duplicates: u64,
+    next_status_ns: u64,
+    next_goal_check_ns: u64,
+    next_heartbeat_ns: u64,
+    jitter: Histogram<u64>,
+    compute: Histogram<u64>,
+    report: NodeReport,
+    send_error_logged: bool,
+}
+
+impl Core {
+    fn secs(&self, ns: u64) -> f64 {
+        (ns as i128 - self.t0 as i128) as f64 * 1e-9
+    }
+
+    fn publish_status(
+        &mut self,
+        goal_id: u64,
+        state: WireState,
+        reason: MotionReason,
+        origin: u64,
+    ) {
+        let (segment, progress) = match (&self.generator, state) {
+            (Some(g), WireState::Done) => (g.progress().segment as u32, 1.0),
+            (Some(g), WireState::Running | WireState::Aborted | WireState::Preempted) => {
+                let p = g.progress();
+                let total = p.segment_count.max(1) as f64;
+                (
+                    p.segment as u32,
+                    ((p.segment as f64 + p.fraction) / total).clamp(0.0, 1.0),
+                )
+            }
+            _ => (0, 0.0),
+        };
+        let status = MotionStatus {
+            goal_id,
+            state: state as u8,
+            reason: reason as u8,
+            reserved: 0,
+            segment,
+            progress,
+        };
+        if let Err(e) = self
+            .status
+            .publish_copy(PlainHeader::default(), &[status], origin)
+        {
+            self.send_failed(&e);
+        }
+    }
+
+    fn send_failed(&mut self, e: &SendError) {
+        self.report.send_failures += 1;
+        if !self.send_error_logged {
+            self.send_error_logged = true;
+            error!("publishing failed (further failures are only counted): {e}");
+        }
+    }
+
+    /// Brakes and ends the running goal with `Aborted(reason)`.
+    fn abort(&mut self, reason: BrakeReason) {
+        if let Some(g) = &mut self.generator {
+            g.brake(reason);
+        }
+        if let Some((id, origin)) = self.running.take() {
+            warn!(goal = id, ?reason, "goal aborted, braking");
+            self.publish_status(
+                id,
+                WireState::Aborted,
+                wire::reason_of_brake(reason),
+                origin,
+            );
+        }
+    }
+
+    fn on_tick(&mut self) {
+        let wake = now_ns();
+        let due = self.t0 + (self.k_last + 1) * self.period_ns;
+        if wake < due {
+            return;
+        }
+        let k_now = (wake - self.t0) / self.period_ns;
+        let lateness = wake - due;
+        self.jitter.saturating_record(lateness.max(1));
+        if self.generator.is_none() {
+            self.k_last = k_now;
+            return;
+        }
+        let mut updates = k_now - self.k_last;
+        let max_late_ns = self.settings.max_late_cycles as u64 * self.period_ns;
+        if lateness > max_late_ns {
+            self.report.deadline_misses += 1;
+            self.monitor
+                .missed(CYCLE_SUBJECT, Duration::from_nanos(max_late_ns));
+            self.abort(BrakeReason::CycleOverrun);
+            // Resume from the last setpoint: one update, the schedule restarts at this tick.
+            updates = 1;
+        }
+        self.k_last = k_now;
+        self.watchdogs(wake);
+
+        let Some(generator) = &mut self.generator else {
+            return;
+        };
+        if self.resync_pending
+            && matches!(
+                generator.progress().state,
+                MotionState::Idle | MotionState::Done | MotionState::Stopped(_)
+            )
+        {
+            self.resync_pending = false;
+            match generator.reset(&wire::pose_from_state(&self.state)) {
+                Ok(()) => info!("re-synchronized to the measured robot pose"),
+                Err(e) => warn!("cannot re-synchronize to the measured pose: {e}"),
+            }
+        }
+        let contact = self.state.in_contact != 0;
+        let first = k_now + 1 - updates;
+        let mut progress = generator.progress();
+        for k in first..=k_now {
+            let now = (self.t0 + k * self.period_ns) as i128 - self.t0 as i128;
+            progress = generator.update(
+                &CycleInput {
+                    now: now as f64 * 1e-9,
+                    contact,
+                },
+                &mut self.setpoint,
+            );
+        }
+        self.report.cycles += 1;
+        self.report.catch_up_updates += updates - 1;
+
+        let due_now = self.t0 + k_now * self.period_ns;
+        let item = wire::setpoint_to_wire(&self.setpoint);
+        let sent = self.setpoints.loan_uninit(1).and_then(|mut sample| {
+            *sample.user_header_mut() = PlainHeader::default();
+            let sample = sample.write_from_fn(|_| item);
+            self.setpoints.send(sample, due_now)
+        });
+        match sent {
+            Ok(_) => self.report.setpoints += 1,
+            Err(e) => self.send_failed(&e),
+        }
+
+        if let Some((id, origin)) = self.running {
+            match progress.state {
+                MotionState::Done => {
+                    self.running = None;
+                    info!(goal = id, "goal done");
+                    self.publish_status(id, WireState::Done, MotionReason::None, origin);
+                }
+                MotionState::Braking(r) | MotionState::Stopped(r) => {
+                    self.running = None;
+                    warn!(goal = id, reason = ?r, "goal aborted by the generator");
+                    self.publish_status(id, WireState::Aborted, wire::reason_of_brake(r), origin);
+                }
+                _ if wake >= self.next_status_ns => {
+                    self.next_status_ns = wake + (1e9 / self.settings.status_rate_hz) as u64;
+                    self.publish_status(id, WireState::Running, MotionReason::None, origin);
+                }
+                _ => {}
+            }
+        }
+        if wake >= self.next_heartbeat_ns {
+            self.next_heartbeat_ns = wake + (self.settings.heartbeat_period_s * 1e9) as u64;
+            self.monitor.heartbeat();
+        }
+        self.compute
+            .saturating_record(now_ns().saturating_sub(wake).max(1));
+    }
+
+    fn watchdogs(&mut self, wake: u64) {
+        let timeout_ns = (self.settings.robot_state_timeout_ms * 1e6) as u64;
+        if !self.state_lost && wake.saturating_sub(self.state_rx_ns) > timeout_ns {
+            self.state_lost = true;
+            warn!(
+                timeout_ms = self.settings.robot_state_timeout_ms,
+                "robot/state lost"
+            );
+            self.abort(BrakeReason::RobotStateLost);
+        }
+        if self.running.is_some()
+            && self.settings.brake_on_goal_stream_loss
+            && wake >= self.next_goal_check_ns
+        {
+            self.next_goal_check_ns = wake + (self.settings.goal_stream_check_ms * 1e6) as u64;
+            if !self.watch.alive() {
+                warn!("no live goal publisher left");
+                self.abort(BrakeReason::GoalStreamLost);
+            }
+        }
+    }
+
+    fn on_state(&mut self, subscriber: &Subscriber<RobotStateTopic>) {
+        match subscriber.receive_latest() {
+            Ok(Some(sample)) => {
+                let Some(state) = sample.payload().first() else {
+                    return;
+                };
+                self.state = *state;
+                self.state_rx_ns = now_ns();
+                if self.state_lost {
+                    self.state_lost = false;
+                    self.resync_pending = true;
+                    info!("robot/state is back");
+                }
+                if self.generator.is_none() {
+                    self.initialise();
+                }
+            }
+            Ok(None) => {}
+            Err(ReceiveError::Invalid(e)) => {
+                self.monitor.invalid_message(RobotStateTopic::NAME, &e);
+            }
+            Err(e) => warn!("robot/state: {e}"),
+        }
+    }
+
+    fn initialise(&mut self) {
+        let pose = wire::pose_from_state(&self.state);
+        match MotionGenerator::new(self.config, &pose) {
+            Ok(g) => {
+                info!(
+                    position = ?pose.position,
+                    orientation = ?pose.orientation,
+                    fingers = ?pose.fingers,
+                    "initialised at the measured robot pose"
+                );
+                self.generator = Some(g);
+                // Serve cycles from now on, not from t0.
+                self.k_last = now_ns().saturating_sub(self.t0) / self.period_ns;
+            }
+            Err(e) => {
+                if !self.init_error_logged {
+                    self.init_error_logged = true;
+                    error!(
+                        "cannot start at the measured robot pose (retrying on every state): {e}"
+                    );
+                }
+            }
+        }
+    }
+
+    fn on_goals(&mut self, subscriber: &Subscriber<MotionGoalTopic>) {
+        loop {
+            match subscriber.receive() {
+                Ok(Some(sample)) => self.on_goal(sample.header(), sample.payload()),
+                Ok(None) => break,
+                Err(ReceiveError::Invalid(e)) => {
+                    self.monitor.invalid_message(MotionGoalTopic::NAME, &e);
+                    self.report.goals_rejected += 1;
+                    // The runtime drops invalid messages without their header: the goal id is
+                    // unknown, reported as 0.
+                    self.publish_status(0, WireState::Rejected, wire::reason_of_validation(&e), 0);
+                }
+                Err(e) => {
+                    warn!("motion/goal: {e}");
+                    break;
+                }
+            }
+        }
+    }
+
+    fn reject(
+        &mut self,
+        id: u64,
+        origin: u64,
+        reason: MotionReason,
+        detail: &dyn std::fmt::Display,
+    ) {
+        self.report.goals_rejected += 1;
+        warn!(goal = id, ?reason, "goal rejected: {detail}");
+        self.publish_status(id, WireState::Rejected, reason, origin);
+    }
+
+    fn on_goal(&mut self, header: &MotionGoalHeader, items: &[parta_schemas::Waypoint]) {
+        let (id, origin) = (header.goal_id, header.message.origin_stamp_ns);
+        let now = now_ns();
+        if self.generator.is_none() {
+            return self.reject(
+                id,
+                origin,
+                MotionReason::RobotStateLost,
+                &"no robot/state yet",
+            );
+        }
+        if self.state_lost {
+            return self.reject(
+                id,
+                origin,
+                MotionReason::RobotStateLost,
+                &"robot/state lost",
+            );
+        }
+        if self.running.map(|(running, _)| running) == Some(id) {
+            self.duplicates += 1;
+            return;
+        }
+        if header.start_deadline_ns != 0 && now > header.start_deadline_ns {
+            let late_ms = (now - header.start_deadline_ns) as f64 * 1e-6;
+            self.reject(
+                id,
+                origin,
+                MotionReason::Stale,
+                &format_args!("{late_ms:.1} ms past its start deadline"),
+            );
+            self.abort(BrakeReason::GoalTooOld);
+            return;
+        }
+        let n = items.len().min(MAX_WAYPOINTS);
+        for (dst, src) in self.waypoints.iter_mut().zip(&items[..n]) {
+            *dst = wire::waypoint_from_wire(src);
+        }
+        let now_s = self.secs(now);
+        let goal = Goal {
+            id,
+            stamp: self.secs(header.message.publish_stamp_ns),
+            deadline: now_s + NO_DEADLINE_S,
+            waypoints: &self.waypoints[..n],
+        };
+        let Some(generator) = &mut self.generator else {
+            return;
+        };
+        match generator.set_goal(&goal, now_s) {
+            Ok(()) => {
+                self.report.goals_accepted += 1;
+                if let Some((old, old_origin)) = self.running.replace((id, origin)) {
+                    info!(goal = old, by = id, "goal preempted");
+                    self.publish_status(old, WireState::Preempted, MotionReason::None, old_origin);
+                }
+                info!(goal = id, waypoints = n, "goal accepted");
+                self.publish_status(id, WireState::Running, MotionReason::None, origin);
+                self.next_status_ns = now + (1e9 / self.settings.status_rate_hz) as u64;
+                self.watch.rescan();
+                self.next_goal_check_ns = now;
+            }
+            Err(e) => {
+                self.reject(id, origin, wire::reason_of_goal_error(&e), &e);
+                if matches!(e, GoalError::TooOld { .. }) {
+                    self.abort(BrakeReason::GoalTooOld);
+                }
+            }
+        }
+    }
+
+    fn finish(mut self) -> NodeReport {
+        self.report.jitter = LatencySummary::of(&self.jitter);
+        self.report.compute = LatencySummary::of(&self.compute);
+        self.report
+    }
+}
+
+/// Runs the node on `rt` until SIGINT/SIGTERM, or until `stop` is set (checked on every wake).
+/// Returns what it did.
+///
+/// ```no_run
+/// let rt = parta_runtime::Runtime::builder("trajectory").create()?;
+/// let settings: parta_trajectory::node::TrajectorySettings = rt.settings()?;
+/// let report = parta_trajectory::node::run(&rt, &settings, None)?;
+/// println!("{report}");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn run(
+    rt: &Runtime,
+    settings: &TrajectorySettings,
+    stop: Option<&AtomicBool>,
+) -> Result<NodeReport, NodeError> {
+    let config = settings.motion_config()?;
+    if settings.realtime_priority > 0 {
+        enter_realtime(settings.realtime_priority);
+    }
+    let goals = rt.subscriber::<MotionGoalTopic>().create()?;
+    let states = rt.subscriber::<RobotStateTopic>().queue_depth(1).create()?;
+    let setpoints = rt.publisher::<RobotSetpointTopic>().create()?;
+    let status = rt.publisher::<MotionStatusTopic>().create()?;
+    let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
+    let watch = GoalStreamWatch::open(rt)?;
+    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
+    let waitset = parta_runtime::waitset()?;
+    let goal_guard = waitset
+        .attach_notification(goals.listener())
+        .map_err(|e| ws_err(&e))?;
+    let state_guard = waitset
+        .attach_notification(states.listener())
+        .map_err(|e| ws_err(&e))?;
+    let period_ns = settings.period_ns();
+    let t0 = now_ns();
+    // A timerfd on the `t0 + k · period` grid: the WaitSet's own intervals have millisecond
+    // granularity, which at 1 kHz means up to a period of jitter and merged ticks.
+    let ticker = Ticker::starting_at(t0 + period_ns, Duration::from_nanos(period_ns))?;
+    let tick = waitset
+        .attach_notification(&ticker)
+        .map_err(|e| ws_err(&e))?;
+    let mut core = Core {
+        settings: *settings,
+        config,
+        setpoints,
+        status,
+        monitor,
+        watch,
+        generator: None,
+        init_error_logged: false,
+        setpoint: Setpoint::default(),
+        waypoints: [Waypoint::default(); MAX_WAYPOINTS],
+        t0,
+        period_ns,
+        k_last: 0,
+        state: RobotState::default(),
+        state_rx_ns: t0,
+        state_lost: false,
+        resync_pending: false,
+        running: None,
+        duplicates: 0,
+        next_status_ns: 0,
+        next_goal_check_ns: 0,
+        next_heartbeat_ns: t0,
+        jitter: histogram(),
+        compute: histogram(),
+        report: NodeReport::default(),
+        send_error_logged: false,
+    };
+    info!(
+        rate_hz = settings.control_rate_hz,
+        namespace = rt.namespace(),
+        "trajectory: waiting for the first robot/state"
+    );
+    let result = waitset
+        .wait_and_process(|id| {
+            if id.has_event_from(&tick) {
+                // The due times come from the grid; the count only clears the readiness.
+                ticker.take_expirations();
+                core.on_tick();
+            }
+            if id.has_event_from(&state_guard) {
+                core.on_state(&states);
+            }
+            if id.has_event_from(&goal_guard) {
+                core.on_goals(&goals);
+            }
+            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        })
+        .map_err(|e| ws_err(&e))?;
+    let duplicates = core.duplicates;
+    let report = core.finish();
+    info!(?result, duplicates, "trajectory stopping: {report}");
+    Ok(report)
+}

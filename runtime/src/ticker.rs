@@ -1,0 +1,151 @@
+//! A periodic timer on Linux `timerfd` for control loops.
+//!
+//! iceoryx2's WaitSet intervals ride on the epoll timeout, which has millisecond granularity:
+//! a 1 kHz loop on them wakes anywhere in [0, 1 ms) late and merges ticks. A [`Ticker`] is a
+//! file descriptor that becomes readable at `start + k · period` exactly (absolute
+//! `CLOCK_MONOTONIC` times, so no drift); attached to a WaitSet as a *notification* it wakes
+//! the loop within the scheduler's latency of each due time.
+//!
+//! ```
+//! let ticker = parta_runtime::Ticker::new(std::time::Duration::from_millis(1)).unwrap();
+//! let waitset = parta_runtime::waitset().unwrap();
+//! let guard = waitset.attach_notification(&ticker).unwrap();
+//! let mut ticks = 0;
+//! while ticks < 3 {
+//!     waitset
+//!         .wait_and_process_once(|id| {
+//!             if id.has_event_from(&guard) {
+//!                 ticks += ticker.take_expirations();
+//!             }
+//!             parta_runtime::CallbackProgression::Continue
+//!         })
+//!         .unwrap();
+//! }
+//! ```
+
+use std::time::Duration;
+
+use iceoryx2::prelude::{FileDescriptor, FileDescriptorBased, SynchronousMultiplexing};
+
+use crate::{RuntimeError, now_ns};
+
+/// A periodic `timerfd` (see the module docs).
+#[derive(Debug)]
+pub struct Ticker {
+    fd: FileDescriptor,
+    period_ns: u64,
+    start_ns: u64,
+}
+
+fn timespec(ns: u64) -> libc::timespec {
+    libc::timespec {
+        tv_sec: (ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (ns % 1_000_000_000) as libc::c_long,
+    }
+}
+
+impl Ticker {
+    /// A ticker whose first expiry is one `period` from now.
+    pub fn new(period: Duration) -> Result<Self, RuntimeError> {
+        Self::starting_at(now_ns() + period.as_nanos() as u64, period)
+    }
+
+    /// A ticker expiring at `start_ns + k · period` (`CLOCK_MONOTONIC` ns), k = 0, 1, ...
+    pub fn starting_at(start_ns: u64, period: Duration) -> Result<Self, RuntimeError> {
+        let period_ns = period.as_nanos() as u64;
+        if period_ns == 0 {
+            return Err(RuntimeError::InvalidName {
+                name: "ticker period".into(),
+                reason: "must be > 0".into(),
+            });
+        }
+        // SAFETY: plain syscalls; the fd is checked before use and owned by `FileDescriptor`.
+        let raw = unsafe {
+            libc::timerfd_create(
+                libc::CLOCK_MONOTONIC,
+                libc::TFD_NONBLOCK | libc::TFD_CLOEXEC,
+            )
+        };
+        let fd = FileDescriptor::new(raw).ok_or_else(|| {
+            RuntimeError::ipc("timerfd", "ticker", std::io::Error::last_os_error())
+        })?;
+        let spec = libc::itimerspec {
+            it_interval: timespec(period_ns),
+            it_value: timespec(start_ns.max(1)),
+        };
+        // SAFETY: `raw` is the valid timerfd just created; `spec` outlives the call.
+        let rc = unsafe {
+            libc::timerfd_settime(raw, libc::TFD_TIMER_ABSTIME, &spec, core::ptr::null_mut())
+        };
+        if rc != 0 {
+            return Err(RuntimeError::ipc(
+                "timerfd_settime",
+                "ticker",
+                std::io::Error::last_os_error(),
+            ));
+        }
+        Ok(Self {
+            fd,
+            period_ns,
+            start_ns,
+        })
+    }
+
+    /// How many periods expired since the last call (0 if none); clears the readiness.
+    /// Never blocks, never allocates.
+    pub fn take_expirations(&self) -> u64 {
+        let mut count = 0u64;
+        // SAFETY: reads 8 bytes into a u64 from our own non-blocking timerfd.
+        let n = unsafe {
+            libc::read(
+                self.fd.native_handle(),
+                (&mut count as *mut u64).cast(),
+                core::mem::size_of::<u64>(),
+            )
+        };
+        if n == core::mem::size_of::<u64>() as isize {
+            count
+        } else {
+            0
+        }
+    }
+
+    /// The period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// The first expiry (`CLOCK_MONOTONIC` ns).
+    pub fn start_ns(&self) -> u64 {
+        self.start_ns
+    }
+}
+
+impl FileDescriptorBased for Ticker {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.fd
+    }
+}
+
+impl SynchronousMultiplexing for Ticker {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn expires_on_schedule_and_counts_missed_periods() {
+        let start = now_ns() + 2_000_000;
+        let ticker = Ticker::starting_at(start, Duration::from_millis(1)).unwrap();
+        assert_eq!(ticker.take_expirations(), 0, "nothing before the start");
+        std::thread::sleep(Duration::from_millis(12));
+        let n = ticker.take_expirations();
+        assert!((8..=11).contains(&n), "{n} expirations in ~10 periods");
+        assert_eq!(ticker.take_expirations(), 0, "reading clears them");
+    }
+
+    #[test]
+    fn zero_period_is_refused() {
+        assert!(Ticker::new(Duration::ZERO).is_err());
+    }
+}
