@@ -38,7 +38,8 @@ pub struct RenderArgs {
     /// Image height, pixels.
     #[arg(long)]
     height: Option<u32>,
-    /// Output directory: depth.png (16-bit, mm), labels.png, object.json.
+    /// Output directory: depth.png (16-bit, mm), labels.png, cloud.ply (the sensor's cloud,
+    /// world frame, coloured by part), object.json.
     #[arg(long, default_value = "render")]
     out: PathBuf,
 }
@@ -133,6 +134,17 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
     if let Some(spec) = &scene.spec {
         spec.save(args.out.join("object.json"))?;
     }
+    let mut sensor = parta_sensor::Sensor::new(parta_sensor::SensorConfig::default())?;
+    let mut cloud = Vec::new();
+    let header = parta_sim::depth_header(&scene.camera, 0);
+    let labels = parta_sensor::LabelImage {
+        width: k.width,
+        height: k.height,
+        ids: &frame.labels,
+    };
+    sensor.process(&header, &frame.depth, Some(labels), &mut cloud)?;
+    let ply_path = args.out.join("cloud.ply");
+    write_ply(&ply_path, &cloud).with_context(|| format!("writing {}", ply_path.display()))?;
 
     let hit = frame.depth.iter().filter(|&&d| d > 0.0).count();
     let mut visible: Vec<u16> = frame.labels.iter().copied().filter(|&l| l != 0).collect();
@@ -143,9 +155,32 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
         scene.object_name, k.width, k.height
     );
     println!(
-        "wrote {} and {}",
+        "wrote {}, {} and {} ({} points)",
         depth_path.display(),
-        labels_path.display()
+        labels_path.display(),
+        ply_path.display(),
+        cloud.len()
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// ASCII PLY: position, normal, part colour and label per point.
+fn write_ply(path: &std::path::Path, cloud: &[parta_schemas::CloudPoint]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(
+        out,
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\n\
+         property float z\nproperty float nx\nproperty float ny\nproperty float nz\n\
+         property uchar red\nproperty uchar green\nproperty uchar blue\nproperty ushort label\n\
+         end_header",
+        cloud.len()
+    )?;
+    for p in cloud {
+        let [r, g, b] = label_colour(p.label);
+        let [x, y, z] = p.position;
+        let [nx, ny, nz] = p.normal;
+        writeln!(out, "{x} {y} {z} {nx} {ny} {nz} {r} {g} {b} {}", p.label)?;
+    }
+    out.flush()
 }

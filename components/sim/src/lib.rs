@@ -32,7 +32,7 @@ use parta_schemas::{
     DepthFrameHeader, Intrinsics as WireIntrinsics, JointKind as WireJointKind, LabelFrameHeader,
     ObjectStateHeader, PartJointState, PlainHeader, RobotSetpoint, RobotState, Topic,
 };
-use parta_world::{JointKind, World, WorldError};
+use parta_world::{Camera, JointKind, World, WorldError};
 use tracing::{info, warn};
 
 pub use convert::{pose_from_wire, pose_to_wire};
@@ -183,19 +183,7 @@ impl Core {
                 );
             }
         }
-        *depth.user_header_mut() = DepthFrameHeader {
-            width: k.width,
-            height: k.height,
-            intrinsics: WireIntrinsics {
-                fx: k.fx as f64,
-                fy: k.fy as f64,
-                cx: k.cx as f64,
-                cy: k.cy as f64,
-            },
-            world_from_camera: pose_to_wire(&self.scene.camera.pose),
-            sim_time_ns,
-            ..Default::default()
-        };
+        *depth.user_header_mut() = depth_header(&self.scene.camera, sim_time_ns);
         self.depth.send(depth, exposure)?;
         Ok(())
     }
@@ -240,6 +228,25 @@ impl Core {
         self.state
             .publish_copy(PlainHeader::default(), &[state], now)?;
         Ok(())
+    }
+}
+
+/// The `camera/depth` header of a frame rendered by `camera` at `sim_time_ns`; what the sim
+/// publishes, and what in-process users of the sensor pipeline (render, collection) pass it.
+pub fn depth_header(camera: &Camera, sim_time_ns: u64) -> DepthFrameHeader {
+    let k = camera.intrinsics;
+    DepthFrameHeader {
+        width: k.width,
+        height: k.height,
+        intrinsics: WireIntrinsics {
+            fx: k.fx as f64,
+            fy: k.fy as f64,
+            cx: k.cx as f64,
+            cy: k.cy as f64,
+        },
+        world_from_camera: pose_to_wire(&camera.pose),
+        sim_time_ns,
+        ..Default::default()
     }
 }
 
