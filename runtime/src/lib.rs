@@ -74,5 +74,11 @@ pub use pubsub::{
 };
 pub use ticker::Ticker;
 
+/// True once SIGINT or SIGTERM arrived (and clears the flag): for loops that sleep on a
+/// [`Ticker`] rather than a WaitSet. The handler is iceoryx2's, installed with the first node.
+pub fn termination_requested() -> bool {
+    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+}
+
 /// The iceoryx2 service flavour parta uses: inter-process, shared memory.
 pub type Ipc = iceoryx2::service::ipc::Service;

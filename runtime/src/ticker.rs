@@ -110,6 +110,25 @@ impl Ticker {
         }
     }
 
+    /// Sleeps until at least one period has expired, or a signal interrupts the wait; returns
+    /// the expirations (0 when interrupted, e.g. by SIGTERM: check
+    /// [`termination_requested`](crate::termination_requested)). Never allocates.
+    pub fn wait(&self) -> u64 {
+        let mut pollfd = libc::pollfd {
+            // SAFETY: the descriptor lives as long as `self`.
+            fd: unsafe { self.fd.native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd; poll returns early (EINTR) on a signal, never restarted.
+        let ready = unsafe { libc::poll(&mut pollfd, 1, -1) };
+        if ready > 0 {
+            self.take_expirations()
+        } else {
+            0
+        }
+    }
+
     /// The period, ns.
     pub fn period_ns(&self) -> u64 {
         self.period_ns
@@ -142,6 +161,15 @@ mod tests {
         let n = ticker.take_expirations();
         assert!((8..=11).contains(&n), "{n} expirations in ~10 periods");
         assert_eq!(ticker.take_expirations(), 0, "reading clears them");
+    }
+
+    #[test]
+    fn wait_sleeps_until_the_next_expiry() {
+        let ticker = Ticker::new(Duration::from_millis(3)).unwrap();
+        let before = now_ns();
+        assert_eq!(ticker.wait(), 1);
+        let waited = now_ns() - before;
+        assert!(waited >= 2_500_000, "woke after {waited} ns");
     }
 
     #[test]

@@ -12,6 +12,15 @@ use parta_schemas::{MotionGoalHeader, MotionState, Pose as WirePose, Waypoint};
 use parta_sim::{Scene, SimSettings, pose_from_wire};
 use parta_world::{DepthFrame, Rotation, Vector};
 
+/// Each test launches several processes; on a 2-core machine they must not overlap.
+static ONE_GRAPH_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_graph_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// The sim node's settings as the launch file gives them.
 fn sim_settings(file: &str) -> SimSettings {
     let graph = LaunchFile::load(&workspace_root().join(file)).expect("launch file");
@@ -25,6 +34,7 @@ fn sim_settings(file: &str) -> SimSettings {
 
 #[test]
 fn sim_sensor_clouds_arrive_at_the_camera_rate_with_the_labels_of_the_surfaces_hit() {
+    let _serial = one_graph_at_a_time();
     let file = "launch/sim-sensor.toml";
     let settings = sim_settings(file);
     let namespace = unique_namespace("sim-sensor");
@@ -111,6 +121,7 @@ fn sim_sensor_clouds_arrive_at_the_camera_rate_with_the_labels_of_the_surfaces_h
 
 #[test]
 fn trajectory_brings_the_simulated_gripper_to_its_goal() {
+    let _serial = one_graph_at_a_time();
     let namespace = unique_namespace("sim-trajectory");
     let rt = Runtime::builder("goal-sender")
         .namespace(&namespace)

@@ -1,4 +1,4 @@
-//! The `parta` command: launch a graph, run the runtime's probe nodes, benchmark.
+//! The `parta` command: launch a graph, render, collect data, benchmark.
 
 pub mod bench_ipc;
 mod bench_trajectory;
@@ -37,6 +37,10 @@ enum Command {
         #[command(subcommand)]
         node: probe::ProbeNode,
     },
+    /// Collect trial-and-error interaction data in simulation (safetensors shards).
+    Collect(parta_collect::cli::CollectArgs),
+    /// Inspect a collected dataset.
+    Dataset(parta_collect::cli::DatasetArgs),
     /// Render a scene: depth and label images as PNG (and the cloud as PLY).
     Render(render::RenderArgs),
     /// Benchmarks.
@@ -50,6 +54,8 @@ enum Command {
 enum BenchCommand {
     /// One-way latency and throughput: parta vs raw iceoryx2 vs a Unix socket.
     Ipc(bench_ipc::IpcBenchArgs),
+    /// Interaction trials per second, and how their cost grows with scene size and directions.
+    Collect(parta_collect::cli::BenchCollectArgs),
     /// Per-cycle compute and jitter of the parta-trajectory process at its control rate.
     Trajectory(bench_trajectory::TrajectoryBenchArgs),
     /// Receiving side of `bench ipc` (started by it; not for direct use).
@@ -68,10 +74,13 @@ pub fn main() -> ExitCode {
         } => launch_cmd::run(&file, check, namespace),
         Command::Probe { node } => probe::run(node),
         Command::Render(args) => render::run(args),
+        Command::Collect(args) => parta_collect::cli::run_collect(&args),
+        Command::Dataset(args) => parta_collect::cli::run_dataset(&args),
         Command::Bench { which } => match which {
             BenchCommand::Ipc(args) => bench_ipc::run(args),
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),
             BenchCommand::Trajectory(args) => bench_trajectory::run(args),
+            BenchCommand::Collect(args) => parta_collect::cli::run_bench_collect(&args),
         },
     };
     match result {

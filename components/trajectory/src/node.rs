@@ -2,14 +2,13 @@
 //! control rate and `motion/status` out.
 //!
 //! ## Loop
-//! One thread, one iceoryx2 WaitSet: an interval attachment at the control period runs the
-//! cycle; the `motion/goal` and `robot/state` subscribers are attached as notifications. The
-//! cycle schedule is `t0 + k · period` (`t0` taken just before the interval is attached, so
-//! the due times computed here are never later than the WaitSet's own). On each tick the node
-//! serves every cycle that has come due since the last one: the WaitSet's epoll timeout has
-//! millisecond resolution, so at 1 kHz it sometimes merges two ticks, and the generator then
-//! runs two updates and publishes the second setpoint; each setpoint is the trajectory sampled
-//! at its cycle's due time, which it carries as its `origin_stamp_ns`.
+//! One thread. A [`Ticker`] (timerfd on the absolute grid `t0 + k · period`) wakes the loop;
+//! each wake polls the `motion/goal` and `robot/state` queues once (polling subscribers: no
+//! syscall per poll), then serves every cycle that has come due since the last one (a wake late
+//! by more than a period runs the missed updates and publishes the last setpoint); each
+//! setpoint is the trajectory sampled at its cycle's due time, which it carries as its
+//! `origin_stamp_ns`. No WaitSet on this path: iceoryx2's allocates per wake, and its own
+//! intervals have millisecond granularity. SIGINT/SIGTERM interrupt the sleep and end the loop.
 //!
 //! ## Start-up
 //! No setpoint is published before the first valid `robot/state`: the generator is created at
@@ -772,28 +771,23 @@ pub fn run(
     if settings.realtime_priority > 0 {
         enter_realtime(settings.realtime_priority);
     }
-    let goals = rt.subscriber::<MotionGoalTopic>().create()?;
-    let states = rt.subscriber::<RobotStateTopic>().queue_depth(1).create()?;
+    // The loop sleeps on the ticker and polls the queues once per cycle: no WaitSet on the
+    // real-time path (iceoryx2's WaitSet allocates a Vec of triggered descriptors per wake).
+    let goals = rt.subscriber::<MotionGoalTopic>().polling().create()?;
+    let states = rt
+        .subscriber::<RobotStateTopic>()
+        .queue_depth(1)
+        .polling()
+        .create()?;
     let setpoints = rt.publisher::<RobotSetpointTopic>().create()?;
     let status = rt.publisher::<MotionStatusTopic>().create()?;
     let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
     let watch = GoalStreamWatch::open(rt)?;
-    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
-    let waitset = parta_runtime::waitset()?;
-    let goal_guard = waitset
-        .attach_notification(goals.listener())
-        .map_err(|e| ws_err(&e))?;
-    let state_guard = waitset
-        .attach_notification(states.listener())
-        .map_err(|e| ws_err(&e))?;
     let period_ns = settings.period_ns();
     let t0 = now_ns();
-    // A timerfd on the `t0 + k · period` grid: the WaitSet's own intervals have millisecond
+    // A timerfd on the `t0 + k · period` grid: WaitSet intervals have millisecond
     // granularity, which at 1 kHz means up to a period of jitter and merged ticks.
     let ticker = Ticker::starting_at(t0 + period_ns, Duration::from_nanos(period_ns))?;
-    let tick = waitset
-        .attach_notification(&ticker)
-        .map_err(|e| ws_err(&e))?;
     let mut core = Core {
         settings: *settings,
         config,
@@ -827,28 +821,23 @@ pub fn run(
         namespace = rt.namespace(),
         "trajectory: waiting for the first robot/state"
     );
-    let result = waitset
-        .wait_and_process(|id| {
-            if id.has_event_from(&tick) {
-                // The due times come from the grid; the count only clears the readiness.
-                ticker.take_expirations();
-                core.on_tick();
-            }
-            if id.has_event_from(&state_guard) {
-                core.on_state(&states);
-            }
-            if id.has_event_from(&goal_guard) {
-                core.on_goals(&goals);
-            }
-            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-                CallbackProgression::Stop
-            } else {
-                CallbackProgression::Continue
-            }
-        })
-        .map_err(|e| ws_err(&e))?;
+    let stopped_by = loop {
+        // The due times come from the grid; the expiration count only clears the readiness.
+        ticker.wait();
+        if parta_runtime::termination_requested() {
+            break "termination request";
+        }
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            break "stop flag";
+        }
+        // The cycle first, then what arrived: a goal or a state change takes effect from the
+        // setpoint just published (the order the tests' limit checks were validated with).
+        core.on_tick();
+        core.on_state(&states);
+        core.on_goals(&goals);
+    };
     let duplicates = core.duplicates;
     let report = core.finish();
-    info!(?result, duplicates, "trajectory stopping: {report}");
+    info!(stopped_by, duplicates, "trajectory stopping: {report}");
     Ok(report)
 }

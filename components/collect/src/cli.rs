@@ -1,0 +1,172 @@
+//! Entry points of `parta collect`, `parta dataset stats|show` and `parta bench collect`.
+//!
+//! Each is a clap `Args` struct and a `run_*` function, for the `parta` binary to wire in.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Subcommand};
+
+use crate::bench::{BenchConfig, bench_collect};
+use crate::collect::{CollectConfig, Preset, RunOptions, collect};
+use crate::show::show_scene;
+use crate::stats::dataset_stats;
+
+/// `parta collect`: trial-and-error interaction data into a dataset directory.
+#[derive(Debug, Clone, Args)]
+pub struct CollectArgs {
+    /// Dataset directory (created; an existing run with the same parameters is resumed).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Parameter set; the options below override it.
+    #[arg(long, value_enum, default_value = "small")]
+    pub preset: Preset,
+    /// Seed of everything.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Number of scenes.
+    #[arg(long)]
+    pub scenes: Option<usize>,
+    /// Interaction points per scene.
+    #[arg(long)]
+    pub points: Option<usize>,
+    /// Directions per point and primitive.
+    #[arg(long)]
+    pub directions: Option<usize>,
+    /// Scenes per shard.
+    #[arg(long)]
+    pub shard_size: Option<usize>,
+    /// τ of the part score.
+    #[arg(long)]
+    pub tau: Option<f32>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Stop after writing this many shards (resume later with the same command).
+    #[arg(long)]
+    pub max_shards: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub no_progress: bool,
+}
+
+impl CollectArgs {
+    /// The dataset parameters these arguments describe.
+    pub fn config(&self) -> CollectConfig {
+        let mut c = CollectConfig::preset(self.preset);
+        if let Some(v) = self.seed {
+            c.seed = v;
+        }
+        if let Some(v) = self.scenes {
+            c.scenes = v;
+        }
+        if let Some(v) = self.points {
+            c.points_per_scene = v;
+        }
+        if let Some(v) = self.directions {
+            c.directions = v;
+        }
+        if let Some(v) = self.shard_size {
+            c.shard_size = v;
+        }
+        if let Some(v) = self.tau {
+            c.part_score_threshold = v;
+        }
+        c
+    }
+}
+
+/// Runs `parta collect`.
+pub fn run_collect(args: &CollectArgs) -> anyhow::Result<ExitCode> {
+    let config = args.config();
+    let options = RunOptions {
+        threads: args.threads,
+        max_shards: args.max_shards,
+        progress: !args.no_progress,
+    };
+    let s = collect(&args.out, &config, &options)?;
+    println!(
+        "{}: {} shards written, {} kept, {} trials in {:.1} s ({:.0} trials/s){}",
+        args.out.display(),
+        s.shards_written,
+        s.shards_skipped,
+        s.trials,
+        s.seconds,
+        s.trials as f64 / s.seconds.max(1e-9),
+        if s.complete {
+            ", complete"
+        } else {
+            ", incomplete: run again to resume"
+        }
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `parta dataset`: inspect a collected dataset.
+#[derive(Debug, Clone, Args)]
+pub struct DatasetArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: DatasetCommand,
+}
+
+/// Subcommands of `parta dataset`.
+#[derive(Debug, Clone, Subcommand)]
+pub enum DatasetCommand {
+    /// Points, success ratios per category, part class and primitive.
+    Stats {
+        /// Dataset directory.
+        dir: PathBuf,
+    },
+    /// One scene's labels as PNG (affordance over the depth image, segmentation) and PLY.
+    Show {
+        /// Dataset directory.
+        dir: PathBuf,
+        /// Global scene index.
+        #[arg(long)]
+        scene: usize,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// Runs `parta dataset ...`.
+pub fn run_dataset(args: &DatasetArgs) -> anyhow::Result<ExitCode> {
+    match &args.command {
+        DatasetCommand::Stats { dir } => {
+            print!("{}", dataset_stats(dir)?);
+        }
+        DatasetCommand::Show { dir, scene, out } => {
+            for f in show_scene(dir, *scene, out)? {
+                println!("{}", f.display());
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `parta bench collect`: trial throughput and its scaling.
+#[derive(Debug, Clone, Args)]
+pub struct BenchCollectArgs {
+    /// Trials per throughput case.
+    #[arg(long, default_value_t = 400)]
+    pub trials: usize,
+    /// Threads of the parallel case (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Parameter set whose camera, sensor and trial settings are used.
+    #[arg(long, value_enum, default_value = "small")]
+    pub preset: Preset,
+}
+
+/// Runs `parta bench collect` and prints a Markdown table.
+pub fn run_bench_collect(args: &BenchCollectArgs) -> anyhow::Result<ExitCode> {
+    let report = bench_collect(&BenchConfig {
+        collect: CollectConfig::preset(args.preset),
+        trials: args.trials,
+        threads: args.threads,
+    })?;
+    print!("{report}");
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,192 @@
+//! Datasets: determinism, resuming, mismatch and corruption errors, stats and show.
+
+use std::path::{Path, PathBuf};
+
+use parta_collect::collect::{MANIFEST_FILE, shard_file};
+use parta_collect::show::show_scene;
+use parta_collect::stats::dataset_stats;
+use parta_collect::{CollectConfig, CollectError, Preset, RunOptions, collect};
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("parta-collect-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn tiny() -> CollectConfig {
+    CollectConfig {
+        seed: 7,
+        ..CollectConfig::preset(Preset::Tiny)
+    }
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .expect("dir")
+        .map(|e| {
+            let e = e.expect("entry");
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).expect("read"),
+            )
+        })
+        .collect();
+    out.sort();
+    out
+}
+
+fn opts(threads: usize, max_shards: Option<usize>) -> RunOptions {
+    RunOptions {
+        threads: Some(threads),
+        max_shards,
+        progress: false,
+    }
+}
+
+#[test]
+fn same_seed_same_bytes_and_resume_matches() {
+    let config = tiny();
+    let a = temp_dir("a");
+    let s = collect(&a, &config, &opts(2, None)).expect("run a");
+    assert!(s.complete && s.shards_written == config.shard_count());
+    assert!(s.trials > 0, "the tiny dataset must hold trials");
+
+    // One thread, killed after one shard, then resumed on two threads.
+    let b = temp_dir("b");
+    let s1 = collect(&b, &config, &opts(1, Some(1))).expect("run b, part 1");
+    assert_eq!(s1.shards_written, 1);
+    assert!(!s1.complete);
+    let s2 = collect(&b, &config, &opts(2, None)).expect("run b, part 2");
+    assert_eq!(s2.shards_skipped, 1);
+    assert!(s2.complete);
+
+    let (fa, fb) = (files(&a), files(&b));
+    assert_eq!(
+        fa.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        fb.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
+    for ((name, x), (_, y)) in fa.iter().zip(&fb) {
+        assert!(x == y, "{name} differs between the runs");
+    }
+
+    // Another seed gives other data.
+    let c = temp_dir("c");
+    collect(
+        &c,
+        &CollectConfig {
+            seed: 8,
+            ..config.clone()
+        },
+        &opts(2, None),
+    )
+    .expect("run c");
+    let shard = shard_file(0);
+    assert_ne!(
+        std::fs::read(a.join(&shard)).expect("a"),
+        std::fs::read(c.join(&shard)).expect("c")
+    );
+
+    // Resuming with other parameters is refused, naming the field.
+    let other = CollectConfig {
+        directions: config.directions + 1,
+        ..config.clone()
+    };
+    match collect(&a, &other, &opts(2, None)) {
+        Err(CollectError::Mismatch { field, .. }) => assert_eq!(field, "config.directions"),
+        other => panic!("expected a mismatch, got {other:?}"),
+    }
+
+    // A corrupt shard is an error naming the file.
+    std::fs::write(c.join(&shard), b"not a shard").expect("corrupt");
+    let err = dataset_stats(&c).expect_err("corrupt shard").to_string();
+    assert!(err.contains(&shard), "{err}");
+    // A corrupt manifest too, with the position.
+    std::fs::write(c.join(MANIFEST_FILE), b"{\"schema\": 3}").expect("corrupt");
+    let err = dataset_stats(&c).expect_err("corrupt manifest").to_string();
+    assert!(err.contains(MANIFEST_FILE), "{err}");
+
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn stats_and_show_describe_a_small_dataset() {
+    let config = CollectConfig {
+        scenes: 3,
+        seed: 3,
+        ..tiny()
+    };
+    let dir = temp_dir("stats");
+    collect(&dir, &config, &opts(2, None)).expect("collect");
+    let stats = dataset_stats(&dir).expect("stats");
+    assert_eq!(stats.scenes, 3);
+    assert!(stats.total.samples > 0);
+    let text = stats.to_string();
+    eprintln!("{text}");
+    // Scenes 0, 1, 2 are storage furniture, a table and a dishwasher.
+    for needle in [
+        "storage_furniture",
+        "table",
+        "dishwasher",
+        "pull",
+        "push",
+        "part class",
+    ] {
+        assert!(text.contains(needle), "missing `{needle}` in\n{text}");
+    }
+    let sf = &stats.categories[0].1;
+    assert_eq!(sf.scenes, 1);
+    let trials: usize = stats.status.iter().flatten().sum();
+    assert_eq!(trials, stats.total.samples * 2 * config.directions);
+
+    // Labels are consistent: NPCS inside the unit cube's half, classes match instances, scores
+    // are ratios, best directions unit (or zero when nothing succeeded).
+    let shard = parta_collect::Shard::read(&dir.join(shard_file(0))).expect("shard");
+    let inst0 = shard.instance_offsets[0] as usize;
+    for row in 0..shard.point_count() {
+        let inst = shard.instance[row];
+        if inst < 0 {
+            assert!(shard.npcs[3 * row..3 * row + 3].iter().all(|v| *v == 0.0));
+            continue;
+        }
+        for v in &shard.npcs[3 * row..3 * row + 3] {
+            assert!(v.abs() <= 0.5 + 1e-3, "npcs {v} of row {row}");
+        }
+        assert_eq!(
+            shard.class[row],
+            shard.instance_class[inst0 + inst as usize]
+        );
+    }
+    for k in 0..shard.sample_count() {
+        for p in 0..2 {
+            let s = shard.sample_score[2 * k + p];
+            assert!((0.0..=1.0).contains(&s));
+            let d = &shard.sample_best_dir[6 * k + 3 * p..6 * k + 3 * p + 3];
+            let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if s > 0.0 {
+                assert!((len - 1.0).abs() < 1e-4, "best direction length {len}");
+            } else {
+                assert_eq!(len, 0.0);
+            }
+        }
+    }
+
+    let out = dir.join("show");
+    let written = show_scene(&dir, 1, &out).expect("show");
+    assert_eq!(written.len(), 4);
+    for f in &written {
+        assert!(
+            std::fs::metadata(f).expect("file").len() > 100,
+            "{}",
+            f.display()
+        );
+    }
+    let ply = std::fs::read_to_string(out.join("scene-1.ply")).expect("ply");
+    assert!(ply.starts_with("ply\nformat ascii 1.0"));
+    assert!(matches!(
+        show_scene(&dir, 99, &out),
+        Err(CollectError::NoSuchScene { scene: 99, .. })
+    ));
+    let _ = std::fs::remove_dir_all(dir);
+}
