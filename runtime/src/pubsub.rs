@@ -262,10 +262,10 @@ impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
         }
     }
 
-    /// For a consumer that spins on [`Subscriber::receive`] instead of sleeping in a WaitSet:
-    /// receiving then never consumes wake-up notifications, which would cost a syscall per
-    /// empty poll. Event-driven consumers (the default) must not set this, or their WaitSet
-    /// keeps waking on notifications nobody consumed.
+    /// For a consumer that polls [`Subscriber::receive`] on its own schedule (a control loop,
+    /// a busy-poll) instead of sleeping in a WaitSet: the subscriber registers no listener, so
+    /// publishers send it no wake-up (a syscall per message each) and receiving never consumes
+    /// any (a syscall per empty poll). Such a subscriber cannot be attached to a WaitSet.
     pub fn polling(mut self) -> Self {
         self.polling = true;
         self
@@ -286,16 +286,21 @@ impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
             .buffer_size(self.queue_depth)
             .create()
             .map_err(|e| RuntimeError::ipc("subscriber", &name, e))?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| RuntimeError::ipc("listener", &name, e))?;
+        let listener = if self.polling {
+            None
+        } else {
+            Some(
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| RuntimeError::ipc("listener", &name, e))?,
+            )
+        };
         Ok(Subscriber {
             inner,
             listener,
             latency: RefCell::new(LatencyRecorder::new()),
             counters: Cell::new(Counters::default()),
-            polling: self.polling,
         })
     }
 }
@@ -357,16 +362,25 @@ struct Counters {
 /// its listener stays attached; the counters live in cells (single-threaded, never a lock).
 pub struct Subscriber<T: Topic> {
     inner: iceoryx2::port::subscriber::Subscriber<Ipc, [T::Item], T::Header>,
-    listener: Listener<Ipc>,
+    /// None for polling subscribers (see [`SubscriberBuilder::polling`]).
+    listener: Option<Listener<Ipc>>,
     latency: RefCell<LatencyRecorder>,
     counters: Cell<Counters>,
-    polling: bool,
 }
 
 impl<T: Topic> Subscriber<T> {
     /// The listener to attach to a [`WaitSet`](crate::WaitSet) (as notification or deadline).
+    ///
+    /// # Panics
+    /// For a subscriber built with [`SubscriberBuilder::polling`], which has none: attaching
+    /// it to a WaitSet is a programming error.
     pub fn listener(&self) -> &Listener<Ipc> {
-        &self.listener
+        self.listener.as_ref().unwrap_or_else(|| {
+            panic!(
+                "{}: a polling subscriber has no listener to attach to a WaitSet",
+                T::NAME
+            )
+        })
     }
 
     fn take_sample(&self) -> Result<Option<TopicSample<T>>, ReceiveError> {
@@ -381,12 +395,14 @@ impl<T: Topic> Subscriber<T> {
     pub fn receive(&self) -> Result<Option<Received<T>>, ReceiveError> {
         let sample = match self.take_sample()? {
             Some(sample) => sample,
-            None if self.polling => return Ok(None),
             None => {
+                let Some(listener) = &self.listener else {
+                    return Ok(None);
+                };
                 // Consume wake-ups only once the queue looks empty, then look once more: a
                 // message that lands after this second look brings its own notification, so
                 // none is missed, and a full queue costs no syscall before the data.
-                let _ = self.listener.try_wait(|_| {});
+                let _ = listener.try_wait(|_| {});
                 match self.take_sample()? {
                     Some(sample) => sample,
                     None => return Ok(None),

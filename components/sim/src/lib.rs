@@ -281,7 +281,12 @@ pub fn run(
 ) -> Result<WaitSetRunResult, SimError> {
     settings.validate()?;
     let mut core = Core::new(rt, settings, scene)?;
-    let setpoints = rt.subscriber::<RobotSetpointTopic>().create()?;
+    // Realtime takes the newest setpoint at its own physics tick: a polling subscriber, so the
+    // 1 kHz setpoint stream costs its publisher no wake-up syscalls. Lockstep waits for them.
+    let setpoints = match settings.clock {
+        Clock::Realtime => rt.subscriber::<RobotSetpointTopic>().polling().create()?,
+        Clock::Lockstep => rt.subscriber::<RobotSetpointTopic>().create()?,
+    };
     let mut monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
     let waitset = parta_runtime::waitset()?;
     let mut failure: Option<SimError> = None;

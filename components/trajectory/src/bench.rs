@@ -311,7 +311,8 @@ pub fn run_process_bench(
         .create()?;
     let mut states = rt.publisher::<RobotStateTopic>().create()?;
     let mut goals = rt.publisher::<MotionGoalTopic>().create()?;
-    let setpoints = rt.subscriber::<RobotSetpointTopic>().create()?;
+    // Like a driver at its control rate: takes setpoints at its own tick (no wake-ups).
+    let setpoints = rt.subscriber::<RobotSetpointTopic>().polling().create()?;
     let status = rt.subscriber::<MotionStatusTopic>().create()?;
     let mut robot = RobotState {
         pose: Pose {
@@ -349,9 +350,6 @@ pub fn run_process_bench(
     let tick = waitset
         .attach_interval(Duration::from_millis(1))
         .map_err(|e| ws_err(&e))?;
-    let sp_guard = waitset
-        .attach_notification(setpoints.listener())
-        .map_err(|e| ws_err(&e))?;
     let st_guard = waitset
         .attach_notification(status.listener())
         .map_err(|e| ws_err(&e))?;
@@ -373,7 +371,7 @@ pub fn run_process_bench(
                 return CallbackProgression::Stop;
             }
         }
-        if id.has_event_from(&sp_guard) {
+        if id.has_event_from(&tick) {
             while let Ok(Some(sp)) = setpoints.receive() {
                 if let Some(item) = sp.payload().first() {
                     robot.pose = item.pose;

@@ -85,7 +85,11 @@ fn main() {
         .expect("runtime");
     let mut states = rt.publisher::<RobotStateTopic>().create().expect("pub");
     let mut goals = rt.publisher::<MotionGoalTopic>().create().expect("pub");
-    let setpoints = rt.subscriber::<RobotSetpointTopic>().create().expect("sub");
+    let setpoints = rt
+        .subscriber::<RobotSetpointTopic>()
+        .polling()
+        .create()
+        .expect("sub");
     let status = rt.subscriber::<MotionStatusTopic>().create().expect("sub");
     let health = rt.subscriber::<HealthTopic>().create().expect("sub");
     let mut robot = RobotState {
