@@ -70,7 +70,7 @@ pub use latency::{LatencyRecorder, LatencySummary};
 pub use node::{Runtime, RuntimeBuilder, WaitSet, waitset};
 pub use pubsub::{
     Publisher, PublisherBuilder, ReceiveError, Received, SendError, Subscriber, SubscriberBuilder,
-    SubscriberStats,
+    SubscriberStats, qos,
 };
 pub use ticker::Ticker;
 

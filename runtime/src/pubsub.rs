@@ -22,14 +22,19 @@ use iceoryx2::identifiers::UniquePublisherId;
 
 use crate::{Ipc, LatencyRecorder, LatencySummary, Runtime, RuntimeError, now_ns};
 
-/// Most publishers one service accepts (a restarted process briefly overlaps its dead self).
-const MAX_PUBLISHERS: usize = 4;
-/// Most subscribers one service accepts (graph consumers plus recorders and profilers).
-const MAX_SUBSCRIBERS: usize = 8;
-/// Samples a subscriber queues before the oldest is overwritten.
-const DEFAULT_QUEUE_DEPTH: usize = 4;
-/// Samples a subscriber may hold at once.
-const MAX_BORROWED: usize = 4;
+/// Service settings every parta topic is created with (one place, so raw iceoryx2 peers such
+/// as `parta bench ipc` can match them).
+pub mod qos {
+    /// Most publishers one service accepts (a restarted process briefly overlaps its dead self).
+    pub const MAX_PUBLISHERS: usize = 4;
+    /// Most subscribers one service accepts (graph consumers plus recorders and profilers).
+    pub const MAX_SUBSCRIBERS: usize = 8;
+    /// Samples a subscriber queues before the oldest is overwritten.
+    pub const QUEUE_DEPTH: usize = 4;
+    /// Samples a subscriber may hold at once.
+    pub const MAX_BORROWED: usize = 4;
+}
+use qos::{MAX_BORROWED, MAX_PUBLISHERS, MAX_SUBSCRIBERS, QUEUE_DEPTH as DEFAULT_QUEUE_DEPTH};
 
 /// A payload slice loaned from shared memory, not yet initialised.
 pub type LoanUninit<T> =

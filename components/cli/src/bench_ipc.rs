@@ -21,7 +21,7 @@ use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
-use parta_runtime::{Ipc, Runtime, now_ns};
+use parta_runtime::{Ipc, Runtime, now_ns, qos};
 use parta_schemas::topics::BenchTopic;
 use parta_schemas::{MessageHeader, PlainHeader, Stamped};
 
@@ -366,12 +366,12 @@ fn wait_with_timeout(
 type RawPublisher = iceoryx2::port::publisher::Publisher<Ipc, [u8], PlainHeader>;
 type RawSubscriber = iceoryx2::port::subscriber::Subscriber<Ipc, [u8], PlainHeader>;
 
-/// The raw iceoryx2 services, configured like parta-runtime's (same queue, overflow, ports).
 type RawServices = (
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u8], PlainHeader>,
     iceoryx2::service::port_factory::event::PortFactory<Ipc>,
 );
 
+/// The raw iceoryx2 services, configured like parta-runtime's (same queue, overflow, ports).
 fn raw_services(node: &Node<Ipc>, endpoint: &str) -> anyhow::Result<RawServices> {
     let data_name =
         ServiceName::new(&format!("{endpoint}/raw")).map_err(|e| anyhow::anyhow!("{e:?}"))?;
@@ -379,10 +379,10 @@ fn raw_services(node: &Node<Ipc>, endpoint: &str) -> anyhow::Result<RawServices>
         .service_builder(&data_name)
         .publish_subscribe::<[u8]>()
         .user_header::<PlainHeader>()
-        .max_publishers(4)
-        .max_subscribers(8)
-        .subscriber_max_buffer_size(4)
-        .subscriber_max_borrowed_samples(4)
+        .max_publishers(qos::MAX_PUBLISHERS)
+        .max_subscribers(qos::MAX_SUBSCRIBERS)
+        .subscriber_max_buffer_size(qos::QUEUE_DEPTH)
+        .subscriber_max_borrowed_samples(qos::MAX_BORROWED)
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
@@ -669,7 +669,7 @@ pub fn run_peer(args: PeerArgs) -> anyhow::Result<ExitCode> {
             let (data, event) = raw_services(&node, &args.endpoint)?;
             let subscriber: RawSubscriber = data
                 .subscriber_builder()
-                .buffer_size(4)
+                .buffer_size(qos::QUEUE_DEPTH)
                 .create()
                 .map_err(|e| anyhow::anyhow!("raw subscriber: {e:?}"))?;
             let listener = event
