@@ -95,6 +95,17 @@ impl Launch {
         }
     }
 
+    /// The pid the launcher logged for `node` (its latest start), waiting for the log line if
+    /// it has not arrived yet: the launcher's log and the nodes' output travel on different
+    /// pipes, so their order is not guaranteed.
+    pub fn pid_of(&mut self, node: &str, timeout: Duration) -> Option<i32> {
+        if let Some(pid) = self.seen.iter().rev().find_map(|l| started_pid(l, node)) {
+            return Some(pid);
+        }
+        self.wait_for(timeout, |l| started_pid(l, node).is_some())
+            .and_then(|l| started_pid(&l, node))
+    }
+
     /// Sends a signal to the launcher.
     pub fn signal(&self, signal: i32) {
         // SAFETY: plain syscall on our own child's pid.

@@ -4,7 +4,7 @@
 
 use std::time::Duration;
 
-use parta_e2e::{Launch, iceoryx2_files, process_alive, started_pid, unique_namespace};
+use parta_e2e::{Launch, iceoryx2_files, process_alive, unique_namespace};
 
 #[test]
 fn sigint_stops_every_node_and_removes_shared_memory() {
@@ -34,10 +34,7 @@ fn sigint_stops_every_node_and_removes_shared_memory() {
         .iter()
         .map(|node| {
             launch
-                .seen
-                .iter()
-                .rev()
-                .find_map(|l| started_pid(l, node))
+                .pid_of(node, Duration::from_secs(5))
                 .unwrap_or_else(|| panic!("no pid logged for {node}:\n{}", launch.transcript()))
         })
         .collect();

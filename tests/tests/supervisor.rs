@@ -27,9 +27,7 @@ fn killed_node_comes_back_within_a_second_and_data_flows_again() {
     });
     assert!(flowing.is_some(), "no frames:\n{}", launch.transcript());
     let source = launch
-        .seen
-        .iter()
-        .find_map(|l| started_pid(l, "source"))
+        .pid_of("source", Duration::from_secs(5))
         .expect("source pid logged");
 
     let killed_at = Instant::now();
@@ -105,9 +103,7 @@ stop_timeout_ms = 300
         launch.transcript()
     );
     let pid = launch
-        .seen
-        .iter()
-        .find_map(|l| started_pid(l, "stubborn"))
+        .pid_of("stubborn", Duration::from_secs(10))
         .expect("pid");
     let asked = Instant::now();
     launch.signal(libc::SIGINT);
