@@ -1,0 +1,9 @@
+//! parta's model library: pose fitting from NPCS ([`pose`]), neighbour indices in plain Rust
+//! ([`knn`]) and the candle networks ([`net`]) of the part-aware affordance method
+//! (`seed/paper.md` §3.1).
+#![warn(missing_docs)]
+
+pub mod knn;
+pub mod net;
+pub mod pose;
+pub mod rng;

@@ -1,0 +1,834 @@
+//! The network skeleton on candle (CPU): a DGCNN-lite backbone with fused EdgeConv, a part
+//! class head, an NPCS head and a point-level affordance head over canonical coordinates.
+//!
+//! # Frames and inputs
+//! - [`Model::forward`] takes a cloud `[N, in_channels]` (by default xyz in metres + unit
+//!   normal, in the camera or world frame; callers centre it) and its kNN indices
+//!   ([`crate::knn::knn`], `N × k`, computed once per cloud in plain Rust).
+//! - [`Model::point_affordance`] takes one part's points in that part's canonical frame (NPCS
+//!   units, from [`crate::pose`]); as it sees only canonical coordinates, its output does not
+//!   change when the object moves.
+//!
+//! # Fused EdgeConv
+//! A one-layer edge MLP `max_j relu(W_a x_i + W_b (x_j − x_i) + b)` equals
+//! `relu(q(x_i) + max_j p(x_j))` with `q = (W_a − W_b) x + b` and `p = W_b x`. The layer
+//! stores `q` and `p` directly (an invertible reparametrisation of `W_a`, `W_b`), so both
+//! matmuls run on `N` rows instead of `N·k`; the gather is an `index_select` over the kNN rows.
+//!
+//! # Files
+//! [`Model::save`] writes the weights as safetensors and a sidecar JSON (same path, extension
+//! `json`) holding [`FORMAT_VERSION`] and the [`ModelConfig`]. [`Model::load`] checks both and
+//! reports missing, truncated or mis-shaped tensors by file and tensor name.
+//!
+//! ```
+//! use candle_core::Device;
+//! use parta_model::{knn::knn, net::{cloud_tensor, Model, ModelConfig}};
+//! let dev = Device::Cpu;
+//! let model = Model::new(ModelConfig::tiny(), &dev, 0)?;
+//! let xyz: Vec<[f32; 3]> = (0..64).map(|i| [i as f32 * 0.01, (i % 8) as f32 * 0.02, 0.0]).collect();
+//! let normals = vec![[0.0, 0.0, 1.0]; xyz.len()];
+//! let idx = knn(&xyz, model.config().k)?;
+//! let out = model.forward(&cloud_tensor(&xyz, &normals, &dev)?, &idx)?;
+//! assert_eq!(out.class_logits.dims(), &[64, parta_schemas::PartClass::COUNT]);
+//! let aff = model.point_affordance(&out.npcs)?; // here NPCS stands in for canonical points
+//! assert_eq!(aff.score.dims(), &[64]);
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{Linear, Module, VarBuilder, VarMap};
+use parta_schemas::PartClass;
+
+use crate::rng::SplitMix64;
+
+/// Version of the weights + sidecar format written by [`Model::save`].
+pub const FORMAT_VERSION: u32 = 1;
+/// The sidecar's `format` tag.
+pub const FORMAT_TAG: &str = "parta-model";
+
+/// Errors of building, running, saving and loading a [`Model`].
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The configuration is unusable.
+    #[error("invalid model config: {0}")]
+    InvalidConfig(String),
+    /// An input tensor or index array does not fit the model.
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    /// A candle operation failed.
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The sidecar JSON is malformed.
+    #[error("{path}: bad model sidecar: {source}")]
+    Sidecar {
+        /// The sidecar file.
+        path: PathBuf,
+        /// The cause.
+        source: serde_json::Error,
+    },
+    /// The sidecar names another format or version.
+    #[error(
+        "{path}: format {found_tag:?} version {found_version}, expected {FORMAT_TAG:?} version {FORMAT_VERSION}"
+    )]
+    UnsupportedFormat {
+        /// The sidecar file.
+        path: PathBuf,
+        /// Its format tag.
+        found_tag: String,
+        /// Its version.
+        found_version: u32,
+    },
+    /// The weights file is not valid safetensors (truncated, corrupt).
+    #[error("{path}: corrupt weights file: {source}")]
+    CorruptWeights {
+        /// The weights file.
+        path: PathBuf,
+        /// The cause.
+        source: candle_core::Error,
+    },
+    /// A tensor the model needs is not in the file.
+    #[error("{path}: tensor {tensor:?} is missing")]
+    MissingTensor {
+        /// The weights file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+    },
+    /// A tensor has the wrong shape or dtype.
+    #[error(
+        "{path}: tensor {tensor:?} has shape {found:?} ({found_dtype:?}), expected {expected:?} (F32)"
+    )]
+    TensorMismatch {
+        /// The weights file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+        /// Shape the model needs.
+        expected: Vec<usize>,
+        /// Shape in the file.
+        found: Vec<usize>,
+        /// Dtype in the file.
+        found_dtype: DType,
+    },
+    /// The file holds a tensor the model does not have (another architecture).
+    #[error("{path}: unexpected tensor {tensor:?}")]
+    UnexpectedTensor {
+        /// The weights file.
+        path: PathBuf,
+        /// The tensor's name.
+        tensor: String,
+    },
+}
+
+/// Channel sizes and neighbour count. Stored in the sidecar of saved weights.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ModelConfig {
+    /// Per-point input channels (6: xyz in metres + unit normal).
+    pub in_channels: usize,
+    /// Output channels of each fused EdgeConv layer, in order.
+    pub edge_channels: Vec<usize>,
+    /// Width of the per-point embedding that is max-pooled into the global feature.
+    pub embed_channels: usize,
+    /// Width of the per-point feature the heads read.
+    pub feature_channels: usize,
+    /// Hidden width of the class and NPCS heads.
+    pub head_hidden: usize,
+    /// Hidden width of the point-level affordance head.
+    pub affordance_hidden: usize,
+    /// Number of part classes (the class head's width), [`PartClass::COUNT`].
+    pub num_classes: usize,
+    /// Neighbours per point in the kNN indices.
+    pub k: usize,
+}
+
+impl Default for ModelConfig {
+    /// The CPU-sized DGCNN-lite: 3 EdgeConv layers of 64 channels, k = 16.
+    fn default() -> Self {
+        Self {
+            in_channels: 6,
+            edge_channels: vec![64, 64, 64],
+            embed_channels: 256,
+            feature_channels: 128,
+            head_hidden: 64,
+            affordance_hidden: 64,
+            num_classes: PartClass::COUNT,
+            k: crate::knn::DEFAULT_K,
+        }
+    }
+}
+
+impl ModelConfig {
+    /// A very small configuration for tests.
+    pub fn tiny() -> Self {
+        Self {
+            in_channels: 6,
+            edge_channels: vec![16, 16],
+            embed_channels: 32,
+            feature_channels: 32,
+            head_hidden: 16,
+            affordance_hidden: 16,
+            num_classes: PartClass::COUNT,
+            k: 8,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ModelError> {
+        let widths = [
+            self.in_channels,
+            self.embed_channels,
+            self.feature_channels,
+            self.head_hidden,
+            self.affordance_hidden,
+            self.num_classes,
+            self.k,
+        ];
+        if widths.contains(&0) || self.edge_channels.is_empty() || self.edge_channels.contains(&0) {
+            return Err(ModelError::InvalidConfig(format!(
+                "all widths and k must be > 0 and there must be an EdgeConv layer: {self:?}"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Fused EdgeConv: `relu(q(x_i) + max_j p(x_j))` over the kNN rows `j` of each point `i`.
+#[derive(Debug, Clone)]
+struct EdgeConv {
+    q: Linear,
+    p: Linear,
+    out: usize,
+}
+
+impl EdgeConv {
+    fn new(inp: usize, out: usize, vb: VarBuilder) -> candle_core::Result<Self> {
+        Ok(Self {
+            q: candle_nn::linear(inp, out, vb.pp("q"))?,
+            p: candle_nn::linear_no_bias(inp, out, vb.pp("p"))?,
+            out,
+        })
+    }
+
+    /// `x`: `[N, C]` contiguous; `idx`: `[N·k]` u32. Returns `[N, out]`.
+    fn forward(&self, x: &Tensor, idx: &Tensor, n: usize, k: usize) -> candle_core::Result<Tensor> {
+        let p = self.p.forward(x)?;
+        let gathered = p.index_select(idx, 0)?; // [N·k, out], rows stay contiguous
+        let m = gathered.reshape((n, k, self.out))?.max(1)?;
+        self.q.forward(x)?.add(&m)?.relu()
+    }
+}
+
+/// Per-point outputs of [`Model::forward`].
+#[derive(Debug, Clone)]
+pub struct Outputs {
+    /// Per-point features `[N, feature_channels]` (for later heads: instances, residual).
+    pub features: Tensor,
+    /// Part class logits `[N, num_classes]`; column `c` is [`PartClass`] with wire value `c`.
+    pub class_logits: Tensor,
+    /// Predicted NPCS coordinates `[N, 3]`, in `[-0.5, 0.5]` (part canonical frame, unitless).
+    pub npcs: Tensor,
+}
+
+/// Outputs of [`Model::point_affordance`] for one part.
+#[derive(Debug, Clone)]
+pub struct AffordanceOutputs {
+    /// Point-level score `A_pre` in `(0, 1)`, `[M]`.
+    pub score: Tensor,
+    /// Proposed interaction direction `[M, 3]`, unit vectors in the part's canonical frame.
+    pub direction: Tensor,
+}
+
+/// The DGCNN-lite with its heads. Owns its variables in a [`VarMap`] (for optimizers and I/O).
+pub struct Model {
+    config: ModelConfig,
+    varmap: VarMap,
+    device: Device,
+    edges: Vec<EdgeConv>,
+    embed: Linear,
+    feat_local: Linear,
+    feat_global: Linear,
+    cls1: Linear,
+    cls2: Linear,
+    npcs1: Linear,
+    npcs2: Linear,
+    aff1: Linear,
+    aff2: Linear,
+    aff_local: Linear,
+    aff_global: Linear,
+    aff_out: Linear,
+}
+
+impl Model {
+    /// A freshly initialised model on `device`; the initial weights are fixed by `seed`
+    /// (uniform in `±sqrt(3 / fan_in)`, zero biases).
+    pub fn new(config: ModelConfig, device: &Device, seed: u64) -> Result<Self, ModelError> {
+        config.validate()?;
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
+        let mut edges = Vec::with_capacity(config.edge_channels.len());
+        let mut c_in = config.in_channels;
+        for (i, &c) in config.edge_channels.iter().enumerate() {
+            edges.push(EdgeConv::new(c_in, c, vb.pp(format!("edge{i}")))?);
+            c_in = c;
+        }
+        let local: usize = config.edge_channels.iter().sum();
+        let (e, f, h, a) = (
+            config.embed_channels,
+            config.feature_channels,
+            config.head_hidden,
+            config.affordance_hidden,
+        );
+        let lin = |i, o, name: &str| candle_nn::linear(i, o, vb.pp(name));
+        let model = Self {
+            embed: lin(local, e, "embed")?,
+            feat_local: lin(local, f, "feat_local")?,
+            feat_global: candle_nn::linear_no_bias(e, f, vb.pp("feat_global"))?,
+            cls1: lin(f, h, "cls1")?,
+            cls2: lin(h, config.num_classes, "cls2")?,
+            npcs1: lin(f, h, "npcs1")?,
+            npcs2: lin(h, 3, "npcs2")?,
+            aff1: lin(3, a, "aff1")?,
+            aff2: lin(a, a, "aff2")?,
+            aff_local: lin(a, a, "aff_local")?,
+            aff_global: candle_nn::linear_no_bias(a, a, vb.pp("aff_global"))?,
+            aff_out: lin(a, 4, "aff_out")?,
+            edges,
+            config,
+            varmap,
+            device: device.clone(),
+        };
+        model.init_deterministic(seed)?;
+        Ok(model)
+    }
+
+    fn init_deterministic(&self, seed: u64) -> Result<(), ModelError> {
+        let mut rng = SplitMix64::new(seed);
+        for (name, var) in self.sorted_vars() {
+            let dims = var.dims().to_vec();
+            let count: usize = dims.iter().product();
+            let values: Vec<f32> = if name.ends_with("weight") && dims.len() == 2 {
+                let bound = (3.0 / dims[1] as f64).sqrt();
+                (0..count)
+                    .map(|_| rng.uniform(-bound, bound) as f32)
+                    .collect()
+            } else {
+                vec![0.0; count]
+            };
+            var.set(&Tensor::from_vec(values, dims, &self.device)?)?;
+        }
+        Ok(())
+    }
+
+    fn sorted_vars(&self) -> Vec<(String, Var)> {
+        let data = self
+            .varmap
+            .data()
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut v: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// The trainable variables (for an optimizer such as `candle_nn::AdamW`), sorted by name.
+    pub fn vars(&self) -> Vec<Var> {
+        self.sorted_vars().into_iter().map(|(_, v)| v).collect()
+    }
+
+    /// The device the model runs on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Runs the backbone and the class and NPCS heads on one cloud.
+    ///
+    /// `points`: `[N, in_channels]` f32 (xyz in metres + normal; centred by the caller).
+    /// `knn`: `N × k` neighbour indices (row-major, each `< N`), e.g. from [`crate::knn::knn`].
+    pub fn forward(&self, points: &Tensor, knn: &[u32]) -> Result<Outputs, ModelError> {
+        let (n, c) = points.dims2().map_err(|_| {
+            ModelError::InvalidInput(format!("points must be [N, C], got {:?}", points.dims()))
+        })?;
+        if c != self.config.in_channels || points.dtype() != DType::F32 {
+            return Err(ModelError::InvalidInput(format!(
+                "points must be [N, {}] f32, got {:?} {:?}",
+                self.config.in_channels,
+                points.dims(),
+                points.dtype()
+            )));
+        }
+        let k = self.config.k;
+        if n == 0 || knn.len() != n * k {
+            return Err(ModelError::InvalidInput(format!(
+                "knn must hold N·k = {n}·{k} indices, got {}",
+                knn.len()
+            )));
+        }
+        if let Some(bad) = knn.iter().find(|&&j| j as usize >= n) {
+            return Err(ModelError::InvalidInput(format!(
+                "knn index {bad} out of range for {n} points"
+            )));
+        }
+        let idx = Tensor::from_slice(knn, n * k, &self.device)?;
+        let mut x = points.contiguous()?;
+        let mut locals = Vec::with_capacity(self.edges.len());
+        for layer in &self.edges {
+            x = layer.forward(&x, &idx, n, k)?;
+            locals.push(x.clone());
+        }
+        // Contiguous copy: a strided `cat` result is rejected by `Linear` (notes/candle-cpu.md).
+        let local = Tensor::cat(&locals, 1)?.contiguous()?;
+        let global = self.embed.forward(&local)?.relu()?.max_keepdim(0)?; // [1, E]
+        let features = self
+            .feat_local
+            .forward(&local)?
+            .broadcast_add(&self.feat_global.forward(&global)?)?
+            .relu()?;
+        let class_logits = self.cls2.forward(&self.cls1.forward(&features)?.relu()?)?;
+        let npcs = candle_nn::ops::sigmoid(
+            &self
+                .npcs2
+                .forward(&self.npcs1.forward(&features)?.relu()?)?,
+        )?
+        .affine(1.0, -0.5)?;
+        Ok(Outputs {
+            features,
+            class_logits,
+            npcs,
+        })
+    }
+
+    /// Point-level affordance of one part from its points in the part's canonical frame.
+    ///
+    /// `canonical`: `[M, 3]` f32, NPCS units (e.g. `Similarity::apply_inverse` of the observed
+    /// points). A PointNet over the part: per-point MLP, max-pool over the part, then a head on
+    /// local + pooled features. Invariant to the object's pose by construction.
+    pub fn point_affordance(&self, canonical: &Tensor) -> Result<AffordanceOutputs, ModelError> {
+        match canonical.dims() {
+            [m, 3] if *m > 0 && canonical.dtype() == DType::F32 => {}
+            d => {
+                return Err(ModelError::InvalidInput(format!(
+                    "canonical points must be [M > 0, 3] f32, got {d:?} {:?}",
+                    canonical.dtype()
+                )));
+            }
+        }
+        let x = canonical.contiguous()?;
+        let h = self.aff2.forward(&self.aff1.forward(&x)?.relu()?)?.relu()?;
+        let g = h.max_keepdim(0)?;
+        let z = self
+            .aff_local
+            .forward(&h)?
+            .broadcast_add(&self.aff_global.forward(&g)?)?
+            .relu()?;
+        let out = self.aff_out.forward(&z)?; // [M, 4]
+        let score = candle_nn::ops::sigmoid(&out.narrow(1, 0, 1)?.contiguous()?)?.squeeze(1)?;
+        let dir = out.narrow(1, 1, 3)?.contiguous()?;
+        let norm = dir.sqr()?.sum_keepdim(1)?.affine(1.0, 1e-12)?.sqrt()?;
+        let direction = dir.broadcast_div(&norm)?;
+        Ok(AffordanceOutputs { score, direction })
+    }
+
+    /// Sidecar path for a weights path: same path with extension `json`.
+    pub fn sidecar_path(weights: &Path) -> PathBuf {
+        weights.with_extension("json")
+    }
+
+    /// Writes the weights (safetensors) to `weights` and the sidecar JSON next to it.
+    pub fn save(&self, weights: &Path) -> Result<(), ModelError> {
+        let sidecar = Self::sidecar_path(weights);
+        let meta = Sidecar {
+            format: FORMAT_TAG.to_string(),
+            format_version: FORMAT_VERSION,
+            config: self.config.clone(),
+        };
+        let text = serde_json::to_string_pretty(&meta).map_err(|source| ModelError::Sidecar {
+            path: sidecar.clone(),
+            source,
+        })?;
+        std::fs::write(&sidecar, text).map_err(|source| ModelError::Io {
+            path: sidecar.clone(),
+            source,
+        })?;
+        self.varmap.save(weights).map_err(|source| match source {
+            candle_core::Error::Io(source) => ModelError::Io {
+                path: weights.to_path_buf(),
+                source,
+            },
+            other => ModelError::Candle(other),
+        })?;
+        Ok(())
+    }
+
+    /// Reads a model written by [`Model::save`]: the sidecar gives the config, the weights file
+    /// must hold exactly the model's tensors with the right shapes (F32).
+    pub fn load(weights: &Path, device: &Device) -> Result<Self, ModelError> {
+        let sidecar = Self::sidecar_path(weights);
+        let text = std::fs::read_to_string(&sidecar).map_err(|source| ModelError::Io {
+            path: sidecar.clone(),
+            source,
+        })?;
+        let meta: Sidecar = serde_json::from_str(&text).map_err(|source| ModelError::Sidecar {
+            path: sidecar.clone(),
+            source,
+        })?;
+        if meta.format != FORMAT_TAG || meta.format_version != FORMAT_VERSION {
+            return Err(ModelError::UnsupportedFormat {
+                path: sidecar,
+                found_tag: meta.format,
+                found_version: meta.format_version,
+            });
+        }
+        let model = Self::new(meta.config, device, 0)?;
+        model.load_weights(weights)?;
+        Ok(model)
+    }
+
+    /// Overwrites this model's weights from a safetensors file, checking names and shapes.
+    pub fn load_weights(&self, weights: &Path) -> Result<(), ModelError> {
+        let path = weights.to_path_buf();
+        if let Err(source) = std::fs::metadata(weights) {
+            return Err(ModelError::Io { path, source });
+        }
+        let mut tensors = candle_core::safetensors::load(weights, &self.device).map_err(
+            |source| match source {
+                candle_core::Error::Io(source) => ModelError::Io {
+                    path: path.clone(),
+                    source,
+                },
+                source => ModelError::CorruptWeights {
+                    path: path.clone(),
+                    source,
+                },
+            },
+        )?;
+        // Check everything before changing any variable, so a failed load leaves the model as is.
+        let vars = self.sorted_vars();
+        for (name, var) in &vars {
+            let Some(t) = tensors.get(name) else {
+                return Err(ModelError::MissingTensor {
+                    path,
+                    tensor: name.clone(),
+                });
+            };
+            if t.dims() != var.dims() || t.dtype() != DType::F32 {
+                return Err(ModelError::TensorMismatch {
+                    path,
+                    tensor: name.clone(),
+                    expected: var.dims().to_vec(),
+                    found: t.dims().to_vec(),
+                    found_dtype: t.dtype(),
+                });
+            }
+        }
+        let mut extra: Vec<&String> = tensors
+            .keys()
+            .filter(|k| !vars.iter().any(|(n, _)| n == *k))
+            .collect();
+        extra.sort();
+        if let Some(name) = extra.first() {
+            return Err(ModelError::UnexpectedTensor {
+                path,
+                tensor: (*name).clone(),
+            });
+        }
+        for (name, var) in &vars {
+            if let Some(t) = tensors.remove(name) {
+                var.set(&t)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model")
+            .field("config", &self.config)
+            .field("device", &self.device)
+            .finish_non_exhaustive()
+    }
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Sidecar {
+    format: String,
+    format_version: u32,
+    config: ModelConfig,
+}
+
+/// Helper: a cloud as a `[N, 6]` f32 tensor from xyz (metres) and normals.
+pub fn cloud_tensor(
+    xyz: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    device: &Device,
+) -> Result<Tensor, ModelError> {
+    if xyz.len() != normals.len() {
+        return Err(ModelError::InvalidInput(format!(
+            "{} points but {} normals",
+            xyz.len(),
+            normals.len()
+        )));
+    }
+    let flat: Vec<f32> = xyz
+        .iter()
+        .zip(normals)
+        .flat_map(|(p, nrm)| [p[0], p[1], p[2], nrm[0], nrm[1], nrm[2]])
+        .collect();
+    Ok(Tensor::from_vec(flat, (xyz.len(), 6), device)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::knn::knn;
+
+    fn toy_cloud(seed: u64, n: usize) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        let mut rng = SplitMix64::new(seed);
+        let xyz: Vec<[f32; 3]> = (0..n)
+            .map(|_| [0; 3].map(|_| rng.uniform(-1.0, 1.0) as f32))
+            .collect();
+        let normals: Vec<[f32; 3]> = (0..n)
+            .map(|_| {
+                let v = [0; 3].map(|_| rng.normal());
+                let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt().max(1e-9);
+                v.map(|c| (c / l) as f32)
+            })
+            .collect();
+        (xyz, normals)
+    }
+
+    fn tmp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("parta-model-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&d).expect("tmp dir");
+        d
+    }
+
+    fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
+        a.sub(b)
+            .and_then(|d| d.abs())
+            .and_then(|d| d.flatten_all())
+            .and_then(|d| d.max(0))
+            .and_then(|d| d.to_scalar::<f32>())
+            .expect("diff")
+    }
+
+    #[test]
+    fn forward_shapes() {
+        let dev = Device::Cpu;
+        let cfg = ModelConfig::default();
+        let model = Model::new(cfg.clone(), &dev, 1).expect("model");
+        let n = 512;
+        let (xyz, nrm) = toy_cloud(1, n);
+        let idx = knn(&xyz, cfg.k).expect("knn");
+        let pts = cloud_tensor(&xyz, &nrm, &dev).expect("tensor");
+        let out = model.forward(&pts, &idx).expect("forward");
+        assert_eq!(out.features.dims(), &[n, cfg.feature_channels]);
+        assert_eq!(out.class_logits.dims(), &[n, PartClass::COUNT]);
+        assert_eq!(out.npcs.dims(), &[n, 3]);
+        let npcs: Vec<Vec<f32>> = out.npcs.to_vec2().expect("npcs");
+        assert!(npcs.iter().flatten().all(|v| v.abs() <= 0.5));
+        let aff = model.point_affordance(&out.npcs).expect("affordance");
+        assert_eq!(aff.score.dims(), &[n]);
+        assert_eq!(aff.direction.dims(), &[n, 3]);
+        let dirs: Vec<Vec<f32>> = aff.direction.to_vec2().expect("dirs");
+        for d in dirs {
+            let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            assert!((l - 1.0).abs() < 1e-4);
+        }
+        // Bad inputs are typed errors.
+        assert!(matches!(
+            model.forward(&pts, &idx[..idx.len() - 1]),
+            Err(ModelError::InvalidInput(_))
+        ));
+        let mut bad = idx.clone();
+        bad[3] = n as u32;
+        assert!(matches!(
+            model.forward(&pts, &bad),
+            Err(ModelError::InvalidInput(_))
+        ));
+    }
+
+    #[test]
+    fn save_load_round_trip_and_errors() {
+        let dev = Device::Cpu;
+        let cfg = ModelConfig::tiny();
+        let model = Model::new(cfg.clone(), &dev, 7).expect("model");
+        let (xyz, nrm) = toy_cloud(2, 128);
+        let idx = knn(&xyz, cfg.k).expect("knn");
+        let pts = cloud_tensor(&xyz, &nrm, &dev).expect("tensor");
+        let dir = tmp_dir("io");
+        let path = dir.join("m.safetensors");
+        model.save(&path).expect("save");
+        let loaded = Model::load(&path, &dev).expect("load");
+        assert_eq!(loaded.config(), &cfg);
+        let (a, b) = (
+            model.forward(&pts, &idx).expect("a"),
+            loaded.forward(&pts, &idx).expect("b"),
+        );
+        assert_eq!(max_abs_diff(&a.class_logits, &b.class_logits), 0.0);
+        assert_eq!(max_abs_diff(&a.npcs, &b.npcs), 0.0);
+
+        // Missing file.
+        let missing = dir.join("none.safetensors");
+        assert!(matches!(
+            Model::load(&missing, &dev),
+            Err(ModelError::Io { .. })
+        ));
+        // Truncated weights.
+        let bytes = std::fs::read(&path).expect("read");
+        let trunc = dir.join("trunc.safetensors");
+        std::fs::write(&trunc, &bytes[..bytes.len() / 2]).expect("write");
+        std::fs::copy(Model::sidecar_path(&path), Model::sidecar_path(&trunc)).expect("copy");
+        match Model::load(&trunc, &dev) {
+            Err(ModelError::CorruptWeights { path, .. }) => assert_eq!(path, trunc),
+            other => panic!("expected CorruptWeights, got {other:?}"),
+        }
+        // Wrong shape: a model with wider heads saved under the tiny sidecar.
+        let wide = Model::new(
+            ModelConfig {
+                head_hidden: cfg.head_hidden + 1,
+                ..cfg.clone()
+            },
+            &dev,
+            7,
+        )
+        .expect("wide");
+        let wrong = dir.join("wrong.safetensors");
+        wide.save(&wrong).expect("save wide");
+        std::fs::copy(Model::sidecar_path(&path), Model::sidecar_path(&wrong)).expect("copy");
+        match Model::load(&wrong, &dev) {
+            Err(ModelError::TensorMismatch { path, tensor, .. }) => {
+                assert_eq!(path, wrong);
+                assert!(tensor.starts_with("cls"), "{tensor}");
+                let msg = Model::load(&wrong, &dev).expect_err("err").to_string();
+                assert!(
+                    msg.contains("wrong.safetensors") && msg.contains(&tensor),
+                    "{msg}"
+                );
+            }
+            other => panic!("expected TensorMismatch, got {other:?}"),
+        }
+        // Missing tensor: the default-size model needs a third EdgeConv layer.
+        let three = Model::new(
+            ModelConfig {
+                edge_channels: vec![16, 16, 16],
+                ..cfg.clone()
+            },
+            &dev,
+            7,
+        )
+        .expect("three");
+        match three.load_weights(&path) {
+            Err(ModelError::MissingTensor { tensor, .. }) => assert!(tensor.starts_with("edge2")),
+            other => panic!("expected MissingTensor, got {other:?}"),
+        }
+        // Unknown format version.
+        let text = std::fs::read_to_string(Model::sidecar_path(&path)).expect("sidecar");
+        let v2 = dir.join("v2.safetensors");
+        std::fs::copy(&path, &v2).expect("copy");
+        std::fs::write(
+            Model::sidecar_path(&v2),
+            text.replace("\"format_version\": 1", "\"format_version\": 99"),
+        )
+        .expect("write");
+        assert!(matches!(
+            Model::load(&v2, &dev),
+            Err(ModelError::UnsupportedFormat {
+                found_version: 99,
+                ..
+            })
+        ));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn tiny_model_learns_a_toy_target() {
+        use candle_nn::Optimizer;
+        let dev = Device::Cpu;
+        let cfg = ModelConfig::tiny();
+        let model = Model::new(cfg.clone(), &dev, 3).expect("model");
+        let n = 256;
+        let (xyz, nrm) = toy_cloud(3, n);
+        let idx = knn(&xyz, cfg.k).expect("knn");
+        let pts = cloud_tensor(&xyz, &nrm, &dev).expect("tensor");
+        // Class 1 where x > 0, class 0 elsewhere.
+        let labels: Vec<u32> = xyz.iter().map(|p| u32::from(p[0] > 0.0)).collect();
+        let labels = Tensor::from_vec(labels, n, &dev).expect("labels");
+        let mut opt = candle_nn::AdamW::new(
+            model.vars(),
+            candle_nn::ParamsAdamW {
+                lr: 1e-2,
+                ..Default::default()
+            },
+        )
+        .expect("opt");
+        let mut losses = Vec::new();
+        for _ in 0..40 {
+            let out = model.forward(&pts, &idx).expect("forward");
+            let loss = candle_nn::loss::cross_entropy(&out.class_logits, &labels).expect("loss");
+            losses.push(loss.to_scalar::<f32>().expect("scalar"));
+            opt.backward_step(&loss).expect("step");
+        }
+        let (first, last) = (losses[0], losses[losses.len() - 1]);
+        eprintln!(
+            "toy loss {first:.4} -> {last:.4} over {} AdamW steps",
+            losses.len()
+        );
+        assert!(
+            last < 0.5 * first && last < 0.5,
+            "loss {first} -> {last}: {losses:?}"
+        );
+    }
+
+    #[test]
+    fn part_affordance_is_pose_invariant_through_pose_fit() {
+        use crate::pose::{RansacConfig, Similarity, fit_ransac};
+        let dev = Device::Cpu;
+        let model = Model::new(ModelConfig::tiny(), &dev, 5).expect("model");
+        let mut rng = SplitMix64::new(9);
+        let npcs: Vec<[f64; 3]> = (0..200)
+            .map(|_| [0; 3].map(|_| rng.uniform(-0.5, 0.5)))
+            .collect();
+        let (c, s) = (0.6f64.cos(), 0.6f64.sin());
+        let poses = [
+            Similarity::IDENTITY,
+            Similarity {
+                scale: 0.4,
+                rotation: [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+                translation: [0.2, -0.1, 1.3],
+            },
+        ];
+        let mut scores = Vec::new();
+        for pose in &poses {
+            let observed: Vec<[f64; 3]> = npcs.iter().map(|&p| pose.apply(p)).collect();
+            let fit = fit_ransac(&npcs, &observed, &RansacConfig::default()).expect("fit");
+            let canonical: Vec<f32> = observed
+                .iter()
+                .flat_map(|&y| fit.transform.apply_inverse(y).map(|v| v as f32))
+                .collect();
+            let t = Tensor::from_vec(canonical, (npcs.len(), 3), &dev).expect("tensor");
+            let aff = model.point_affordance(&t).expect("affordance");
+            scores.push(aff.score.to_vec1::<f32>().expect("scores"));
+        }
+        let worst = scores[0]
+            .iter()
+            .zip(&scores[1])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-5, "scores differ by {worst}");
+    }
+}
