@@ -25,7 +25,8 @@ use crate::{Ipc, LatencyRecorder, LatencySummary, Runtime, RuntimeError, now_ns}
 /// Service settings every parta topic is created with (one place, so raw iceoryx2 peers such
 /// as `parta bench ipc` can match them).
 pub mod qos {
-    /// Most publishers one service accepts (a restarted process briefly overlaps its dead self).
+    /// Most publishers of a topic's service: [`parta_schemas::Topic::MAX_PUBLISHERS`] (4 for
+    /// most topics; a restarted process briefly overlaps its dead self).
     pub const MAX_PUBLISHERS: usize = 4;
     /// Most subscribers one service accepts (graph consumers plus recorders and profilers).
     pub const MAX_SUBSCRIBERS: usize = 8;
@@ -34,7 +35,7 @@ pub mod qos {
     /// Samples a subscriber may hold at once.
     pub const MAX_BORROWED: usize = 4;
 }
-use qos::{MAX_BORROWED, MAX_PUBLISHERS, MAX_SUBSCRIBERS, QUEUE_DEPTH as DEFAULT_QUEUE_DEPTH};
+use qos::{MAX_BORROWED, MAX_SUBSCRIBERS, QUEUE_DEPTH as DEFAULT_QUEUE_DEPTH};
 
 /// A payload slice loaned from shared memory, not yet initialised.
 pub type LoanUninit<T> =
@@ -100,7 +101,7 @@ fn open_services<T: Topic>(rt: &Runtime) -> Result<(DataService<T>, EventService
         .service_builder(&service_name)
         .publish_subscribe::<[T::Item]>()
         .user_header::<T::Header>()
-        .max_publishers(MAX_PUBLISHERS)
+        .max_publishers(T::MAX_PUBLISHERS)
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(DEFAULT_QUEUE_DEPTH)
         .subscriber_max_borrowed_samples(MAX_BORROWED)
@@ -254,6 +255,7 @@ pub struct SubscriberBuilder<'rt, T: Topic> {
     rt: &'rt Runtime,
     queue_depth: usize,
     polling: bool,
+    newest_only: bool,
     _topic: core::marker::PhantomData<T>,
 }
 
@@ -263,8 +265,18 @@ impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
             rt,
             queue_depth: DEFAULT_QUEUE_DEPTH,
             polling: false,
+            newest_only: false,
             _topic: core::marker::PhantomData,
         }
+    }
+
+    /// For a consumer that only ever works on the newest message ([`Subscriber::receive_latest`]
+    /// by design: perception that must not fall behind the camera). Messages the queue
+    /// overwrote before it looked are ones it would have skipped anyway, so they count as
+    /// `skipped`, not `lost`; `lost` stays the signal of a consumer that wanted every message.
+    pub fn newest_only(mut self) -> Self {
+        self.newest_only = true;
+        self
     }
 
     /// For a consumer that polls [`Subscriber::receive`] on its own schedule (a control loop,
@@ -304,6 +316,7 @@ impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
         Ok(Subscriber {
             inner,
             listener,
+            newest_only: self.newest_only,
             latency: RefCell::new(LatencyRecorder::new()),
             counters: Cell::new(Counters::default()),
         })
@@ -342,7 +355,8 @@ pub struct SubscriberStats {
     pub received: u64,
     /// Messages a publisher sent that this subscriber never saw (queue overflow).
     pub lost: u64,
-    /// Messages superseded by newer ones in [`Subscriber::receive_latest`].
+    /// Messages superseded by newer ones in [`Subscriber::receive_latest`] (and, for a
+    /// [`SubscriberBuilder::newest_only`] subscriber, those its queue overwrote).
     pub skipped: u64,
     /// Messages dropped because they failed validation.
     pub invalid: u64,
@@ -369,6 +383,8 @@ pub struct Subscriber<T: Topic> {
     inner: iceoryx2::port::subscriber::Subscriber<Ipc, [T::Item], T::Header>,
     /// None for polling subscribers (see [`SubscriberBuilder::polling`]).
     listener: Option<Listener<Ipc>>,
+    /// See [`SubscriberBuilder::newest_only`].
+    newest_only: bool,
     latency: RefCell<LatencyRecorder>,
     counters: Cell<Counters>,
 }
@@ -416,20 +432,26 @@ impl<T: Topic> Subscriber<T> {
         };
         let now = now_ns();
         let mut counters = self.counters.take();
-        if let Err(e) = T::validate(sample.user_header(), sample.payload()) {
-            counters.invalid += 1;
-            self.counters.set(counters);
-            return Err(ReceiveError::Invalid(e));
-        }
         let message = *sample.user_header().message();
         let origin = sample.origin();
         if let Some((last_origin, last_sequence)) = counters.last
             && last_origin == origin
             && message.sequence > last_sequence + 1
         {
-            counters.lost += message.sequence - last_sequence - 1;
+            let gap = message.sequence - last_sequence - 1;
+            if self.newest_only {
+                counters.skipped += gap;
+            } else {
+                counters.lost += gap;
+            }
         }
+        // An invalid message arrived, so it is not lost: it advances the sequence too.
         counters.last = Some((origin, message.sequence));
+        if let Err(e) = T::validate(sample.user_header(), sample.payload()) {
+            counters.invalid += 1;
+            self.counters.set(counters);
+            return Err(ReceiveError::Invalid(e));
+        }
         counters.received += 1;
         self.counters.set(counters);
         let hop_ns = now.saturating_sub(message.publish_stamp_ns);

@@ -174,7 +174,10 @@ fn invalid_messages_are_dropped_with_a_typed_error_and_the_next_one_flows() {
         .expect("ok")
         .expect("good message after bad ones");
     assert_eq!(next.payload()[0].position[0], 2.5);
-    assert_eq!(subscriber.stats().invalid, 4);
+    let stats = subscriber.stats();
+    assert_eq!(stats.invalid, 4);
+    // Rejected messages arrived: they are not also counted as lost.
+    assert_eq!(stats.lost, 0);
 }
 
 #[test]
@@ -205,6 +208,32 @@ fn receive_latest_skips_stale_frames_and_overflow_counts_as_lost() {
     }
     assert_eq!(sequences, [9, 10, 11, 12]);
     assert_eq!(subscriber.stats().lost, 6);
+}
+
+#[test]
+fn a_newest_only_subscriber_counts_overwritten_messages_as_skipped() {
+    let rt = runtime("newest-only");
+    let mut publisher = rt.publisher::<RobotStateTopic>().create().expect("pub");
+    let subscriber = rt
+        .subscriber::<RobotStateTopic>()
+        .newest_only()
+        .create()
+        .expect("sub");
+    let send = |publisher: &mut parta_runtime::Publisher<RobotStateTopic>| {
+        publisher
+            .publish_copy(PlainHeader::default(), &[RobotState::default()], now_ns())
+            .expect("send")
+    };
+    send(&mut publisher);
+    assert!(subscriber.receive_latest().expect("ok").is_some());
+    // 10 more into a queue of 4: 6 overwritten, 3 superseded, the newest taken.
+    for _ in 0..10 {
+        send(&mut publisher);
+    }
+    let newest = subscriber.receive_latest().expect("ok").expect("message");
+    assert_eq!(newest.header().message.sequence, 10);
+    let stats = subscriber.stats();
+    assert_eq!((stats.lost, stats.skipped, stats.received), (0, 9, 5));
 }
 
 #[test]

@@ -36,7 +36,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The version of every wire type in this crate. Bump it whenever a layout or a meaning changes:
 /// a receiver rejects messages whose header carries another version.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// The header every message starts with (inside each topic's user header).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
@@ -82,6 +82,9 @@ pub trait Topic: 'static {
     const NAME: &'static str;
     /// Default capacity of the payload slice, in items. Publishers may configure more.
     const DEFAULT_MAX_LEN: usize;
+    /// Most publishers the topic's service accepts. Four covers one producer overlapping its
+    /// restarted self plus tools; topics every node publishes (health) need one per node.
+    const MAX_PUBLISHERS: usize = 4;
     /// Topic-specific header, carried as iceoryx2's user header.
     type Header: Debug + Copy + Default + ZeroCopySend + Stamped + 'static;
     /// One element of the payload slice.

@@ -109,6 +109,9 @@ pub struct CloudHeader {
     pub has_labels: u32,
     /// Pose of the camera in the world frame when the frame was taken.
     pub world_from_camera: Pose,
+    /// Capture time in the driver's clock (the depth frame's `sim_time_ns`): lets consumers
+    /// relate perception to `robot/state` and `motion/status` times, in either sim clock.
+    pub driver_time_ns: u64,
 }
 
 /// One point of a cloud, world frame.
@@ -245,6 +248,8 @@ pub struct PartsHeader {
     pub part_count: u32,
     /// 1 when the segmentation came from sim labels (oracle), 0 when it was predicted.
     pub oracle: u32,
+    /// Capture time of the cloud in the driver's clock (carried from [`CloudHeader`]).
+    pub driver_time_ns: u64,
     /// Detected parts; entries past `part_count` are zero.
     pub parts: [PartInstance; MAX_PARTS],
 }
@@ -271,9 +276,9 @@ pub struct PartScore {
     pub instance: u16,
     /// [`PartClass`] as `u8`.
     pub class: u8,
-    /// Reserved, always 0.
-    pub reserved: u8,
-    /// Part-level affordance score (higher = better part to interact with).
+    /// [`Primitive`] as `u8`: the primitive `score` is for (the part's better one).
+    pub primitive: u8,
+    /// Part-level affordance score in [0, 1] (higher = better part to interact with).
     pub score: f32,
     /// Index into the payload of the best point on this part.
     pub best_point: u32,
@@ -299,6 +304,8 @@ pub struct AffordanceHeader {
     pub part_count: u32,
     /// 1 when computed on oracle segmentation.
     pub oracle: u32,
+    /// Capture time of the cloud in the driver's clock (carried from [`CloudHeader`]).
+    pub driver_time_ns: u64,
     /// Part scores; entries past `part_count` are zero.
     pub parts: [PartScore; MAX_PARTS],
 }
@@ -319,8 +326,43 @@ pub struct PointAffordance {
     pub score_pre: f32,
     /// Instance index, or -1.
     pub instance: i16,
+    /// [`Primitive`] as `u8`: the primitive `score` and `direction` are for (the point's
+    /// better one).
+    pub primitive: u8,
     /// Reserved, always 0.
-    pub reserved: u16,
+    pub reserved: u8,
+}
+
+/// How the gripper acts on a point: the two primitives of the paper (Where2Act's pull and push).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum Primitive {
+    /// Approach, close the fingers on the point, move along the direction.
+    Pull = 0,
+    /// Approach with closed fingers, move along the direction without grasping.
+    Push = 1,
+}
+
+impl Primitive {
+    /// Both primitives, in wire order (also the column order of the model's outputs and of
+    /// the dataset's `[.., 2]` tensors).
+    pub const ALL: [Primitive; 2] = [Primitive::Pull, Primitive::Push];
+
+    /// The lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Primitive::Pull => "pull",
+            Primitive::Push => "push",
+        }
+    }
+}
+
+impl TryFrom<u8> for Primitive {
+    type Error = u8;
+    fn try_from(value: u8) -> Result<Self, u8> {
+        Primitive::ALL.get(value as usize).copied().ok_or(value)
+    }
 }
 
 /// Flags of one motion segment.
@@ -454,6 +496,9 @@ pub struct MotionStatus {
     pub segment: u32,
     /// Progress through the whole goal, in [0, 1].
     pub progress: f64,
+    /// `driver_time_ns` of the `robot/state` of the cycle this status was decided in (the
+    /// driver's clock: sim time in lockstep).
+    pub driver_time_ns: u64,
 }
 
 /// Payload item of `robot/setpoint` (exactly one per message): where the gripper should be now.

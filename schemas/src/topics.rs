@@ -171,6 +171,7 @@ impl Topic for AffordanceTopic {
         part_slots(T, header.part_count, header.parts.iter().map(|p| p.class))?;
         for part in &header.parts[..header.part_count as usize] {
             validate::finite(T, "parts[].score", 0, [part.score as f64])?;
+            validate::enum_value::<Primitive>(T, "parts[].primitive", part.primitive)?;
             validate::in_range(
                 T,
                 "parts[].best_point",
@@ -186,6 +187,7 @@ impl Topic for AffordanceTopic {
             validate::finite(T, "normal", i, p.normal.map(f64::from))?;
             validate::finite(T, "direction", i, p.direction.map(f64::from))?;
             validate::finite(T, "score", i, [p.score as f64, p.score_pre as f64])?;
+            validate::enum_value::<Primitive>(T, "primitive", p.primitive)?;
         }
         Ok(())
     }
@@ -321,6 +323,8 @@ pub struct HealthTopic;
 impl Topic for HealthTopic {
     const NAME: &'static str = "health";
     const DEFAULT_MAX_LEN: usize = 1;
+    // Every node of a graph reports here, each possibly overlapping its restarted self.
+    const MAX_PUBLISHERS: usize = 32;
     type Header = PlainHeader;
     type Item = HealthReport;
 
@@ -565,6 +569,28 @@ mod tests {
         ));
         header.parts[0].best_point = 0;
         assert_eq!(AffordanceTopic::validate(&header, &points), Ok(()));
+        header.parts[0].primitive = 2;
+        assert!(matches!(
+            AffordanceTopic::validate(&header, &points),
+            Err(ValidationError::UnknownEnum {
+                field: "parts[].primitive",
+                value: 2,
+                ..
+            })
+        ));
+        header.parts[0].primitive = Primitive::Push as u8;
+        let unknown_point_primitive = [PointAffordance {
+            instance: 0,
+            primitive: 7,
+            ..Default::default()
+        }];
+        assert!(matches!(
+            AffordanceTopic::validate(&header, &unknown_point_primitive),
+            Err(ValidationError::UnknownEnum {
+                field: "primitive",
+                ..
+            })
+        ));
     }
 
     #[test]

@@ -13,7 +13,7 @@
 //! 3. pairs the depth frame with the label frame of the same `sequence` and `origin_stamp_ns`
 //!    (both must match: a restarted label publisher restarts its sequence), if one arrived;
 //! 4. runs [`Sensor::process`] and publishes the cloud: `CloudHeader { frame_sequence,
-//!    point_count, has_labels, world_from_camera }`, origin stamp = the depth frame's.
+//!    point_count, has_labels, world_from_camera, driver_time_ns }`, origin stamp = the depth frame's.
 //!
 //! A frame the sensor refuses ([`FrameError`](crate::FrameError): bad intrinsics, all NaN,
 //! nothing in the workspace, label size mismatch, ...) is dropped with an error log saying why
@@ -240,6 +240,7 @@ impl Core {
             point_count: info.points as u32,
             has_labels: info.has_labels as u32,
             world_from_camera: header.world_from_camera,
+            driver_time_ns: header.sim_time_ns,
             ..CloudHeader::default()
         };
         let clouds = &mut self.clouds;
@@ -323,8 +324,8 @@ pub fn run(
     }
     let config = settings.sensor_config();
     let sensor = Sensor::new(config)?;
-    let depth = rt.subscriber::<DepthTopic>().create()?;
-    let labels = rt.subscriber::<LabelTopic>().create()?;
+    let depth = rt.subscriber::<DepthTopic>().newest_only().create()?;
+    let labels = rt.subscriber::<LabelTopic>().newest_only().create()?;
     let clouds = rt
         .publisher::<CloudTopic>()
         .max_len(config.points)
