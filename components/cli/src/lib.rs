@@ -1,8 +1,10 @@
-//! The `parta` command: launch a graph, render, collect data, benchmark.
+//! The `parta` command: launch a graph, render, collect data, train and evaluate, benchmark.
 
 pub mod bench_ipc;
 mod bench_trajectory;
+mod episodes;
 mod launch_cmd;
+mod model_cmd;
 pub mod probe;
 mod render;
 
@@ -41,6 +43,13 @@ enum Command {
     Collect(parta_collect::cli::CollectArgs),
     /// Inspect a collected dataset.
     Dataset(parta_collect::cli::DatasetArgs),
+    /// Train the perception model on a collected dataset (safetensors weights + JSON sidecar).
+    Train(model_cmd::TrainArgs),
+    /// Evaluate trained weights.
+    Eval {
+        #[command(subcommand)]
+        which: model_cmd::EvalCommand,
+    },
     /// Render a scene: depth and label images as PNG (and the cloud as PLY).
     Render(render::RenderArgs),
     /// Benchmarks.
@@ -56,6 +65,8 @@ enum BenchCommand {
     Ipc(bench_ipc::IpcBenchArgs),
     /// Interaction trials per second, and how their cost grows with scene size and directions.
     Collect(parta_collect::cli::BenchCollectArgs),
+    /// Segmentation + affordance time per cloud with trained weights.
+    Perception(model_cmd::PerceptionBenchArgs),
     /// Per-cycle compute and jitter of the parta-trajectory process at its control rate.
     Trajectory(bench_trajectory::TrajectoryBenchArgs),
     /// Receiving side of `bench ipc` (started by it; not for direct use).
@@ -76,11 +87,14 @@ pub fn main() -> ExitCode {
         Command::Render(args) => render::run(args),
         Command::Collect(args) => parta_collect::cli::run_collect(&args),
         Command::Dataset(args) => parta_collect::cli::run_dataset(&args),
+        Command::Train(args) => model_cmd::run_train(args),
+        Command::Eval { which } => model_cmd::run_eval(which),
         Command::Bench { which } => match which {
             BenchCommand::Ipc(args) => bench_ipc::run(args),
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),
             BenchCommand::Trajectory(args) => bench_trajectory::run(args),
             BenchCommand::Collect(args) => parta_collect::cli::run_bench_collect(&args),
+            BenchCommand::Perception(args) => model_cmd::run_bench(args),
         },
     };
     match result {

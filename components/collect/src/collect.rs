@@ -95,10 +95,13 @@ impl CollectConfig {
                 (2, 1, 3, 6)
             }
             Preset::Small => {
+                // Many scenes, few directions: the segmentation heads need shapes more than
+                // the affordance heads need direction resolution (17 of the paper's 68).
+                // Clouds have the graph's 2048 points so the network sees the same density.
                 sim.camera.width = 256;
                 sim.camera.height = 256;
-                sensor.points = 1024;
-                (56, 4, 12, 34)
+                sensor.points = 2048;
+                (224, 8, 8, 17)
             }
             Preset::Full => (2100, 8, 32, 68),
         };

@@ -78,7 +78,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     stats(
         "point_affordance",
         time(runs, || {
-            std::hint::black_box(model.point_affordance(&canon).ok());
+            std::hint::black_box(
+                model
+                    .point_affordance(&canon, parta_schemas::PartClass::HingeDoor)
+                    .ok(),
+            );
         }),
     );
     let src: Vec<[f64; 3]> = (0..500)

@@ -3,7 +3,10 @@
 //! (`seed/paper.md` §3.1).
 #![warn(missing_docs)]
 
+pub mod infer;
+pub mod invariance;
 pub mod knn;
 pub mod net;
 pub mod pose;
 pub mod rng;
+pub mod train;

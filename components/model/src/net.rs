@@ -1,5 +1,7 @@
-//! The network skeleton on candle (CPU): a DGCNN-lite backbone with fused EdgeConv, a part
-//! class head, an NPCS head and a point-level affordance head over canonical coordinates.
+//! The networks on candle (CPU): a DGCNN-lite backbone with fused EdgeConv and its per-point
+//! heads (part class, NPCS, instance offset), the per-part affordance network over canonical
+//! coordinates (point head `A_pre` + directions, part-score head) and the residual head over
+//! the whole cloud (`A_res`).
 //!
 //! # Frames and inputs
 //! - [`Model::forward`] takes a cloud `[N, in_channels]` (by default xyz in metres + unit
@@ -30,8 +32,8 @@
 //! let idx = knn(&xyz, model.config().k)?;
 //! let out = model.forward(&cloud_tensor(&xyz, &normals, &dev)?, &idx)?;
 //! assert_eq!(out.class_logits.dims(), &[64, parta_schemas::PartClass::COUNT]);
-//! let aff = model.point_affordance(&out.npcs)?; // here NPCS stands in for canonical points
-//! assert_eq!(aff.score.dims(), &[64]);
+//! let aff = model.point_affordance(&out.npcs, parta_schemas::PartClass::HingeDoor)?; // NPCS stands in
+//! assert_eq!(aff.score.dims(), &[64, 2]);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
@@ -44,7 +46,7 @@ use parta_schemas::PartClass;
 use crate::rng::SplitMix64;
 
 /// Version of the weights + sidecar format written by [`Model::save`].
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// The sidecar's `format` tag.
 pub const FORMAT_TAG: &str = "parta-model";
 
@@ -143,8 +145,10 @@ pub struct ModelConfig {
     pub feature_channels: usize,
     /// Hidden width of the class and NPCS heads.
     pub head_hidden: usize,
-    /// Hidden width of the point-level affordance head.
+    /// Hidden width of the point-level affordance head and the part-score head.
     pub affordance_hidden: usize,
+    /// Hidden width of the residual head over the whole cloud.
+    pub residual_hidden: usize,
     /// Number of part classes (the class head's width), [`PartClass::COUNT`].
     pub num_classes: usize,
     /// Neighbours per point in the kNN indices.
@@ -161,6 +165,7 @@ impl Default for ModelConfig {
             feature_channels: 128,
             head_hidden: 64,
             affordance_hidden: 64,
+            residual_hidden: 32,
             num_classes: PartClass::COUNT,
             k: crate::knn::DEFAULT_K,
         }
@@ -177,6 +182,7 @@ impl ModelConfig {
             feature_channels: 32,
             head_hidden: 16,
             affordance_hidden: 16,
+            residual_hidden: 8,
             num_classes: PartClass::COUNT,
             k: 8,
         }
@@ -189,6 +195,7 @@ impl ModelConfig {
             self.feature_channels,
             self.head_hidden,
             self.affordance_hidden,
+            self.residual_hidden,
             self.num_classes,
             self.k,
         ];
@@ -236,15 +243,21 @@ pub struct Outputs {
     pub class_logits: Tensor,
     /// Predicted NPCS coordinates `[N, 3]`, in `[-0.5, 0.5]` (part canonical frame, unitless).
     pub npcs: Tensor,
+    /// Predicted offset from each point to its instance's centroid `[N, 3]`, metres, in the
+    /// input's frame (clustering input: `p + offset` gathers an instance around one point).
+    pub offsets: Tensor,
 }
 
-/// Outputs of [`Model::point_affordance`] for one part.
+/// Outputs of [`Model::point_affordance`] for one part. Column / row `j` of the per-primitive
+/// outputs is [`parta_schemas::Primitive`] with wire value `j` (0 pull, 1 push).
 #[derive(Debug, Clone)]
 pub struct AffordanceOutputs {
-    /// Point-level score `A_pre` in `(0, 1)`, `[M]`.
+    /// Point-level score `A_pre` in `(0, 1)`, `[M, 2]`.
     pub score: Tensor,
-    /// Proposed interaction direction `[M, 3]`, unit vectors in the part's canonical frame.
+    /// Proposed interaction direction `[M, 2, 3]`, unit vectors in the part's canonical frame.
     pub direction: Tensor,
+    /// Part-level score in `(0, 1)`, `[2]`.
+    pub part_score: Tensor,
 }
 
 /// The DGCNN-lite with its heads. Owns its variables in a [`VarMap`] (for optimizers and I/O).
@@ -260,11 +273,20 @@ pub struct Model {
     cls2: Linear,
     npcs1: Linear,
     npcs2: Linear,
+    off1: Linear,
+    off2: Linear,
     aff1: Linear,
     aff2: Linear,
     aff_local: Linear,
     aff_global: Linear,
     aff_out: Linear,
+    part1: Linear,
+    part2: Linear,
+    res1: Linear,
+    res2: Linear,
+    res_local: Linear,
+    res_global: Linear,
+    res_out: Linear,
 }
 
 impl Model {
@@ -287,6 +309,7 @@ impl Model {
             config.head_hidden,
             config.affordance_hidden,
         );
+        let r = config.residual_hidden;
         let lin = |i, o, name: &str| candle_nn::linear(i, o, vb.pp(name));
         let model = Self {
             embed: lin(local, e, "embed")?,
@@ -296,11 +319,20 @@ impl Model {
             cls2: lin(h, config.num_classes, "cls2")?,
             npcs1: lin(f, h, "npcs1")?,
             npcs2: lin(h, 3, "npcs2")?,
+            off1: lin(f, h, "off1")?,
+            off2: lin(h, 3, "off2")?,
             aff1: lin(3, a, "aff1")?,
             aff2: lin(a, a, "aff2")?,
             aff_local: lin(a, a, "aff_local")?,
             aff_global: candle_nn::linear_no_bias(a, a, vb.pp("aff_global"))?,
-            aff_out: lin(a, 4, "aff_out")?,
+            aff_out: lin(a, 8, "aff_out")?,
+            part1: lin(a + config.num_classes, a, "part1")?,
+            part2: lin(a, 2, "part2")?,
+            res1: lin(config.in_channels + 2, r, "res1")?,
+            res2: lin(r, r, "res2")?,
+            res_local: lin(r, r, "res_local")?,
+            res_global: candle_nn::linear_no_bias(r, r, vb.pp("res_global"))?,
+            res_out: lin(r, 2, "res_out")?,
             edges,
             config,
             varmap,
@@ -404,42 +436,90 @@ impl Model {
                 .forward(&self.npcs1.forward(&features)?.relu()?)?,
         )?
         .affine(1.0, -0.5)?;
+        let offsets = self.off2.forward(&self.off1.forward(&features)?.relu()?)?;
         Ok(Outputs {
             features,
             class_logits,
             npcs,
+            offsets,
         })
     }
 
-    /// Point-level affordance of one part from its points in the part's canonical frame.
+    /// Point-level affordance (`A_pre`, directions) and the part score of one part, from its
+    /// points in the part's canonical frame.
     ///
     /// `canonical`: `[M, 3]` f32, NPCS units (e.g. `Similarity::apply_inverse` of the observed
-    /// points). A PointNet over the part: per-point MLP, max-pool over the part, then a head on
-    /// local + pooled features. Invariant to the object's pose by construction.
-    pub fn point_affordance(&self, canonical: &Tensor) -> Result<AffordanceOutputs, ModelError> {
-        match canonical.dims() {
-            [m, 3] if *m > 0 && canonical.dtype() == DType::F32 => {}
+    /// points); `class`: the part's class. A PointNet over the part: per-point MLP, max-pool over
+    /// the part, then a point head on local + pooled features and a part head on the pooled
+    /// feature and the class. It sees only canonical coordinates, so its output does not change
+    /// when the object moves.
+    pub fn point_affordance(
+        &self,
+        canonical: &Tensor,
+        class: PartClass,
+    ) -> Result<AffordanceOutputs, ModelError> {
+        let m = match canonical.dims() {
+            [m, 3] if *m > 0 && canonical.dtype() == DType::F32 => *m,
             d => {
                 return Err(ModelError::InvalidInput(format!(
                     "canonical points must be [M > 0, 3] f32, got {d:?} {:?}",
                     canonical.dtype()
                 )));
             }
-        }
+        };
         let x = canonical.contiguous()?;
         let h = self.aff2.forward(&self.aff1.forward(&x)?.relu()?)?.relu()?;
-        let g = h.max_keepdim(0)?;
+        let g = h.max_keepdim(0)?; // [1, A]
         let z = self
             .aff_local
             .forward(&h)?
             .broadcast_add(&self.aff_global.forward(&g)?)?
             .relu()?;
-        let out = self.aff_out.forward(&z)?; // [M, 4]
-        let score = candle_nn::ops::sigmoid(&out.narrow(1, 0, 1)?.contiguous()?)?.squeeze(1)?;
-        let dir = out.narrow(1, 1, 3)?.contiguous()?;
-        let norm = dir.sqr()?.sum_keepdim(1)?.affine(1.0, 1e-12)?.sqrt()?;
+        let out = self.aff_out.forward(&z)?; // [M, 8]
+        let score = candle_nn::ops::sigmoid(&out.narrow(1, 0, 2)?.contiguous()?)?;
+        let dir = out.narrow(1, 2, 6)?.contiguous()?.reshape((m, 2, 3))?;
+        let norm = dir.sqr()?.sum_keepdim(2)?.affine(1.0, 1e-12)?.sqrt()?;
         let direction = dir.broadcast_div(&norm)?;
-        Ok(AffordanceOutputs { score, direction })
+        let mut onehot = vec![0f32; self.config.num_classes];
+        if let Some(slot) = onehot.get_mut(class.index() as usize) {
+            *slot = 1.0;
+        }
+        let onehot = Tensor::from_vec(onehot, (1, self.config.num_classes), &self.device)?;
+        let part_in = Tensor::cat(&[&g, &onehot], 1)?.contiguous()?;
+        let part_score =
+            candle_nn::ops::sigmoid(&self.part2.forward(&self.part1.forward(&part_in)?.relu()?)?)?
+                .squeeze(0)?;
+        Ok(AffordanceOutputs {
+            score,
+            direction,
+            part_score,
+        })
+    }
+
+    /// The residual head over the whole cloud: `A_res` `[N, 2]` in `(-0.5, 0.5)` from the
+    /// cloud's points `[N, in_channels]` (as given to [`Self::forward`]) and `A_pre` `[N, 2]`
+    /// (0 for points outside every part). `A = clamp(A_pre + A_res, 0, 1)`.
+    pub fn residual(&self, points: &Tensor, a_pre: &Tensor) -> Result<Tensor, ModelError> {
+        let (n, c) = points.dims2().map_err(|_| {
+            ModelError::InvalidInput(format!("points must be [N, C], got {:?}", points.dims()))
+        })?;
+        if c != self.config.in_channels || a_pre.dims() != [n, 2] {
+            return Err(ModelError::InvalidInput(format!(
+                "residual needs points [N, {}] and A_pre [N, 2], got {:?} and {:?}",
+                self.config.in_channels,
+                points.dims(),
+                a_pre.dims()
+            )));
+        }
+        let x = Tensor::cat(&[points, a_pre], 1)?.contiguous()?;
+        let h = self.res2.forward(&self.res1.forward(&x)?.relu()?)?.relu()?;
+        let g = h.max_keepdim(0)?;
+        let z = self
+            .res_local
+            .forward(&h)?
+            .broadcast_add(&self.res_global.forward(&g)?)?
+            .relu()?;
+        Ok(self.res_out.forward(&z)?.tanh()?.affine(0.5, 0.0)?)
     }
 
     /// Sidecar path for a weights path: same path with extension `json`.
@@ -641,10 +721,20 @@ mod tests {
         assert_eq!(out.npcs.dims(), &[n, 3]);
         let npcs: Vec<Vec<f32>> = out.npcs.to_vec2().expect("npcs");
         assert!(npcs.iter().flatten().all(|v| v.abs() <= 0.5));
-        let aff = model.point_affordance(&out.npcs).expect("affordance");
-        assert_eq!(aff.score.dims(), &[n]);
-        assert_eq!(aff.direction.dims(), &[n, 3]);
-        let dirs: Vec<Vec<f32>> = aff.direction.to_vec2().expect("dirs");
+        assert_eq!(out.offsets.dims(), &[n, 3]);
+        let aff = model
+            .point_affordance(&out.npcs, PartClass::HingeDoor)
+            .expect("affordance");
+        assert_eq!(aff.score.dims(), &[n, 2]);
+        assert_eq!(aff.direction.dims(), &[n, 2, 3]);
+        assert_eq!(aff.part_score.dims(), &[2]);
+        let res = model.residual(&pts, &aff.score).expect("residual");
+        assert_eq!(res.dims(), &[n, 2]);
+        let dirs: Vec<Vec<f32>> = aff
+            .direction
+            .reshape((2 * n, 3))
+            .and_then(|d| d.to_vec2())
+            .expect("dirs");
         for d in dirs {
             let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             assert!((l - 1.0).abs() < 1e-4);
@@ -681,6 +771,23 @@ mod tests {
         );
         assert_eq!(max_abs_diff(&a.class_logits, &b.class_logits), 0.0);
         assert_eq!(max_abs_diff(&a.npcs, &b.npcs), 0.0);
+        assert_eq!(max_abs_diff(&a.offsets, &b.offsets), 0.0);
+        let (pa, pb) = (
+            model
+                .point_affordance(&a.npcs, PartClass::SliderDrawer)
+                .expect("a"),
+            loaded
+                .point_affordance(&a.npcs, PartClass::SliderDrawer)
+                .expect("b"),
+        );
+        assert_eq!(max_abs_diff(&pa.score, &pb.score), 0.0);
+        assert_eq!(max_abs_diff(&pa.direction, &pb.direction), 0.0);
+        assert_eq!(max_abs_diff(&pa.part_score, &pb.part_score), 0.0);
+        let (ra, rb) = (
+            model.residual(&pts, &pa.score).expect("a"),
+            loaded.residual(&pts, &pa.score).expect("b"),
+        );
+        assert_eq!(max_abs_diff(&ra, &rb), 0.0);
 
         // Missing file.
         let missing = dir.join("none.safetensors");
@@ -742,7 +849,10 @@ mod tests {
         std::fs::copy(&path, &v2).expect("copy");
         std::fs::write(
             Model::sidecar_path(&v2),
-            text.replace("\"format_version\": 1", "\"format_version\": 99"),
+            text.replace(
+                &format!("\"format_version\": {FORMAT_VERSION}"),
+                "\"format_version\": 99",
+            ),
         )
         .expect("write");
         assert!(matches!(
@@ -821,8 +931,15 @@ mod tests {
                 .flat_map(|&y| fit.transform.apply_inverse(y).map(|v| v as f32))
                 .collect();
             let t = Tensor::from_vec(canonical, (npcs.len(), 3), &dev).expect("tensor");
-            let aff = model.point_affordance(&t).expect("affordance");
-            scores.push(aff.score.to_vec1::<f32>().expect("scores"));
+            let aff = model
+                .point_affordance(&t, PartClass::HingeDoor)
+                .expect("affordance");
+            scores.push(
+                aff.score
+                    .flatten_all()
+                    .and_then(|s| s.to_vec1::<f32>())
+                    .expect("scores"),
+            );
         }
         let worst = scores[0]
             .iter()

@@ -262,7 +262,8 @@ pub fn umeyama<T: Copy + Into<f64>>(
 }
 
 /// Settings of [`fit_ransac`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RansacConfig {
     /// Number of hypotheses drawn.
     pub iterations: usize,

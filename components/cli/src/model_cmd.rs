@@ -1,0 +1,427 @@
+//! `parta train`, `parta eval invariance` and `parta bench perception`: the model's tools.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use parta_collect::{Manifest, Shard};
+use parta_model::infer::{CloudView, Perception, PerceptionConfig};
+use parta_model::train::{
+    Metrics, Progress, TrainConfig, TrainInstance, TrainSample, TrainScene, evaluate, train,
+};
+use parta_schemas::PartClass;
+
+/// Training presets.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum TrainPreset {
+    /// A tiny network, two epochs: smoke tests.
+    Tiny,
+    /// The shipped weights: the default network, 1148 steps of a 60-epoch schedule (≈ 16–28 min on 2 cores).
+    Small,
+}
+
+/// `parta train`.
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Dataset directory written by `parta collect`.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output weights (safetensors; the JSON sidecar and checkpoints go beside it).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Settings preset.
+    #[arg(long, value_enum, default_value = "small")]
+    pub preset: TrainPreset,
+    /// Seed (initialisation, shuffling, augmentation).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Epochs (overrides the preset).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Wall-time budget in seconds, 0 = none (overrides the preset).
+    #[arg(long)]
+    pub time_budget_s: Option<f64>,
+    /// Continue from the checkpoint beside `--out` (same settings required).
+    #[arg(long)]
+    pub resume: bool,
+    /// Also write the final report (losses, validation metrics) as JSON here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+}
+
+/// `parta eval ...`.
+#[derive(Debug, clap::Subcommand)]
+pub enum EvalCommand {
+    /// Affordance under random rigid motions of the same scenes: canonical-frame heads vs the
+    /// same heads fed world-frame coordinates.
+    Invariance(InvarianceArgs),
+    /// Validation metrics of weights on a dataset (every scene).
+    Metrics(MetricsArgs),
+    /// Episodes of the sim graph on generated objects, scored against the sim's joint states.
+    Episodes(crate::episodes::EpisodesArgs),
+}
+
+/// `parta eval invariance`.
+#[derive(Debug, clap::Args)]
+pub struct InvarianceArgs {
+    /// Weights from `parta train`.
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// Dataset directory (scenes to transform).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Scenes used (from the start of the dataset).
+    #[arg(long, default_value_t = 8)]
+    pub scenes: usize,
+    /// Random transforms per scene.
+    #[arg(long, default_value_t = 4)]
+    pub transforms: usize,
+    /// Largest rotation about the vertical axis (degrees); the other axes get a tenth of it.
+    #[arg(long, default_value_t = 180.0)]
+    pub max_yaw_deg: f64,
+    /// Largest translation per axis (m).
+    #[arg(long, default_value_t = 0.5)]
+    pub max_translation_m: f64,
+    /// Seed of the transforms.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// `parta eval metrics`.
+#[derive(Debug, clap::Args)]
+pub struct MetricsArgs {
+    /// Weights from `parta train`.
+    #[arg(long)]
+    pub weights: PathBuf,
+    /// Dataset directory.
+    #[arg(long)]
+    pub data: PathBuf,
+}
+
+/// `parta bench perception`.
+#[derive(Debug, clap::Args)]
+pub struct PerceptionBenchArgs {
+    /// Weights (default: the shipped ones).
+    #[arg(long, default_value = "weights/parta-small.safetensors")]
+    pub weights: PathBuf,
+    /// Dataset to take clouds from (default: a synthetic scene rendered here).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Timed iterations.
+    #[arg(long, default_value_t = 50)]
+    pub iterations: usize,
+}
+
+/// Reads every scene of a dataset as training scenes.
+pub fn load_scenes(dir: &Path) -> Result<Vec<TrainScene>> {
+    let manifest_path = dir.join("manifest.json");
+    let manifest = Manifest::read(&manifest_path)?;
+    if manifest.shards.is_empty() {
+        bail!("{}: the dataset has no shards", manifest_path.display());
+    }
+    let mut scenes = Vec::new();
+    for entry in &manifest.shards {
+        let path = dir.join(&entry.file);
+        let shard = Shard::read(&path)?;
+        scenes.extend(
+            shard_scenes(&shard).with_context(|| format!("converting {}", path.display()))?,
+        );
+    }
+    Ok(scenes)
+}
+
+fn class_of(raw: u8) -> Result<PartClass> {
+    PartClass::try_from(raw).map_err(|v| anyhow::anyhow!("unknown part class {v}"))
+}
+
+fn triple(v: &[f32], i: usize) -> [f32; 3] {
+    [v[3 * i], v[3 * i + 1], v[3 * i + 2]]
+}
+
+/// The scenes of one shard.
+pub fn shard_scenes(shard: &Shard) -> Result<Vec<TrainScene>> {
+    let mut out = Vec::with_capacity(shard.scene_count());
+    for s in 0..shard.scene_count() {
+        let pts = Shard::range(&shard.point_offsets, s);
+        let insts = Shard::range(&shard.instance_offsets, s);
+        let samples = Shard::range(&shard.sample_offsets, s);
+        let mut scene = TrainScene {
+            index: shard.scene_index[s] as u64,
+            ..Default::default()
+        };
+        for i in pts.clone() {
+            scene.positions.push(triple(&shard.points, i));
+            scene.normals.push(triple(&shard.normals, i));
+            scene.class.push(class_of(shard.class[i])?);
+            scene.instance.push(shard.instance[i]);
+            scene.npcs.push(triple(&shard.npcs, i));
+        }
+        for k in insts {
+            let r = &shard.instance_rotation[9 * k..9 * k + 9];
+            scene.instances.push(TrainInstance {
+                class: class_of(shard.instance_class[k])?,
+                rotation: [[r[0], r[1], r[2]], [r[3], r[4], r[5]], [r[6], r[7], r[8]]],
+                translation: triple(&shard.instance_translation, k),
+                scale: shard.instance_scale[k],
+                part_score: [
+                    shard.instance_part_score[2 * k],
+                    shard.instance_part_score[2 * k + 1],
+                ],
+            });
+        }
+        for p in samples {
+            let d = &shard.sample_best_dir_part[6 * p..6 * p + 6];
+            scene.samples.push(TrainSample {
+                point: shard.sample_point[p] as u32,
+                instance: shard.sample_instance[p] as u16,
+                score: [shard.sample_score[2 * p], shard.sample_score[2 * p + 1]],
+                best_dir_part: [[d[0], d[1], d[2]], [d[3], d[4], d[5]]],
+            });
+        }
+        scene.validate()?;
+        out.push(scene);
+    }
+    Ok(out)
+}
+
+fn print_metrics(m: &Metrics) {
+    println!(
+        "  segmentation mIoU {:.3} | instance acc {:.3} | NPCS err {:.4} | rot err {:.1}° | \
+         trans err {:.3} m\n  affordance L2 {:.4} | corr {:.3} | part ranking acc {:.3} ({} of {} pairs \
+         found) | scenes {}",
+        m.segmentation_miou,
+        m.instance_accuracy,
+        m.npcs_error,
+        m.rotation_error_deg,
+        m.translation_error_m,
+        m.affordance_l2,
+        m.affordance_correlation,
+        m.part_ranking_accuracy,
+        m.part_ranking_pairs[1],
+        m.part_ranking_pairs[0],
+        m.scenes
+    );
+}
+
+/// `parta train`.
+pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
+    let mut config = match args.preset {
+        TrainPreset::Tiny => TrainConfig::tiny(),
+        TrainPreset::Small => TrainConfig::small(),
+    };
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    if let Some(e) = args.epochs {
+        config.epochs = e;
+    }
+    if let Some(t) = args.time_budget_s {
+        config.time_budget_s = t;
+    }
+    let scenes = load_scenes(&args.data)?;
+    println!(
+        "parta train: {} scenes from {}, preset {:?}, seed {}, {} epochs, budget {} s",
+        scenes.len(),
+        args.data.display(),
+        args.preset,
+        config.seed,
+        config.epochs,
+        config.time_budget_s
+    );
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:30} {pos}/{len} steps {elapsed}<{eta} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut on_progress = |p: &Progress| match p {
+        Progress::Start {
+            steps_per_epoch,
+            epochs,
+            first_epoch,
+        } => {
+            bar.set_length((*steps_per_epoch * epochs) as u64);
+            bar.set_position((*steps_per_epoch * first_epoch) as u64);
+        }
+        Progress::Step { epoch, losses, .. } => {
+            bar.inc(1);
+            bar.set_message(format!(
+                "ep {epoch} L {:.3} seg {:.3} off {:.3} npcs {:.3} pt {:.3} dir {:.3} part {:.3} res {:.3}",
+                losses.total,
+                losses.seg,
+                losses.offset,
+                losses.npcs,
+                losses.point,
+                losses.direction,
+                losses.part,
+                losses.residual
+            ));
+        }
+        Progress::Epoch {
+            epoch,
+            losses,
+            metrics,
+            elapsed_s,
+        } => {
+            bar.suspend(|| {
+                println!(
+                    "epoch {epoch} ({elapsed_s:.0} s): loss {:.4} (seg {:.3} off {:.3} npcs {:.3} \
+                     point {:.3} dir {:.3} part {:.3} res {:.3}); validation:",
+                    losses.total,
+                    losses.seg,
+                    losses.offset,
+                    losses.npcs,
+                    losses.point,
+                    losses.direction,
+                    losses.part,
+                    losses.residual
+                );
+                print_metrics(metrics);
+            });
+        }
+    };
+    let report = train(&scenes, &config, &args.out, args.resume, &mut on_progress)?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {} after {} epochs, {} steps, {:.0} s ({} train / {} validation scenes); final validation:",
+        args.out.display(),
+        report.epochs,
+        report.steps,
+        report.elapsed_s,
+        report.train_scenes,
+        report.validation_scenes
+    );
+    print_metrics(&report.metrics);
+    if let Some(path) = &args.report {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `parta eval ...`.
+pub fn run_eval(cmd: EvalCommand) -> Result<ExitCode> {
+    match cmd {
+        EvalCommand::Metrics(args) => {
+            let model = parta_model::net::Model::load(&args.weights, &candle_core::Device::Cpu)?;
+            let scenes = load_scenes(&args.data)?;
+            let refs: Vec<&TrainScene> = scenes.iter().collect();
+            let m = evaluate(&model, &refs)?;
+            println!("{} on {}:", args.weights.display(), args.data.display());
+            print_metrics(&m);
+            Ok(ExitCode::SUCCESS)
+        }
+        EvalCommand::Invariance(args) => run_invariance(args),
+        EvalCommand::Episodes(args) => crate::episodes::run(args),
+    }
+}
+
+fn run_invariance(args: InvarianceArgs) -> Result<ExitCode> {
+    let perception = Perception::load(&args.weights, PerceptionConfig::default())?;
+    let scenes = load_scenes(&args.data)?;
+    let scenes = &scenes[..args.scenes.min(scenes.len())];
+    let report = parta_model::invariance::measure(
+        &perception,
+        scenes,
+        &parta_model::invariance::InvarianceConfig {
+            transforms: args.transforms,
+            max_yaw_rad: args.max_yaw_deg.to_radians(),
+            max_translation_m: args.max_translation_m,
+            seed: args.seed,
+        },
+    )?;
+    println!(
+        "affordance-map correlation with the untransformed scene over {} scenes × {} transforms \
+         (yaw ≤ {}°, translation ≤ {} m):",
+        scenes.len(),
+        args.transforms,
+        args.max_yaw_deg,
+        args.max_translation_m
+    );
+    println!("{report}");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `parta bench perception`.
+pub fn run_bench(args: PerceptionBenchArgs) -> Result<ExitCode> {
+    let perception = Perception::load(&args.weights, PerceptionConfig::default())?;
+    let scene = match &args.data {
+        Some(dir) => load_scenes(dir)?
+            .into_iter()
+            .next()
+            .context("the dataset has no scenes")?,
+        None => synthetic_scene()?,
+    };
+    let cloud = CloudView {
+        positions: &scene.positions,
+        normals: &scene.normals,
+    };
+    // Warm-up: first calls fault in the weights and candle's buffers.
+    for _ in 0..3 {
+        let seg = perception.segment(cloud)?;
+        perception.affordance(cloud, &seg)?;
+    }
+    let mut seg_h = hdrhistogram::Histogram::<u64>::new(3)?;
+    let mut aff_h = hdrhistogram::Histogram::<u64>::new(3)?;
+    let mut tot_h = hdrhistogram::Histogram::<u64>::new(3)?;
+    let mut parts = 0;
+    for _ in 0..args.iterations.max(1) {
+        let t0 = Instant::now();
+        let seg = perception.segment(cloud)?;
+        let t1 = Instant::now();
+        let aff = perception.affordance(cloud, &seg)?;
+        let t2 = Instant::now();
+        parts = aff.parts.len();
+        seg_h.record((t1 - t0).as_micros() as u64)?;
+        aff_h.record((t2 - t1).as_micros() as u64)?;
+        tot_h.record((t2 - t0).as_micros() as u64)?;
+    }
+    println!(
+        "perception on {} points ({} parts found), {} iterations, threads = {}:",
+        scene.positions.len(),
+        parts,
+        args.iterations,
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+    println!("| stage | p50 ms | p90 ms | p99 ms |\n|---|---|---|---|");
+    for (name, h) in [
+        ("segment", &seg_h),
+        ("affordance", &aff_h),
+        ("total", &tot_h),
+    ] {
+        println!(
+            "| {name} | {:.2} | {:.2} | {:.2} |",
+            h.value_at_quantile(0.5) as f64 / 1e3,
+            h.value_at_quantile(0.9) as f64 / 1e3,
+            h.value_at_quantile(0.99) as f64 / 1e3
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The default object seen by the default camera, sensed as the graph does (2048 points).
+fn synthetic_scene() -> Result<TrainScene> {
+    let settings = parta_sim::SimSettings::default();
+    let scene = parta_sim::Scene::build(&settings)?;
+    let mut depth = Vec::new();
+    let mut labels = Vec::new();
+    let k = scene.camera.intrinsics;
+    depth.resize(k.width as usize * k.height as usize, 0.0);
+    labels.resize(depth.len(), 0);
+    scene
+        .camera
+        .render_into(&scene.world, &mut depth, &mut labels);
+    let header = parta_sim::depth_header(&scene.camera, 0);
+    let mut sensor = parta_sensor::Sensor::new(parta_sensor::SensorConfig::default())?;
+    let mut cloud = Vec::new();
+    sensor.process(&header, &depth, None, &mut cloud)?;
+    Ok(TrainScene {
+        positions: cloud.iter().map(|p| p.position).collect(),
+        normals: cloud.iter().map(|p| p.normal).collect(),
+        ..Default::default()
+    })
+}

@@ -1,0 +1,696 @@
+//! The inference API of the segmenter and affordance processes and of evaluation: a cloud in;
+//! parts (class, points, NPCS, pose), per-point affordance and directions, part scores out.
+//!
+//! [`Perception`] wraps one [`Model`] (one weights file holds every head). The two stages are
+//! separate calls because they run in separate processes:
+//! 1. [`Perception::segment`] (or [`Perception::segment_with_labels`], the oracle): backbone →
+//!    class, instance offsets, NPCS; clustering into instances; a RANSAC + Umeyama similarity
+//!    fit per instance (NPCS → world).
+//! 2. [`Perception::affordance`]: each part's points mapped into its canonical frame by the
+//!    inverse of its fitted pose, the point head (`A_pre`, directions in the part frame), the
+//!    residual head over the whole cloud (`A = A_pre + A_res`), the part-score head.
+//!
+//! Inputs are world-frame positions (m) and unit normals; the API centres the cloud itself.
+
+use std::path::Path;
+
+use std::borrow::Borrow;
+use std::collections::HashMap;
+
+use candle_core::{Device, Tensor};
+use parta_schemas::{PartClass, Primitive};
+
+use crate::knn::knn;
+use crate::net::{Model, ModelError};
+use crate::pose::{RansacConfig, Similarity, fit_ransac};
+
+/// A cloud as the API reads it: positions (m, world frame) and unit normals, same length.
+#[derive(Debug, Clone, Copy)]
+pub struct CloudView<'a> {
+    /// Positions, metres, world frame.
+    pub positions: &'a [[f32; 3]],
+    /// Unit normals, world frame.
+    pub normals: &'a [[f32; 3]],
+}
+
+/// Knobs of the non-learned steps (clustering, pose fitting). Not part of the weights file.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PerceptionConfig {
+    /// Two points of one class whose offset-shifted positions are closer than this (m) are in
+    /// one instance. Default 0.03.
+    pub cluster_radius_m: f32,
+    /// Instances with fewer points are dropped (their points get no instance). Default 12.
+    pub min_part_points: usize,
+    /// At most this many parts are reported, largest first. Default
+    /// [`parta_schemas::MAX_PARTS`].
+    pub max_parts: usize,
+    /// RANSAC settings of the pose fit.
+    pub ransac: RansacConfig,
+}
+
+impl Default for PerceptionConfig {
+    fn default() -> Self {
+        Self {
+            cluster_radius_m: 0.03,
+            min_part_points: 12,
+            max_parts: parta_schemas::MAX_PARTS,
+            ransac: RansacConfig::default(),
+        }
+    }
+}
+
+/// One segmented part instance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PartEstimate {
+    /// The class (majority of its points' predicted classes; never [`PartClass::Other`]).
+    pub class: PartClass,
+    /// Mean class probability of the part's points for `class`, in [0, 1].
+    pub confidence: f32,
+    /// Cloud rows of the part's points, ascending.
+    pub points: Vec<u32>,
+    /// Pose of the part's canonical (NPCS) frame: `world = scale · R · npcs + t`.
+    pub world_from_part: Similarity,
+    /// Fraction of the part's points that are RANSAC inliers of the pose fit.
+    pub inlier_ratio: f32,
+}
+
+/// Result of [`Perception::segment`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Segmentation {
+    /// Per point: predicted class.
+    pub point_class: Vec<PartClass>,
+    /// Per point: instance index into `parts`, or -1.
+    pub point_instance: Vec<i16>,
+    /// Per point: predicted NPCS coordinates (in [-0.5, 0.5]).
+    pub npcs: Vec<[f32; 3]>,
+    /// The instances, largest first.
+    pub parts: Vec<PartEstimate>,
+    /// Whether instances came from sim labels ([`Perception::segment_with_labels`]).
+    pub oracle: bool,
+}
+
+/// Per-point result of [`Perception::affordance`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PointScore {
+    /// Final score `A = A_pre + A_res` per [`Primitive`] (column = wire value), clamped to [0, 1].
+    pub score: [f32; 2],
+    /// Part-stage score `A_pre` per primitive (0 for points outside every part).
+    pub score_pre: [f32; 2],
+    /// Interaction direction per primitive, unit, world frame (zero outside every part).
+    pub direction: [[f32; 3]; 2],
+}
+
+impl PointScore {
+    /// The primitive with the higher final score (pull on ties).
+    pub fn best_primitive(&self) -> Primitive {
+        if self.score[1] > self.score[0] {
+            Primitive::Push
+        } else {
+            Primitive::Pull
+        }
+    }
+}
+
+/// Per-part result of [`Perception::affordance`], same order as [`Segmentation::parts`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PartRanking {
+    /// Part score per primitive, in [0, 1].
+    pub score: [f32; 2],
+    /// Cloud row of the part's best point per primitive (by final score).
+    pub best_point: [u32; 2],
+}
+
+impl PartRanking {
+    /// The primitive with the higher part score (pull on ties).
+    pub fn best_primitive(&self) -> Primitive {
+        if self.score[1] > self.score[0] {
+            Primitive::Push
+        } else {
+            Primitive::Pull
+        }
+    }
+}
+
+/// Result of [`Perception::affordance`].
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct AffordanceMap {
+    /// One per cloud point.
+    pub points: Vec<PointScore>,
+    /// One per part of the segmentation.
+    pub parts: Vec<PartRanking>,
+}
+
+/// The frame the part-level heads are fed in ([`Perception::affordance_in`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PartFrame {
+    /// The part's canonical frame from its fitted pose (the method).
+    Canonical,
+    /// World axes, centred and scaled like the canonical frame (the ablation).
+    World,
+}
+
+/// Loaded weights plus the non-learned settings: the object the processes hold. `M` is the
+/// model itself or a borrow of it (validation during training borrows the model it trains).
+#[derive(Debug)]
+pub struct Perception<M: Borrow<Model> = Model> {
+    model: M,
+    config: PerceptionConfig,
+}
+
+impl<'a> Perception<&'a Model> {
+    /// Borrows a model (validation during training).
+    pub fn from_model_ref(model: &'a Model, config: PerceptionConfig) -> Self {
+        Self { model, config }
+    }
+}
+
+impl Perception {
+    /// Loads weights written by `parta train` (safetensors + JSON sidecar) for the CPU.
+    pub fn load(weights: &Path, config: PerceptionConfig) -> Result<Self, ModelError> {
+        let model = Model::load(weights, &Device::Cpu)?;
+        Ok(Self::from_model(model, config))
+    }
+
+    /// Wraps an in-memory model (training, tests).
+    pub fn from_model(model: Model, config: PerceptionConfig) -> Self {
+        Self { model, config }
+    }
+}
+
+impl<M: Borrow<Model>> Perception<M> {
+    /// The model.
+    pub fn model(&self) -> &Model {
+        self.model.borrow()
+    }
+
+    /// The non-learned settings.
+    pub fn config(&self) -> &PerceptionConfig {
+        &self.config
+    }
+}
+
+impl<M: Borrow<Model>> Perception<M> {
+    /// Stage 1: class, instances, NPCS and a pose per instance.
+    ///
+    /// Errors: lengths differ, the cloud has too few points for the kNN graph, or a value is
+    /// not finite ([`ModelError::InvalidInput`] naming the point).
+    pub fn segment(&self, cloud: CloudView<'_>) -> Result<Segmentation, ModelError> {
+        let net = self.run_backbone(cloud)?;
+        let mut clusters = cluster_instances(
+            &net.centred,
+            &net.offsets,
+            &net.point_class,
+            self.config.cluster_radius_m,
+        );
+        clusters.retain(|c| c.len() >= self.config.min_part_points);
+        let parts = clusters
+            .into_iter()
+            .map(|points| {
+                let class = net.point_class[points[0] as usize];
+                (class, points)
+            })
+            .collect();
+        self.finish(cloud, net, parts, false)
+    }
+
+    /// The oracle: instances from sim part ids (`labels[i]`, 0 = none, 65535 = gripper), the
+    /// class of each instance by majority of the predicted classes of its points (parts whose
+    /// majority is [`PartClass::Other`] are dropped), NPCS and poses as in [`Self::segment`].
+    pub fn segment_with_labels(
+        &self,
+        cloud: CloudView<'_>,
+        labels: &[u16],
+    ) -> Result<Segmentation, ModelError> {
+        if labels.len() != cloud.positions.len() {
+            return Err(ModelError::InvalidInput(format!(
+                "{} labels for {} points",
+                labels.len(),
+                cloud.positions.len()
+            )));
+        }
+        let net = self.run_backbone(cloud)?;
+        let mut by_label: HashMap<u16, Vec<u32>> = HashMap::new();
+        for (i, &label) in labels.iter().enumerate() {
+            if label != 0 && label != u16::MAX {
+                by_label.entry(label).or_default().push(i as u32);
+            }
+        }
+        let mut groups: Vec<(u16, Vec<u32>)> = by_label.into_iter().collect();
+        groups.sort_by_key(|(label, _)| *label);
+        let mut parts = Vec::new();
+        for (_, points) in groups {
+            if points.len() < self.config.min_part_points {
+                continue;
+            }
+            let mut votes = [0usize; PartClass::COUNT];
+            for &i in &points {
+                votes[net.point_class[i as usize].index() as usize] += 1;
+            }
+            let winner = (0..PartClass::COUNT)
+                .max_by_key(|&c| (votes[c], std::cmp::Reverse(c)))
+                .unwrap_or(0);
+            let class = PartClass::ALL[winner];
+            if class != PartClass::Other {
+                parts.push((class, points));
+            }
+        }
+        self.finish(cloud, net, parts, true)
+    }
+
+    /// Stage 2: per-point affordance and directions, part scores, for a segmentation of the
+    /// same cloud (from [`Self::segment`] or rebuilt from a `perception/parts` message: only
+    /// `point_instance` and each part's `class` and `world_from_part` are read).
+    pub fn affordance(
+        &self,
+        cloud: CloudView<'_>,
+        segmentation: &Segmentation,
+    ) -> Result<AffordanceMap, ModelError> {
+        self.affordance_in(cloud, segmentation, PartFrame::Canonical)
+    }
+
+    /// [`Self::affordance`] with a choice of the frame the part heads see: the method's
+    /// canonical frame, or (for the invariance evaluation) world coordinates with only the
+    /// part's translation and scale removed.
+    pub fn affordance_in(
+        &self,
+        cloud: CloudView<'_>,
+        segmentation: &Segmentation,
+        frame: PartFrame,
+    ) -> Result<AffordanceMap, ModelError> {
+        let n = check_cloud(cloud, 1)?;
+        if segmentation.point_instance.len() != n {
+            return Err(ModelError::InvalidInput(format!(
+                "segmentation has {} points, the cloud {n}",
+                segmentation.point_instance.len()
+            )));
+        }
+        let parts = &segmentation.parts;
+        let mut members: Vec<Vec<u32>> = vec![Vec::new(); parts.len()];
+        for (i, &inst) in segmentation.point_instance.iter().enumerate() {
+            if inst >= 0 {
+                let slot = members.get_mut(inst as usize).ok_or_else(|| {
+                    ModelError::InvalidInput(format!(
+                        "point {i} names instance {inst} of {} parts",
+                        parts.len()
+                    ))
+                })?;
+                slot.push(i as u32);
+            }
+        }
+        let dev = self.model().device().clone();
+        let mut points = vec![PointScore::default(); n];
+        let mut rankings = vec![PartRanking::default(); parts.len()];
+        for (p, (part, rows)) in parts.iter().zip(&members).enumerate() {
+            if rows.is_empty() {
+                continue;
+            }
+            let pose = match frame {
+                PartFrame::Canonical => part.world_from_part,
+                PartFrame::World => Similarity {
+                    rotation: Similarity::IDENTITY.rotation,
+                    ..part.world_from_part
+                },
+            };
+            let pose = &pose;
+            let canonical: Vec<f32> = rows
+                .iter()
+                .flat_map(|&i| {
+                    let q = cloud.positions[i as usize].map(f64::from);
+                    pose.apply_inverse(q).map(|v| v as f32)
+                })
+                .collect();
+            let canonical = Tensor::from_vec(canonical, (rows.len(), 3), &dev)?;
+            let out = self.model().point_affordance(&canonical, part.class)?;
+            let score: Vec<Vec<f32>> = out.score.to_vec2()?;
+            let dirs: Vec<Vec<Vec<f32>>> = out.direction.to_vec3()?;
+            let part_score: Vec<f32> = out.part_score.to_vec1()?;
+            rankings[p].score = [part_score[0], part_score[1]];
+            for (j, &i) in rows.iter().enumerate() {
+                let ps = &mut points[i as usize];
+                ps.score_pre = [score[j][0], score[j][1]];
+                for (out_dir, d) in ps.direction.iter_mut().zip(&dirs[j]) {
+                    let d = [d[0], d[1], d[2]].map(f64::from);
+                    *out_dir = normalized(rotate(&pose.rotation, d));
+                }
+            }
+        }
+        let (centred, _) = centre(cloud.positions);
+        let input = input_tensor(&centred, cloud.normals, &dev)?;
+        let a_pre: Vec<f32> = points.iter().flat_map(|p| p.score_pre).collect();
+        let a_pre = Tensor::from_vec(a_pre, (n, 2), &dev)?;
+        let residual: Vec<Vec<f32>> = self.model().residual(&input, &a_pre)?.to_vec2()?;
+        for (p, r) in points.iter_mut().zip(&residual) {
+            for ((score, pre), res) in p.score.iter_mut().zip(p.score_pre).zip(r) {
+                *score = (pre + res).clamp(0.0, 1.0);
+            }
+        }
+        for (ranking, rows) in rankings.iter_mut().zip(&members) {
+            for prim in 0..2 {
+                if let Some(&best) = rows.iter().max_by(|&&a, &&b| {
+                    points[a as usize].score[prim].total_cmp(&points[b as usize].score[prim])
+                }) {
+                    ranking.best_point[prim] = best;
+                }
+            }
+        }
+        Ok(AffordanceMap {
+            points,
+            parts: rankings,
+        })
+    }
+
+    fn run_backbone(&self, cloud: CloudView<'_>) -> Result<BackboneResult, ModelError> {
+        let k = self.model().config().k;
+        check_cloud(cloud, k + 1)?;
+        let (centred, _) = centre(cloud.positions);
+        let idx =
+            knn(&centred, k).map_err(|e| ModelError::InvalidInput(format!("kNN graph: {e}")))?;
+        let dev = self.model().device();
+        let out = self
+            .model()
+            .forward(&input_tensor(&centred, cloud.normals, dev)?, &idx)?;
+        let probs: Vec<Vec<f32>> =
+            candle_nn::ops::softmax_last_dim(&out.class_logits)?.to_vec2()?;
+        let npcs: Vec<Vec<f32>> = out.npcs.to_vec2()?;
+        let offsets: Vec<Vec<f32>> = out.offsets.to_vec2()?;
+        let mut point_class = Vec::with_capacity(probs.len());
+        for row in &probs {
+            let best = (0..row.len())
+                .max_by(|&a, &b| row[a].total_cmp(&row[b]))
+                .unwrap_or(0);
+            point_class.push(
+                PartClass::ALL
+                    .get(best)
+                    .copied()
+                    .unwrap_or(PartClass::Other),
+            );
+        }
+        Ok(BackboneResult {
+            centred,
+            point_class,
+            probs,
+            npcs: npcs.iter().map(|v| [v[0], v[1], v[2]]).collect(),
+            offsets: offsets.iter().map(|v| [v[0], v[1], v[2]]).collect(),
+        })
+    }
+
+    /// Poses, confidences and the per-point instance map for the chosen point groups.
+    fn finish(
+        &self,
+        cloud: CloudView<'_>,
+        net: BackboneResult,
+        groups: Vec<(PartClass, Vec<u32>)>,
+        oracle: bool,
+    ) -> Result<Segmentation, ModelError> {
+        let mut parts = Vec::with_capacity(groups.len());
+        for (class, mut points) in groups {
+            points.sort_unstable();
+            let src: Vec<[f64; 3]> = points
+                .iter()
+                .map(|&i| net.npcs[i as usize].map(f64::from))
+                .collect();
+            let dst: Vec<[f64; 3]> = points
+                .iter()
+                .map(|&i| cloud.positions[i as usize].map(f64::from))
+                .collect();
+            // A part whose NPCS are degenerate (too few, collinear) has no usable pose: it is
+            // not reported, so no consumer acts on a frame it cannot interpret.
+            let Ok(fit) = fit_ransac(&src, &dst, &self.config.ransac) else {
+                continue;
+            };
+            let c = class.index() as usize;
+            let confidence = points
+                .iter()
+                .map(|&i| net.probs[i as usize][c])
+                .sum::<f32>()
+                / points.len() as f32;
+            parts.push(PartEstimate {
+                class,
+                confidence,
+                inlier_ratio: fit.inliers.len() as f32 / points.len() as f32,
+                world_from_part: fit.transform,
+                points,
+            });
+        }
+        parts.sort_by(|a, b| {
+            b.points
+                .len()
+                .cmp(&a.points.len())
+                .then(a.points.cmp(&b.points))
+        });
+        parts.truncate(self.config.max_parts);
+        let mut point_instance = vec![-1i16; net.point_class.len()];
+        for (p, part) in parts.iter().enumerate() {
+            for &i in &part.points {
+                point_instance[i as usize] = p as i16;
+            }
+        }
+        Ok(Segmentation {
+            point_class: net.point_class,
+            point_instance,
+            npcs: net.npcs,
+            parts,
+            oracle,
+        })
+    }
+}
+
+struct BackboneResult {
+    centred: Vec<[f32; 3]>,
+    point_class: Vec<PartClass>,
+    probs: Vec<Vec<f32>>,
+    npcs: Vec<[f32; 3]>,
+    offsets: Vec<[f32; 3]>,
+}
+
+fn check_cloud(cloud: CloudView<'_>, min_points: usize) -> Result<usize, ModelError> {
+    let n = cloud.positions.len();
+    if cloud.normals.len() != n {
+        return Err(ModelError::InvalidInput(format!(
+            "{n} positions but {} normals",
+            cloud.normals.len()
+        )));
+    }
+    if n < min_points {
+        return Err(ModelError::InvalidInput(format!(
+            "the cloud has {n} points, at least {min_points} needed"
+        )));
+    }
+    for (i, (p, q)) in cloud.positions.iter().zip(cloud.normals).enumerate() {
+        if !p.iter().chain(q).all(|v| v.is_finite()) {
+            return Err(ModelError::InvalidInput(format!(
+                "point {i} has a non-finite position or normal"
+            )));
+        }
+    }
+    Ok(n)
+}
+
+/// Positions minus their centroid, and the centroid: the networks see centred clouds, so a
+/// translation of the scene does not change their input.
+pub fn centre(positions: &[[f32; 3]]) -> (Vec<[f32; 3]>, [f32; 3]) {
+    let mut c = [0f64; 3];
+    for p in positions {
+        for a in 0..3 {
+            c[a] += f64::from(p[a]);
+        }
+    }
+    let n = positions.len().max(1) as f64;
+    let c = c.map(|v| (v / n) as f32);
+    let centred = positions
+        .iter()
+        .map(|p| [p[0] - c[0], p[1] - c[1], p[2] - c[2]])
+        .collect();
+    (centred, c)
+}
+
+/// The `[N, 6]` network input from centred positions and normals.
+pub fn input_tensor(
+    centred: &[[f32; 3]],
+    normals: &[[f32; 3]],
+    device: &Device,
+) -> Result<Tensor, ModelError> {
+    crate::net::cloud_tensor(centred, normals, device)
+}
+
+fn rotate(r: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
+    [0, 1, 2].map(|i| r[i][0] * v[0] + r[i][1] * v[1] + r[i][2] * v[2])
+}
+
+fn normalized(v: [f64; 3]) -> [f32; 3] {
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    if l > 1e-12 {
+        v.map(|c| (c / l) as f32)
+    } else {
+        [0.0; 3]
+    }
+}
+
+/// Groups the points of each non-`Other` class whose shifted positions `p + offset` lie within
+/// `radius` of each other (connected components over a hash grid). Deterministic: components
+/// come out in order of their smallest point index, points ascending.
+pub fn cluster_instances(
+    centred: &[[f32; 3]],
+    offsets: &[[f32; 3]],
+    point_class: &[PartClass],
+    radius: f32,
+) -> Vec<Vec<u32>> {
+    let radius = radius.max(1e-4);
+    let shifted: Vec<[f32; 3]> = centred
+        .iter()
+        .zip(offsets)
+        .map(|(p, o)| [p[0] + o[0], p[1] + o[1], p[2] + o[2]])
+        .collect();
+    let cell = |p: &[f32; 3]| p.map(|v| (v / radius).floor() as i32);
+    let mut grid: HashMap<(PartClass, [i32; 3]), Vec<u32>> = HashMap::new();
+    for (i, p) in shifted.iter().enumerate() {
+        if point_class[i] != PartClass::Other {
+            grid.entry((point_class[i], cell(p)))
+                .or_default()
+                .push(i as u32);
+        }
+    }
+    let r2 = radius * radius;
+    let mut seen = vec![false; shifted.len()];
+    let mut clusters = Vec::new();
+    for start in 0..shifted.len() {
+        if seen[start] || point_class[start] == PartClass::Other {
+            continue;
+        }
+        let class = point_class[start];
+        seen[start] = true;
+        let mut members = vec![start as u32];
+        let mut frontier = vec![start as u32];
+        while let Some(i) = frontier.pop() {
+            let p = shifted[i as usize];
+            let c = cell(&p);
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        let Some(bucket) = grid.get(&(class, [c[0] + dx, c[1] + dy, c[2] + dz]))
+                        else {
+                            continue;
+                        };
+                        for &j in bucket {
+                            let q = shifted[j as usize];
+                            let d2 = (p[0] - q[0]).powi(2)
+                                + (p[1] - q[1]).powi(2)
+                                + (p[2] - q[2]).powi(2);
+                            if !seen[j as usize] && d2 <= r2 {
+                                seen[j as usize] = true;
+                                members.push(j);
+                                frontier.push(j);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        members.sort_unstable();
+        clusters.push(members);
+    }
+    clusters
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::net::ModelConfig;
+
+    #[test]
+    fn clustering_separates_instances_and_classes() {
+        let mut pts = Vec::new();
+        let mut cls = Vec::new();
+        for i in 0..20 {
+            pts.push([0.0, i as f32 * 0.01, 0.0]); // a 19 cm row, 1 cm apart
+            cls.push(PartClass::HingeDoor);
+        }
+        for i in 0..10 {
+            pts.push([0.5, i as f32 * 0.01, 0.0]); // far away: another instance
+            cls.push(PartClass::HingeDoor);
+        }
+        for i in 0..5 {
+            pts.push([0.0, i as f32 * 0.01, 0.0]); // same place, other class
+            cls.push(PartClass::LineFixedHandle);
+        }
+        pts.push([0.0, 0.0, 0.0]);
+        cls.push(PartClass::Other);
+        let offsets = vec![[0.0; 3]; pts.len()];
+        let c = cluster_instances(&pts, &offsets, &cls, 0.015);
+        assert_eq!(c.len(), 3);
+        assert_eq!(c[0], (0..20).collect::<Vec<u32>>());
+        assert_eq!(c[1], (20..30).collect::<Vec<u32>>());
+        assert_eq!(c[2], (30..35).collect::<Vec<u32>>());
+        // Offsets that pull the two rows onto one centre merge them.
+        let pulled: Vec<[f32; 3]> = pts.iter().map(|p| [0.25 - p[0], 0.1 - p[1], 0.0]).collect();
+        let merged = cluster_instances(&pts, &pulled, &cls, 0.015);
+        assert_eq!(merged[0].len(), 30);
+    }
+
+    #[test]
+    fn segment_and_affordance_are_consistent_and_reject_bad_clouds() {
+        let model = Model::new(ModelConfig::tiny(), &Device::Cpu, 3).expect("model");
+        let perception = Perception::from_model(
+            model,
+            PerceptionConfig {
+                min_part_points: 4,
+                ..Default::default()
+            },
+        );
+        let scene = crate::train::tests::toy_scene(2);
+        let cloud = CloudView {
+            positions: &scene.positions,
+            normals: &scene.normals,
+        };
+        let labels: Vec<u16> = scene.instance.iter().map(|&i| (i + 1) as u16).collect();
+        let seg = perception
+            .segment_with_labels(cloud, &labels)
+            .expect("oracle");
+        assert!(seg.oracle);
+        for part in &seg.parts {
+            let l = labels[part.points[0] as usize];
+            assert!(part.points.iter().all(|&i| labels[i as usize] == l));
+            assert_ne!(part.class, PartClass::Other);
+        }
+        let aff = perception.affordance(cloud, &seg).expect("affordance");
+        assert_eq!(aff.points.len(), scene.positions.len());
+        assert_eq!(aff.parts.len(), seg.parts.len());
+        for (part, rank) in seg.parts.iter().zip(&aff.parts) {
+            for prim in 0..2 {
+                assert!(part.points.contains(&rank.best_point[prim]));
+            }
+        }
+        for (i, p) in aff.points.iter().enumerate() {
+            assert!(p.score.iter().all(|s| (0.0..=1.0).contains(s)));
+            if seg.point_instance[i] >= 0 {
+                for d in p.direction {
+                    let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    assert!((l - 1.0).abs() < 1e-4);
+                }
+            } else {
+                assert_eq!(p.score_pre, [0.0, 0.0]);
+            }
+        }
+        let predicted = perception.segment(cloud).expect("segment");
+        assert_eq!(predicted.point_instance.len(), scene.positions.len());
+        assert!(!predicted.oracle);
+
+        let mut bad = scene.positions.clone();
+        bad[5][1] = f32::NAN;
+        let err = perception
+            .segment(CloudView {
+                positions: &bad,
+                normals: &scene.normals,
+            })
+            .expect_err("NaN");
+        assert!(err.to_string().contains("point 5"), "{err}");
+        let err = perception
+            .segment(CloudView {
+                positions: &[],
+                normals: &[],
+            })
+            .expect_err("empty");
+        assert!(err.to_string().contains("0 points"), "{err}");
+    }
+}
