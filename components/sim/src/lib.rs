@@ -11,7 +11,12 @@
 //!   followed by `steps_per_setpoint` physics steps, then the sim publishes what it owes
 //!   (camera frames that came due, object state, and last `robot/state`, which is the peer's
 //!   cue to send the next setpoint). The same seed and setpoint sequence give bit-identical
-//!   streams.
+//!   streams. While no setpoint arrives, a heartbeat repeats `robot/state` every
+//!   `heartbeat_ms`; the first heartbeat that finds the sim idle after it stepped past its last
+//!   camera frame publishes a frame first, so a peer that stops stepping (the trajectory node's
+//!   settle-and-freeze) finds the frozen state in the newest frame, and exactly one frame
+//!   shows a time at or after the moment it froze. That forced frame leaves the periodic camera
+//!   schedule alone: a peer that merely stalls adds a frame, it never shifts the others.
 //!
 //! [`Scene::build`] (object, world and camera from [`SimSettings`]) is shared with
 //! `parta render` and data collection, so every tool sees the same scene for the same settings.
@@ -93,6 +98,8 @@ struct Core {
     dt: f64,
     camera_period_steps: u64,
     next_frame_step: u64,
+    /// Step count at the last published frame.
+    last_frame_step: Option<u64>,
     previous_positions: Vec<f64>,
     joint_states: Vec<PartJointState>,
     label_scratch: Vec<u16>,
@@ -124,6 +131,7 @@ impl Core {
             dt,
             camera_period_steps,
             next_frame_step: 0,
+            last_frame_step: None,
             previous_positions,
             joint_states,
             label_scratch: Vec::new(),
@@ -153,6 +161,20 @@ impl Core {
             return Ok(());
         }
         self.next_frame_step = self.steps + self.camera_period_steps;
+        self.publish_frame()
+    }
+
+    /// Lockstep idle: publishes a frame of the current state unless the last frame already
+    /// shows it, without moving the periodic schedule.
+    fn publish_frame_if_stale(&mut self) -> Result<(), SimError> {
+        if self.last_frame_step == Some(self.steps) {
+            return Ok(());
+        }
+        self.publish_frame()
+    }
+
+    fn publish_frame(&mut self) -> Result<(), SimError> {
+        self.last_frame_step = Some(self.steps);
         let k = self.scene.camera.intrinsics;
         let pixels = k.width as usize * k.height as usize;
         let exposure = now_ns();
@@ -382,9 +404,13 @@ pub fn run(
                     if id.has_event_from(&heartbeat) {
                         if !stepped_since_heartbeat {
                             // Idle: repeat the state (and, before the first step, the first
-                            // frame) so peers that connected late can start.
+                            // frame) so peers that connected late can start. After steps, a
+                            // frame of the state the sim stopped in first, so the newest frame
+                            // shows it (a peer that froze the sim waits for that one).
                             if core.steps == 0 {
                                 core.publish_frame_if_due(true)?;
+                            } else {
+                                core.publish_frame_if_stale()?;
                             }
                             core.publish_robot_state()?;
                         }

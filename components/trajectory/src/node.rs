@@ -54,11 +54,45 @@
 //!    as lost when *no* live goal publisher is left, not when the one that sent the running goal
 //!    is gone.
 //!
+//! ## Lockstep ([`Clock::Lockstep`])
+//! With the sim in `clock = "lockstep"` the driver steps only when a setpoint arrives, so the
+//! node runs on the driver's clock instead of the Ticker: it sleeps in a WaitSet on the
+//! `robot/state` and `motion/goal` listeners (and a timeout for the wall-clock watchdogs) and
+//! runs exactly one generator cycle, publishing exactly one setpoint, per *new* `robot/state`
+//! (`driver_time_ns` greater than the newest seen: the sim's idle heartbeat repeats its last
+//! state, which must not step it again). Each wake first takes the newest state, then the goals,
+//! then serves the state: whether a goal that arrives together with a state is applied before
+//! or after it cannot depend on which message woke the loop first.
+//! - The cycle time `1/control_rate_hz` must be the driver's step per setpoint
+//!   (`steps_per_setpoint / physics_hz`): every served state is checked against the previous
+//!   one, and a mismatch of more than 1 % is logged, reported on `health` and ends the node with
+//!   [`NodeError::LockstepPeriod`] (safe: without setpoints the sim stands still).
+//! - **Settle and freeze**, which makes episodes deterministic: from the first state, and
+//!   whenever the node becomes idle after motion (no goal running and the generator at rest),
+//!   it keeps serving states (holding the pose) until one's driver time is at least
+//!   `T_end +` [`TrajectorySettings::lockstep_settle_s`], where `T_end` is the driver time of the
+//!   cycle the node became idle in (for a goal that ends `Done` or is rejected/aborted at rest,
+//!   the cycle it ended in; for a brake, the cycle the brake came to rest in: braking needs
+//!   cycles, so the node keeps stepping while it brakes). That state is not served: the sim
+//!   freezes on it until a goal is accepted, which is then served first. What the policy sees
+//!   is then a function of the goal sequence alone, not of when its goals arrived.
+//! - No cycle-overrun checks (the wall clock does not pace anything). Robot state lost: a
+//!   published setpoint not answered by a new state within `robot_state_timeout_ms` (wall
+//!   clock); never while frozen, since nothing is owed then. It aborts the goal and brakes,
+//!   and the brake runs on the states that come back.
+//! - `Running` statuses are paced in driver time (`status_rate_hz`), so they are part of the
+//!   deterministic stream; the goal-stream and heartbeat checks stay on the wall clock.
+//!
+//! Every `motion/status` carries the `driver_time_ns` of the `robot/state` of the cycle it was
+//! decided in (realtime: the newest state received).
+//!
 //! ## Allocation
 //! The per-cycle path (tick, state and goal handling without state changes) allocates nothing
 //! in this crate: fixed buffers, loaned samples, histograms sized up front; logs only on state
-//! changes. iceoryx2 0.10's `WaitSet::wait_and_process_once_with_timeout` itself pushes the
-//! triggered file descriptors into a fresh `Vec` on each wake that has a notification.
+//! changes. The realtime path uses no WaitSet. The lockstep path does: iceoryx2 0.10's
+//! `WaitSet::wait_and_process_once_with_timeout` pushes the triggered file descriptors into a
+//! fresh `Vec` on each wake that has a notification (a known upstream cost), which lockstep,
+//! paced by the driver rather than a deadline, can afford.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -67,7 +101,7 @@ use hdrhistogram::Histogram;
 use iceoryx2::prelude::*;
 use parta_runtime::{
     DeadlineMonitor, HealthReporter, Ipc, LatencySummary, Publisher, ReceiveError, Runtime,
-    RuntimeError, SendError, Subscriber, Ticker, now_ns,
+    RuntimeError, SendError, Subscriber, Ticker, WaitSetRunResult, now_ns,
 };
 use parta_schemas::topics::{
     MotionGoalTopic, MotionStatusTopic, RobotSetpointTopic, RobotStateTopic,
@@ -92,13 +126,35 @@ const NO_DEADLINE_S: f64 = 1e9;
 /// Goal publishers whose pids are tracked (iceoryx2 services here accept 4).
 const MAX_TRACKED_PUBLISHERS: usize = 8;
 
+/// Subject of lockstep period mismatches on `health`.
+pub const LOCKSTEP_SUBJECT: &str = "trajectory/lockstep_period";
+/// Largest relative difference between the driver's step per setpoint and the cycle time.
+const LOCKSTEP_PERIOD_TOLERANCE: f64 = 0.01;
+
+/// What paces the node's cycles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Clock {
+    /// The wall clock: a Ticker at `control_rate_hz` (real robots, the sim in realtime).
+    #[default]
+    Realtime,
+    /// The driver: one cycle per new `robot/state` (the sim in lockstep). See the module docs.
+    Lockstep,
+}
+
 /// Settings of the `parta-trajectory` node (launch file `[node.settings]`, TOML). Every key is
 /// optional; the motion defaults are those of [`TrajectoryConfig::default`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrajectorySettings {
-    /// Control rate (Hz): one setpoint per period. Default 1000.
+    /// `realtime` (default) or `lockstep`: what paces the cycles (see the module docs).
+    pub clock: Clock,
+    /// Control rate (Hz): one setpoint per period. Default 1000. In lockstep it must equal the
+    /// sim's `physics_hz / steps_per_setpoint` (checked: the node exits on a mismatch).
     pub control_rate_hz: f64,
+    /// Lockstep: driver time (s) the node keeps stepping, holding the pose, after it became
+    /// idle (and at start) before it stops sending setpoints and the sim freezes. Default 0.3.
+    pub lockstep_settle_s: f64,
     /// Rate of `Running` status messages while a goal runs (Hz); state changes are always
     /// published at once. Default 50.
     pub status_rate_hz: f64,
@@ -138,7 +194,9 @@ impl Default for TrajectorySettings {
     fn default() -> Self {
         let c = TrajectoryConfig::default();
         Self {
+            clock: Clock::Realtime,
             control_rate_hz: 1.0 / c.cycle_time,
+            lockstep_settle_s: 0.3,
             status_rate_hz: 50.0,
             robot_state_timeout_ms: 100.0,
             max_late_cycles: 3,
@@ -167,6 +225,9 @@ pub enum SettingsError {
         /// Its value.
         value: f64,
     },
+    /// `lockstep_settle_s` is negative or not finite.
+    #[error("settings.lockstep_settle_s = {0} must be finite and >= 0")]
+    SettleTime(f64),
     /// `max_late_cycles` is 0.
     #[error("settings.max_late_cycles must be at least 1")]
     MaxLateCycles,
@@ -191,6 +252,9 @@ impl TrajectorySettings {
             if !(value.is_finite() && value > 0.0) {
                 return Err(SettingsError::NotPositive { key, value });
             }
+        }
+        if !(self.lockstep_settle_s.is_finite() && self.lockstep_settle_s >= 0.0) {
+            return Err(SettingsError::SettleTime(self.lockstep_settle_s));
         }
         if self.max_late_cycles == 0 {
             return Err(SettingsError::MaxLateCycles);
@@ -228,6 +292,22 @@ pub enum NodeError {
     /// The WaitSet could not attach or wait.
     #[error("waitset: {0}")]
     WaitSet(String),
+    /// Lockstep: the driver's time step per setpoint is not the cycle time.
+    #[error(
+        "lockstep: the driver advances {measured_ms:.4} ms per setpoint ({measured_hz:.3} Hz) but \
+         settings.control_rate_hz = {control_rate_hz} makes a {expected_ms:.4} ms cycle; set \
+         control_rate_hz to the sim's physics_hz / steps_per_setpoint"
+    )]
+    LockstepPeriod {
+        /// The configured rate (Hz).
+        control_rate_hz: f64,
+        /// Driver time between two consecutive served states (ms).
+        measured_ms: f64,
+        /// `1000 / measured_ms`.
+        measured_hz: f64,
+        /// `1000 / control_rate_hz`.
+        expected_ms: f64,
+    },
     /// The goal service could not be opened for the liveness check.
     #[error("opening {service} for the goal-stream check: {detail}")]
     GoalService {
@@ -377,6 +457,13 @@ fn enter_realtime(priority: u8) {
     }
 }
 
+fn at_rest(generator: &MotionGenerator) -> bool {
+    matches!(
+        generator.progress().state,
+        MotionState::Idle | MotionState::Done | MotionState::Stopped(_)
+    )
+}
+
 fn histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant histogram bounds are valid")
 }
@@ -409,6 +496,27 @@ struct Core {
     compute: Histogram<u64>,
     report: NodeReport,
     send_error_logged: bool,
+    /// Origin stamp of the newest `robot/state` (lockstep setpoints carry it on).
+    state_origin_ns: u64,
+    /// Lockstep bookkeeping (unused in realtime).
+    lockstep: LockstepState,
+}
+
+/// What the lockstep loop remembers between wakes (driver times in ns).
+#[derive(Debug, Default)]
+struct LockstepState {
+    /// [`TrajectorySettings::lockstep_settle_s`] in ns.
+    settle_ns: u64,
+    /// The newest state (`Core::state`) is new and has not been served.
+    pending: bool,
+    /// Driver time of the last served state.
+    served_ns: Option<u64>,
+    /// Driver time of the cycle the node became idle in (`T_end`); `None` while in motion.
+    idle_since_ns: Option<u64>,
+    /// No setpoints are sent until a goal is accepted.
+    frozen: bool,
+    /// Wall time the last setpoint was sent while its answer has not arrived yet.
+    awaiting_since_ns: Option<u64>,
 }
 
 impl Core {
@@ -442,6 +550,7 @@ impl Core {
             reserved: 0,
             segment,
             progress,
+            driver_time_ns: self.state.driver_time_ns,
         };
         if let Err(e) = self
             .status
@@ -499,23 +608,13 @@ impl Core {
             updates = 1;
         }
         self.k_last = k_now;
-        self.watchdogs(wake);
+        self.state_watchdog(wake);
+        self.goal_stream_watchdog(wake);
 
+        self.resync_if_pending();
         let Some(generator) = &mut self.generator else {
             return;
         };
-        if self.resync_pending
-            && matches!(
-                generator.progress().state,
-                MotionState::Idle | MotionState::Done | MotionState::Stopped(_)
-            )
-        {
-            self.resync_pending = false;
-            match generator.reset(&wire::pose_from_state(&self.state)) {
-                Ok(()) => info!("re-synchronized to the measured robot pose"),
-                Err(e) => warn!("cannot re-synchronize to the measured pose: {e}"),
-            }
-        }
         let contact = self.state.in_contact != 0;
         let first = k_now + 1 - updates;
         let mut progress = generator.progress();
@@ -533,17 +632,43 @@ impl Core {
         self.report.catch_up_updates += updates - 1;
 
         let due_now = self.t0 + k_now * self.period_ns;
+        self.publish_setpoint(due_now);
+        self.end_cycle(&progress, wake);
+        self.heartbeat_if_due(wake);
+        self.compute
+            .saturating_record(now_ns().saturating_sub(wake).max(1));
+    }
+
+    /// Resets the generator to the measured pose after a state loss, once it is at rest.
+    fn resync_if_pending(&mut self) {
+        let Some(generator) = &mut self.generator else {
+            return;
+        };
+        if self.resync_pending && at_rest(generator) {
+            self.resync_pending = false;
+            match generator.reset(&wire::pose_from_state(&self.state)) {
+                Ok(()) => info!("re-synchronized to the measured robot pose"),
+                Err(e) => warn!("cannot re-synchronize to the measured pose: {e}"),
+            }
+        }
+    }
+
+    fn publish_setpoint(&mut self, origin: u64) {
         let item = wire::setpoint_to_wire(&self.setpoint);
         let sent = self.setpoints.loan_uninit(1).and_then(|mut sample| {
             *sample.user_header_mut() = PlainHeader::default();
             let sample = sample.write_from_fn(|_| item);
-            self.setpoints.send(sample, due_now)
+            self.setpoints.send(sample, origin)
         });
         match sent {
             Ok(_) => self.report.setpoints += 1,
             Err(e) => self.send_failed(&e),
         }
+    }
 
+    /// The running goal's status after a cycle; `clock_ns` paces the `Running` statuses (wall
+    /// time in realtime, driver time in lockstep).
+    fn end_cycle(&mut self, progress: &crate::Progress, clock_ns: u64) {
         if let Some((id, origin)) = self.running {
             match progress.state {
                 MotionState::Done => {
@@ -556,22 +681,35 @@ impl Core {
                     warn!(goal = id, reason = ?r, "goal aborted by the generator");
                     self.publish_status(id, WireState::Aborted, wire::reason_of_brake(r), origin);
                 }
-                _ if wake >= self.next_status_ns => {
-                    self.next_status_ns = wake + (1e9 / self.settings.status_rate_hz) as u64;
+                _ if clock_ns >= self.next_status_ns => {
+                    self.next_status_ns = clock_ns + self.status_period_ns();
                     self.publish_status(id, WireState::Running, MotionReason::None, origin);
                 }
                 _ => {}
             }
         }
+    }
+
+    fn status_period_ns(&self) -> u64 {
+        (1e9 / self.settings.status_rate_hz) as u64
+    }
+
+    /// The clock `Running` statuses are paced by at wall time `wall`.
+    fn status_clock_ns(&self, wall: u64) -> u64 {
+        match self.settings.clock {
+            Clock::Realtime => wall,
+            Clock::Lockstep => self.state.driver_time_ns,
+        }
+    }
+
+    fn heartbeat_if_due(&mut self, wake: u64) {
         if wake >= self.next_heartbeat_ns {
             self.next_heartbeat_ns = wake + (self.settings.heartbeat_period_s * 1e9) as u64;
             self.monitor.heartbeat();
         }
-        self.compute
-            .saturating_record(now_ns().saturating_sub(wake).max(1));
     }
 
-    fn watchdogs(&mut self, wake: u64) {
+    fn state_watchdog(&mut self, wake: u64) {
         let timeout_ns = (self.settings.robot_state_timeout_ms * 1e6) as u64;
         if !self.state_lost && wake.saturating_sub(self.state_rx_ns) > timeout_ns {
             self.state_lost = true;
@@ -581,6 +719,9 @@ impl Core {
             );
             self.abort(BrakeReason::RobotStateLost);
         }
+    }
+
+    fn goal_stream_watchdog(&mut self, wake: u64) {
         if self.running.is_some()
             && self.settings.brake_on_goal_stream_loss
             && wake >= self.next_goal_check_ns
@@ -600,6 +741,7 @@ impl Core {
                     return;
                 };
                 self.state = *state;
+                self.state_origin_ns = sample.header().message.origin_stamp_ns;
                 self.state_rx_ns = now_ns();
                 if self.state_lost {
                     self.state_lost = false;
@@ -732,9 +874,17 @@ impl Core {
                 }
                 info!(goal = id, waypoints = n, "goal accepted");
                 self.publish_status(id, WireState::Running, MotionReason::None, origin);
-                self.next_status_ns = now + (1e9 / self.settings.status_rate_hz) as u64;
+                self.next_status_ns = self.status_clock_ns(now) + self.status_period_ns();
                 self.watch.rescan();
                 self.next_goal_check_ns = now;
+                if self.lockstep.frozen {
+                    self.lockstep.frozen = false;
+                    info!(
+                        goal = id,
+                        driver_time_ns = self.state.driver_time_ns,
+                        "lockstep: goal accepted, resuming"
+                    );
+                }
             }
             Err(e) => {
                 self.reject(id, origin, wire::reason_of_goal_error(&e), &e);
@@ -743,6 +893,166 @@ impl Core {
                 }
             }
         }
+    }
+
+    /// One wake of the lockstep loop: the newest state, then the goals, the wall-clock
+    /// watchdogs, and the state served (or the sim frozen on it).
+    fn lockstep_wake(
+        &mut self,
+        states: &Subscriber<RobotStateTopic>,
+        goals: &Subscriber<MotionGoalTopic>,
+    ) -> Result<(), NodeError> {
+        self.lockstep_on_state(states);
+        self.on_goals(goals);
+        let wake = now_ns();
+        self.lockstep_state_watchdog(wake);
+        self.goal_stream_watchdog(wake);
+        self.update_idle();
+        if self.generator.is_some() && self.lockstep.pending && !self.lockstep.frozen {
+            let t = self.state.driver_time_ns;
+            let settle_ns = self.lockstep.settle_ns;
+            if self
+                .lockstep
+                .idle_since_ns
+                .is_some_and(|t_end| t >= t_end.saturating_add(settle_ns))
+            {
+                self.lockstep.frozen = true;
+                info!(
+                    driver_time_ns = t,
+                    idle_since_ns = self.lockstep.idle_since_ns,
+                    "lockstep: settled, freezing the driver until the next goal"
+                );
+            } else {
+                self.lockstep_cycle(wake)?;
+                self.update_idle();
+            }
+        }
+        self.heartbeat_if_due(wake);
+        Ok(())
+    }
+
+    /// Takes the newest `robot/state`; only one with a later driver time than the newest seen
+    /// counts (the sim's idle heartbeat repeats its state).
+    fn lockstep_on_state(&mut self, subscriber: &Subscriber<RobotStateTopic>) {
+        let (state, origin) = match subscriber.receive_latest() {
+            Ok(Some(sample)) => match sample.payload().first() {
+                Some(state) => (*state, sample.header().message.origin_stamp_ns),
+                None => return,
+            },
+            Ok(None) => return,
+            Err(ReceiveError::Invalid(e)) => {
+                self.monitor.invalid_message(RobotStateTopic::NAME, &e);
+                return;
+            }
+            Err(e) => {
+                warn!("robot/state: {e}");
+                return;
+            }
+        };
+        let t = state.driver_time_ns;
+        let first = self.generator.is_none() && self.lockstep.served_ns.is_none();
+        let newer = first || t > self.state.driver_time_ns;
+        // A driver that restarted (its clock starts over) is only taken once the old one was
+        // declared lost; before that an older time is a stale message.
+        let restarted = self.state_lost && t < self.state.driver_time_ns;
+        if !(newer || restarted) {
+            return;
+        }
+        if restarted {
+            info!(
+                driver_time_ns = t,
+                "lockstep: driver time went back, driver restarted"
+            );
+            self.lockstep.served_ns = None;
+        }
+        self.state = state;
+        self.state_origin_ns = origin;
+        self.state_rx_ns = now_ns();
+        self.lockstep.pending = true;
+        self.lockstep.awaiting_since_ns = None;
+        if self.state_lost {
+            self.state_lost = false;
+            self.resync_pending = true;
+            info!("robot/state is back");
+        }
+        if self.generator.is_none() {
+            self.initialise();
+        }
+    }
+
+    /// A setpoint went unanswered for `robot_state_timeout_ms`: the driver stopped stepping.
+    fn lockstep_state_watchdog(&mut self, wake: u64) {
+        let timeout_ns = (self.settings.robot_state_timeout_ms * 1e6) as u64;
+        if let Some(sent) = self.lockstep.awaiting_since_ns
+            && !self.state_lost
+            && wake.saturating_sub(sent) > timeout_ns
+        {
+            self.state_lost = true;
+            self.lockstep.awaiting_since_ns = None;
+            warn!(
+                timeout_ms = self.settings.robot_state_timeout_ms,
+                "robot/state lost: the driver did not answer the last setpoint"
+            );
+            self.abort(BrakeReason::RobotStateLost);
+        }
+    }
+
+    /// Tracks `T_end`: the driver time of the cycle the node became idle (no goal, at rest).
+    fn update_idle(&mut self) {
+        let idle = self.running.is_none() && self.generator.as_ref().is_some_and(at_rest);
+        if !idle {
+            self.lockstep.idle_since_ns = None;
+        } else if self.lockstep.idle_since_ns.is_none() {
+            self.lockstep.idle_since_ns = Some(self.state.driver_time_ns);
+        }
+    }
+
+    /// Serves the newest state: one generator update, one setpoint.
+    fn lockstep_cycle(&mut self, wake: u64) -> Result<(), NodeError> {
+        let t = self.state.driver_time_ns;
+        if let Some(previous) = self.lockstep.served_ns {
+            // The sim steps only on this node's setpoints, so the state after a served one is
+            // exactly one setpoint's worth of physics later.
+            let measured_ns = t.saturating_sub(previous);
+            let expected = self.period_ns as f64;
+            if (measured_ns as f64 - expected).abs() > LOCKSTEP_PERIOD_TOLERANCE * expected {
+                let measured_ms = measured_ns as f64 * 1e-6;
+                let err = NodeError::LockstepPeriod {
+                    control_rate_hz: self.settings.control_rate_hz,
+                    measured_ms,
+                    measured_hz: 1e3 / measured_ms,
+                    expected_ms: expected * 1e-6,
+                };
+                error!(
+                    control_rate_hz = self.settings.control_rate_hz,
+                    measured_period_ms = measured_ms,
+                    "{err}"
+                );
+                self.monitor
+                    .missed(LOCKSTEP_SUBJECT, Duration::from_nanos(self.period_ns));
+                return Err(err);
+            }
+        }
+        self.lockstep.served_ns = Some(t);
+        self.lockstep.pending = false;
+        self.resync_if_pending();
+        let Some(generator) = &mut self.generator else {
+            return Ok(());
+        };
+        let input = CycleInput {
+            // The goal stamps and deadlines the generator compares this with are wall times;
+            // its motion advances by the cycle time per update whatever the clock says.
+            now: (wake as i128 - self.t0 as i128) as f64 * 1e-9,
+            contact: self.state.in_contact != 0,
+        };
+        let progress = generator.update(&input, &mut self.setpoint);
+        self.report.cycles += 1;
+        self.publish_setpoint(self.state_origin_ns);
+        self.lockstep.awaiting_since_ns = Some(now_ns());
+        self.end_cycle(&progress, t);
+        self.compute
+            .saturating_record(now_ns().saturating_sub(wake).max(1));
+        Ok(())
     }
 
     fn finish(mut self) -> NodeReport {
@@ -771,23 +1081,28 @@ pub fn run(
     if settings.realtime_priority > 0 {
         enter_realtime(settings.realtime_priority);
     }
-    // The loop sleeps on the ticker and polls the queues once per cycle: no WaitSet on the
+    // Realtime sleeps on the ticker and polls the queues once per cycle: no WaitSet on the
     // real-time path (iceoryx2's WaitSet allocates a Vec of triggered descriptors per wake).
-    let goals = rt.subscriber::<MotionGoalTopic>().polling().create()?;
-    let states = rt
-        .subscriber::<RobotStateTopic>()
-        .queue_depth(1)
-        .polling()
-        .create()?;
+    // Lockstep sleeps on the queues' listeners.
+    let (goals, states) = match settings.clock {
+        Clock::Realtime => (
+            rt.subscriber::<MotionGoalTopic>().polling().create()?,
+            rt.subscriber::<RobotStateTopic>()
+                .queue_depth(1)
+                .polling()
+                .create()?,
+        ),
+        Clock::Lockstep => (
+            rt.subscriber::<MotionGoalTopic>().create()?,
+            rt.subscriber::<RobotStateTopic>().queue_depth(1).create()?,
+        ),
+    };
     let setpoints = rt.publisher::<RobotSetpointTopic>().create()?;
     let status = rt.publisher::<MotionStatusTopic>().create()?;
     let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
     let watch = GoalStreamWatch::open(rt)?;
     let period_ns = settings.period_ns();
     let t0 = now_ns();
-    // A timerfd on the `t0 + k · period` grid: WaitSet intervals have millisecond
-    // granularity, which at 1 kHz means up to a period of jitter and merged ticks.
-    let ticker = Ticker::starting_at(t0 + period_ns, Duration::from_nanos(period_ns))?;
     let mut core = Core {
         settings: *settings,
         config,
@@ -815,29 +1130,97 @@ pub fn run(
         compute: histogram(),
         report: NodeReport::default(),
         send_error_logged: false,
+        state_origin_ns: 0,
+        lockstep: LockstepState {
+            settle_ns: (settings.lockstep_settle_s * 1e9).round() as u64,
+            ..LockstepState::default()
+        },
     };
     info!(
         rate_hz = settings.control_rate_hz,
+        clock = ?settings.clock,
         namespace = rt.namespace(),
         "trajectory: waiting for the first robot/state"
     );
-    let stopped_by = loop {
-        // The due times come from the grid; the expiration count only clears the readiness.
-        ticker.wait();
-        if parta_runtime::termination_requested() {
-            break "termination request";
-        }
-        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            break "stop flag";
-        }
-        // The cycle first, then what arrived: a goal or a state change takes effect from the
-        // setpoint just published (the order the tests' limit checks were validated with).
-        core.on_tick();
-        core.on_state(&states);
-        core.on_goals(&goals);
+    let stopped_by = match settings.clock {
+        Clock::Realtime => run_realtime(&mut core, &states, &goals, stop)?,
+        Clock::Lockstep => run_lockstep(&mut core, &states, &goals, stop)?,
     };
     let duplicates = core.duplicates;
     let report = core.finish();
     info!(stopped_by, duplicates, "trajectory stopping: {report}");
     Ok(report)
+}
+
+fn stop_requested(stop: Option<&AtomicBool>) -> bool {
+    stop.is_some_and(|s| s.load(Ordering::Relaxed))
+}
+
+fn run_realtime(
+    core: &mut Core,
+    states: &Subscriber<RobotStateTopic>,
+    goals: &Subscriber<MotionGoalTopic>,
+    stop: Option<&AtomicBool>,
+) -> Result<&'static str, NodeError> {
+    // A timerfd on the `t0 + k · period` grid: WaitSet intervals have millisecond
+    // granularity, which at 1 kHz means up to a period of jitter and merged ticks.
+    let ticker = Ticker::starting_at(
+        core.t0 + core.period_ns,
+        Duration::from_nanos(core.period_ns),
+    )?;
+    Ok(loop {
+        // The due times come from the grid; the expiration count only clears the readiness.
+        ticker.wait();
+        if parta_runtime::termination_requested() {
+            break "termination request";
+        }
+        if stop_requested(stop) {
+            break "stop flag";
+        }
+        // The cycle first, then what arrived: a goal or a state change takes effect from the
+        // setpoint just published (the order the tests' limit checks were validated with).
+        core.on_tick();
+        core.on_state(states);
+        core.on_goals(goals);
+    })
+}
+
+fn run_lockstep(
+    core: &mut Core,
+    states: &Subscriber<RobotStateTopic>,
+    goals: &Subscriber<MotionGoalTopic>,
+    stop: Option<&AtomicBool>,
+) -> Result<&'static str, NodeError> {
+    let waitset = parta_runtime::waitset()?;
+    let attach_err = |e| NodeError::WaitSet(format!("{e:?}"));
+    let _on_state = waitset
+        .attach_notification(states.listener())
+        .map_err(attach_err)?;
+    let _on_goal = waitset
+        .attach_notification(goals.listener())
+        .map_err(attach_err)?;
+    // The watchdogs run on the wall clock, also while no message arrives.
+    let s = &core.settings;
+    let watchdog_ms = s
+        .goal_stream_check_ms
+        .min(s.robot_state_timeout_ms / 4.0)
+        .min(s.heartbeat_period_s * 1e3);
+    let timeout = Duration::from_secs_f64((watchdog_ms * 1e-3).max(1e-4));
+    loop {
+        // The callback only wakes the loop: the queues are drained below, which also consumes
+        // the wake-ups.
+        let result = waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+            .map_err(|e| NodeError::WaitSet(format!("{e:?}")))?;
+        if matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ) {
+            return Ok("termination request");
+        }
+        if stop_requested(stop) {
+            return Ok("stop flag");
+        }
+        core.lockstep_wake(states, goals)?;
+    }
 }
