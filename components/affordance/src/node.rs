@@ -1,0 +1,545 @@
+//! The `parta-affordance` process: `perception/cloud` + `perception/parts` in,
+//! `perception/affordance` out.
+//!
+//! ## Loop
+//! One thread, one WaitSet with both subscribers' listeners and a report interval.
+//! - A cloud notification copies every queued cloud's positions and normals (what the model
+//!   reads, as separate arrays) into a ring of the last [`CLOUD_RING`] clouds, and releases the
+//!   shared-memory sample at once. Copying is no extra cost — the model needs the arrays split
+//!   out anyway — and it decouples the ring's depth from the sample-borrow limit of the
+//!   subscriber (4): in lockstep the sim can run many frames ahead of the segmenter.
+//! - A parts notification first drains the clouds (a cloud is published before the parts made
+//!   from it, so its notification may not have been handled yet), then takes the **newest**
+//!   parts message (older ones are skipped and counted) and pairs it with the ring's cloud of
+//!   the same sequence (`cloud_sequence`) **and** origin stamp (a restarted sensor restarts its
+//!   sequence). Unpaired parts (the cloud left the ring, or never came) are dropped, counted
+//!   and logged. A pair becomes a [`Segmentation`](parta_model::infer::Segmentation)
+//!   ([`parta_segmenter::wire::decode`]), then [`Perception::affordance`] runs and the result is
+//!   published: origin stamp, `cloud_sequence`, `driver_time_ns` and `oracle` carried; per part
+//!   its better primitive with that primitive's part score and best point; per point the
+//!   cloud's position and normal and its better primitive's scores and direction.
+//!
+//! ## Faults
+//! Invalid messages (schema validation, NaN, empty) and results the model refuses are dropped
+//! and counted on `health`; a frame whose handling (take → publish) exceeds `deadline_ms` is a
+//! deadline miss on `health`. `extra_latency_ms` delays every publication on purpose (fault
+//! injection for deadline tests). SIGINT/SIGTERM end the loop cleanly.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+use parta_model::infer::{AffordanceMap, CloudView, Perception, PerceptionConfig};
+use parta_runtime::{
+    CallbackProgression, DeadlineMonitor, HealthReporter, LatencySummary, Publisher, ReceiveError,
+    Runtime, RuntimeError, Subscriber,
+};
+use parta_schemas::topics::{AffordanceTopic, CloudTopic, PartsTopic};
+use parta_schemas::{AffordanceHeader, MAX_PARTS, PartScore, PartsHeader, PointAffordance, Topic};
+use parta_segmenter::{SetupError, guarded, histogram, percentile_ms, positive_duration, wire};
+use serde::{Deserialize, Serialize};
+use tracing::{debug, error, info, warn};
+
+/// Clouds kept while waiting for their parts. The subscriber may hold four samples at once;
+/// one stays free for the receive that precedes evicting the oldest.
+pub const CLOUD_RING: usize = 16;
+
+/// Default of [`AffordanceSettings::max_points`].
+pub const DEFAULT_MAX_POINTS: usize = parta_segmenter::node::DEFAULT_MAX_POINTS;
+
+/// Settings of the `parta-affordance` node (launch file `[node.settings]`, TOML).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AffordanceSettings {
+    /// Weights file written by `parta train`. Required; relative paths are resolved against
+    /// the working directory (see [`parta_segmenter::resolve_path`]).
+    pub weights: Option<PathBuf>,
+    /// Non-learned settings of the inference API. Default [`PerceptionConfig::default`].
+    pub perception: PerceptionConfig,
+    /// Per-frame deadline from taking a parts message to publishing its affordance, ms.
+    /// Default 150.
+    pub deadline_ms: f64,
+    /// Period of the info summary and the `health` heartbeat, s. Default 5.
+    pub report_every_s: f64,
+    /// Fault injection: sleep this long before publishing each result, ms. Default 0. For
+    /// deadline tests only; a non-zero value is logged at warn at start.
+    pub extra_latency_ms: f64,
+    /// Largest cloud accepted, points (sizes the shared memory of `perception/affordance`).
+    /// Default 8192.
+    pub max_points: usize,
+}
+
+impl Default for AffordanceSettings {
+    fn default() -> Self {
+        Self {
+            weights: None,
+            perception: PerceptionConfig::default(),
+            deadline_ms: 150.0,
+            report_every_s: 5.0,
+            extra_latency_ms: 0.0,
+            max_points: DEFAULT_MAX_POINTS,
+        }
+    }
+}
+
+/// Why the node could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// Node, service or port setup failed.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// Weights or settings are unusable.
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    /// The WaitSet could not attach or wait.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
+
+/// What one run of the node did; returned when it stops (and written to `$PARTA_REPORT_FILE`
+/// by the binary).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct NodeReport {
+    /// Parts messages taken for processing.
+    pub parts: u64,
+    /// Affordance messages published.
+    pub published: u64,
+    /// Of those, computed on oracle segmentations.
+    pub oracle: u64,
+    /// Parts messages whose cloud was not in the ring.
+    pub unpaired: u64,
+    /// Pairs the model refused or failed on, or that did not fit together.
+    pub dropped: u64,
+    /// Cloud and parts messages that failed schema validation.
+    pub invalid: u64,
+    /// Parts messages skipped because a newer one was queued.
+    pub skipped: u64,
+    /// Cloud and parts messages lost to queue overflow.
+    pub lost: u64,
+    /// Frames over `deadline_ms`.
+    pub deadline_misses: u64,
+    /// Affordance messages that could not be published.
+    pub send_failures: u64,
+    /// Per-frame time from taking the parts to publishing (including `extra_latency_ms`), ns.
+    pub compute: LatencySummary,
+}
+
+impl std::fmt::Display for NodeReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "parts={} published={} oracle={} unpaired={} dropped={} invalid={} skipped={} \
+             lost={} deadline_misses={} send_failures={} | compute {}",
+            self.parts,
+            self.published,
+            self.oracle,
+            self.unpaired,
+            self.dropped,
+            self.invalid,
+            self.skipped,
+            self.lost,
+            self.deadline_misses,
+            self.send_failures,
+            self.compute
+        )
+    }
+}
+
+/// The cloud data a result needs, copied out of shared memory.
+#[derive(Default)]
+struct CloudCopy {
+    sequence: u64,
+    origin_stamp_ns: u64,
+    positions: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+}
+
+struct Core {
+    perception: Perception,
+    deadline: Duration,
+    extra_latency: Duration,
+    max_points: usize,
+    out: Publisher<AffordanceTopic>,
+    monitor: DeadlineMonitor,
+    ring: VecDeque<CloudCopy>,
+    /// Buffers of clouds that left the ring, reused so steady state allocates nothing.
+    spare: Vec<CloudCopy>,
+    cloud: CloudCopy,
+    instances: Vec<i16>,
+    compute: Histogram<u64>,
+    compute_interval: Histogram<u64>,
+    report: NodeReport,
+    send_error_logged: bool,
+}
+
+impl Core {
+    fn drain_clouds(&mut self, clouds: &Subscriber<CloudTopic>) {
+        loop {
+            match clouds.receive() {
+                Ok(Some(cloud)) => {
+                    let points = cloud.payload();
+                    if points.len() > self.max_points {
+                        let reason = format!(
+                            "{} points exceed max_points {}",
+                            points.len(),
+                            self.max_points
+                        );
+                        self.report.dropped += 1;
+                        error!(
+                            sequence = cloud.header().message.sequence,
+                            "dropping cloud: {reason}"
+                        );
+                        self.monitor.invalid_message(CloudTopic::NAME, &reason);
+                        continue;
+                    }
+                    if self.ring.len() == CLOUD_RING
+                        && let Some(old) = self.ring.pop_front()
+                    {
+                        self.spare.push(old);
+                    }
+                    let mut copy = self.spare.pop().unwrap_or_default();
+                    let m = cloud.header().message;
+                    copy.sequence = m.sequence;
+                    copy.origin_stamp_ns = m.origin_stamp_ns;
+                    copy.positions.clear();
+                    copy.normals.clear();
+                    copy.positions.extend(points.iter().map(|p| p.position));
+                    copy.normals.extend(points.iter().map(|p| p.normal));
+                    self.ring.push_back(copy);
+                }
+                Ok(None) => break,
+                Err(ReceiveError::Invalid(e)) => self.monitor.invalid_message(CloudTopic::NAME, &e),
+                Err(e) => {
+                    error!("{e}");
+                    break;
+                }
+            }
+        }
+    }
+
+    fn drop_frame(&mut self, cloud_sequence: u64, reason: &dyn std::fmt::Display) {
+        self.report.dropped += 1;
+        error!(cloud_sequence, "dropping parts: {reason}");
+        self.monitor.invalid_message(PartsTopic::NAME, reason);
+    }
+
+    fn on_parts(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
+        self.drain_clouds(clouds);
+        let msg = match parts.receive_latest() {
+            Ok(Some(msg)) => msg,
+            Ok(None) => return,
+            Err(ReceiveError::Invalid(e)) => {
+                self.monitor.invalid_message(PartsTopic::NAME, &e);
+                return;
+            }
+            Err(e) => {
+                error!("{e}");
+                return;
+            }
+        };
+        let start = Instant::now();
+        self.report.parts += 1;
+        let header: PartsHeader = *msg.header();
+        let (cloud_sequence, origin) = (header.cloud_sequence, header.message.origin_stamp_ns);
+        let Some(index) = self
+            .ring
+            .iter()
+            .position(|c| c.sequence == cloud_sequence && c.origin_stamp_ns == origin)
+        else {
+            self.report.unpaired += 1;
+            warn!(
+                cloud_sequence,
+                origin_stamp_ns = origin,
+                ring = self.ring.len(),
+                total = self.report.unpaired,
+                "dropping parts: their cloud is not in the ring (gone or never seen)"
+            );
+            return;
+        };
+        if let Some(paired) = self.ring.remove(index) {
+            let previous = std::mem::replace(&mut self.cloud, paired);
+            self.spare.push(previous);
+        }
+        let seg = wire::decode(&header, msg.payload(), self.cloud.positions.len());
+        drop(msg);
+        // Clouds up to this one have no parts left to meet (origin stamps are monotonic across
+        // sensor restarts; sequences are not).
+        while self
+            .ring
+            .front()
+            .is_some_and(|c| c.origin_stamp_ns <= origin)
+        {
+            if let Some(old) = self.ring.pop_front() {
+                self.spare.push(old);
+            }
+        }
+        let seg = match seg {
+            Ok(seg) => seg,
+            Err(e) => {
+                self.drop_frame(cloud_sequence, &e);
+                return;
+            }
+        };
+        self.instances.clear();
+        self.instances.extend_from_slice(&seg.point_instance);
+        let view = CloudView {
+            positions: &self.cloud.positions,
+            normals: &self.cloud.normals,
+        };
+        let perception = &self.perception;
+        let map = match guarded(|| perception.affordance(view, &seg)) {
+            Ok(map) => map,
+            Err(e) => {
+                self.drop_frame(cloud_sequence, &e);
+                return;
+            }
+        };
+        let model_ns = start.elapsed().as_nanos() as u64;
+        if map.points.len() != self.cloud.positions.len() || map.parts.len() != seg.parts.len() {
+            let reason = format!(
+                "model returned {} point and {} part scores for {} points and {} parts",
+                map.points.len(),
+                map.parts.len(),
+                self.cloud.positions.len(),
+                seg.parts.len()
+            );
+            self.drop_frame(cloud_sequence, &reason);
+            return;
+        }
+        if !self.extra_latency.is_zero() {
+            // Fault injection (extra_latency_ms), not synchronisation.
+            std::thread::sleep(self.extra_latency);
+        }
+        self.publish(&header, &map, origin);
+        let elapsed = start.elapsed();
+        let elapsed_ns = (elapsed.as_nanos() as u64).max(1);
+        self.compute.saturating_record(elapsed_ns);
+        self.compute_interval.saturating_record(elapsed_ns);
+        debug!(
+            cloud_sequence,
+            points = self.cloud.positions.len(),
+            parts = seg.parts.len(),
+            oracle = header.oracle != 0,
+            model_ms = model_ns as f64 * 1e-6,
+            compute_ms = elapsed_ns as f64 * 1e-6,
+            "affordance"
+        );
+        if elapsed > self.deadline {
+            self.report.deadline_misses += 1;
+            self.monitor.missed(AffordanceTopic::NAME, self.deadline);
+        }
+    }
+
+    fn publish(&mut self, parts: &PartsHeader, map: &AffordanceMap, origin: u64) {
+        let mut header = AffordanceHeader {
+            cloud_sequence: parts.cloud_sequence,
+            part_count: parts.part_count.min(MAX_PARTS as u32),
+            oracle: parts.oracle,
+            driver_time_ns: parts.driver_time_ns,
+            // The current schema version up front, so the check before sending can pass.
+            message: parta_schemas::MessageHeader::new(0, 0, 0),
+            ..AffordanceHeader::default()
+        };
+        for (i, (slot, ranking)) in header.parts.iter_mut().zip(&map.parts).enumerate() {
+            let part = &parts.parts[i];
+            let best = ranking.best_primitive() as usize;
+            *slot = PartScore {
+                instance: part.instance,
+                class: part.class,
+                primitive: best as u8,
+                score: ranking.score[best],
+                best_point: ranking.best_point[best],
+                world_from_part: part.world_from_part,
+                scale: part.scale,
+                ..PartScore::default()
+            };
+        }
+        let cloud = &self.cloud;
+        let instances = &self.instances;
+        let out = &mut self.out;
+        let sent = out
+            .loan_uninit(cloud.positions.len())
+            .and_then(|mut sample| {
+                *sample.user_header_mut() = header;
+                let sample = sample.write_from_fn(|i| {
+                    let s = &map.points[i];
+                    let best = s.best_primitive() as usize;
+                    PointAffordance {
+                        position: cloud.positions[i],
+                        normal: cloud.normals[i],
+                        direction: s.direction[best],
+                        score: s.score[best],
+                        score_pre: s.score_pre[best],
+                        instance: instances[i],
+                        primitive: best as u8,
+                        reserved: 0,
+                    }
+                });
+                // Subscribers would drop an invalid message anyway; catching it here names
+                // the producer (a model returning NaN scores, say) instead of the wire.
+                match AffordanceTopic::validate(sample.user_header(), sample.payload()) {
+                    Ok(()) => out.send(sample, origin).map(Ok),
+                    Err(e) => Ok(Err(e)),
+                }
+            });
+        match sent {
+            Ok(Err(invalid)) => {
+                let reason = format!("model output is invalid: {invalid}");
+                self.drop_frame(parts.cloud_sequence, &reason);
+            }
+            Ok(Ok(_)) => {
+                self.report.published += 1;
+                self.report.oracle += (parts.oracle != 0) as u64;
+                self.send_error_logged = false;
+            }
+            Err(e) => {
+                self.report.send_failures += 1;
+                if !self.send_error_logged {
+                    error!(
+                        cloud_sequence = parts.cloud_sequence,
+                        "affordance not published: {e}"
+                    );
+                    self.send_error_logged = true;
+                }
+            }
+        }
+    }
+
+    fn update_counters(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
+        let (p, c) = (parts.stats(), clouds.stats());
+        self.report.invalid = p.invalid + c.invalid;
+        self.report.skipped = p.skipped;
+        self.report.lost = p.lost + c.lost;
+    }
+
+    fn summary(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
+        self.update_counters(parts, clouds);
+        let h = &self.compute_interval;
+        let r = &self.report;
+        info!(
+            parts = r.parts,
+            published = r.published,
+            oracle = r.oracle,
+            unpaired = r.unpaired,
+            dropped = r.dropped,
+            invalid = r.invalid,
+            skipped = r.skipped,
+            lost = r.lost,
+            deadline_misses = r.deadline_misses,
+            compute_p50_ms = percentile_ms(h, 0.5),
+            compute_p90_ms = percentile_ms(h, 0.9),
+            compute_p99_ms = percentile_ms(h, 0.99),
+            compute_max_ms = percentile_ms(h, 1.0),
+            "{}",
+            if r.oracle > 0 {
+                "affordance summary (incl. ORACLE segmentations)"
+            } else {
+                "affordance summary"
+            }
+        );
+        self.compute_interval.reset();
+        self.monitor.heartbeat();
+    }
+}
+
+/// Runs the node until SIGINT/SIGTERM (or until `stop` is set; it is checked on every wake-up,
+/// at least every `report_every_s`), then returns what it did.
+pub fn run(
+    rt: &Runtime,
+    settings: &AffordanceSettings,
+    stop: Option<&AtomicBool>,
+) -> Result<NodeReport, NodeError> {
+    let report_every = positive_duration("report_every_s", settings.report_every_s, 1.0)?;
+    let deadline = positive_duration("deadline_ms", settings.deadline_ms, 1e-3)?;
+    let extra = settings.extra_latency_ms;
+    if !(extra.is_finite() && extra >= 0.0) {
+        return Err(SetupError::Setting {
+            key: "extra_latency_ms",
+            value: extra.to_string(),
+            expected: "must be finite and >= 0",
+        }
+        .into());
+    }
+    if settings.max_points == 0 {
+        return Err(SetupError::Setting {
+            key: "max_points",
+            value: "0".into(),
+            expected: "must be > 0",
+        }
+        .into());
+    }
+    let (perception, weights) =
+        parta_segmenter::load_perception(settings.weights.as_deref(), &settings.perception)?;
+    let clouds = rt.subscriber::<CloudTopic>().newest_only().create()?;
+    let parts = rt.subscriber::<PartsTopic>().newest_only().create()?;
+    let out = rt
+        .publisher::<AffordanceTopic>()
+        .max_len(settings.max_points)
+        .create()?;
+    let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
+    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
+    let waitset = parta_runtime::waitset()?;
+    let cloud_guard = waitset
+        .attach_notification(clouds.listener())
+        .map_err(|e| ws_err(&e))?;
+    let parts_guard = waitset
+        .attach_notification(parts.listener())
+        .map_err(|e| ws_err(&e))?;
+    let report_guard = waitset
+        .attach_interval(report_every)
+        .map_err(|e| ws_err(&e))?;
+    let mut core = Core {
+        perception,
+        deadline,
+        extra_latency: Duration::from_secs_f64(extra * 1e-3),
+        max_points: settings.max_points,
+        out,
+        monitor,
+        ring: VecDeque::with_capacity(CLOUD_RING),
+        spare: Vec::with_capacity(CLOUD_RING + 1),
+        cloud: CloudCopy::default(),
+        instances: Vec::with_capacity(settings.max_points),
+        compute: histogram(),
+        compute_interval: histogram(),
+        report: NodeReport::default(),
+        send_error_logged: false,
+    };
+    if extra > 0.0 {
+        warn!(
+            extra_latency_ms = extra,
+            deadline_ms = settings.deadline_ms,
+            "fault injection: every result is delayed by extra_latency_ms"
+        );
+    }
+    info!(
+        weights = %weights.display(),
+        deadline_ms = settings.deadline_ms,
+        namespace = rt.namespace(),
+        "affordance: waiting for {}",
+        rt.service_name(PartsTopic::NAME)
+    );
+    let result = waitset
+        .wait_and_process(|id| {
+            if id.has_event_from(&cloud_guard) {
+                core.drain_clouds(&clouds);
+            }
+            if id.has_event_from(&parts_guard) {
+                core.on_parts(&parts, &clouds);
+            }
+            if id.has_event_from(&report_guard) {
+                core.summary(&parts, &clouds);
+            }
+            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        })
+        .map_err(|e| ws_err(&e))?;
+    core.update_counters(&parts, &clouds);
+    core.report.compute = LatencySummary::of(&core.compute);
+    info!(?result, "affordance stopping: {}", core.report);
+    Ok(core.report)
+}

@@ -1,0 +1,118 @@
+//! # parta-segmenter
+//!
+//! The `parta-segmenter` process (`perception/cloud` in, `perception/parts` out, see [`node`])
+//! over `parta-model`'s inference API, and the parts-message codec ([`wire`]) that the
+//! affordance process shares so both ends read the message the same way.
+
+pub mod node;
+pub mod wire;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use hdrhistogram::Histogram;
+use parta_model::infer::{Perception, PerceptionConfig};
+use parta_model::net::ModelError;
+
+/// Why a perception node's weights or settings are unusable.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// No `weights` setting.
+    #[error("settings.weights is required (path to a weights file written by `parta train`)")]
+    NoWeights,
+    /// The weights could not be loaded; the model error names the offending file.
+    #[error("loading weights {path}: {source}")]
+    Weights {
+        /// The resolved weights path.
+        path: PathBuf,
+        /// What went wrong (boxed: model errors are large and this path is cold).
+        source: Box<ModelError>,
+    },
+    /// A setting is out of range.
+    #[error("settings.{key} = {value} {expected}")]
+    Setting {
+        /// The key.
+        key: &'static str,
+        /// Its value, as written.
+        value: String,
+        /// What it must be.
+        expected: &'static str,
+    },
+}
+
+/// Resolves a `weights` setting: relative paths are taken against the process's working
+/// directory. The launcher passes no launch-file directory to its nodes and starts them in its
+/// own working directory (the sim's `object.spec_file` is read the same way), so a launch file
+/// run from the repository root can say `weights = "runs/x/model.safetensors"`.
+pub fn resolve_path(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// Loads the weights a node's settings name.
+pub fn load_perception(
+    weights: Option<&Path>,
+    config: &PerceptionConfig,
+) -> Result<(Perception, PathBuf), SetupError> {
+    let path = resolve_path(weights.ok_or(SetupError::NoWeights)?);
+    if config.max_parts > parta_schemas::MAX_PARTS {
+        return Err(SetupError::Setting {
+            key: "perception.max_parts",
+            value: config.max_parts.to_string(),
+            expected: "must be at most MAX_PARTS (16): the wire carries no more",
+        });
+    }
+    let perception =
+        Perception::load(&path, config.clone()).map_err(|source| SetupError::Weights {
+            path: path.clone(),
+            source: Box::new(source),
+        })?;
+    Ok((perception, path))
+}
+
+/// A positive, finite period in seconds or milliseconds from a setting.
+pub fn positive_duration(
+    key: &'static str,
+    value: f64,
+    unit_s: f64,
+) -> Result<Duration, SetupError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(Duration::from_secs_f64(value * unit_s))
+    } else {
+        Err(SetupError::Setting {
+            key,
+            value: value.to_string(),
+            expected: "must be finite and > 0",
+        })
+    }
+}
+
+/// A histogram of nanosecond durations from 1 ns to a minute.
+pub fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant histogram bounds are valid")
+}
+
+/// Runs a model call, turning a panic inside the model into an error: a cloud that trips a bug
+/// in the model must cost one frame, not the process (and a reload of the weights).
+pub fn guarded<T>(f: impl FnOnce() -> Result<T, ModelError>) -> Result<T, String> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)) {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => Err(e.to_string()),
+        Err(panic) => {
+            let msg = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(format!("model panicked: {msg}"))
+        }
+    }
+}
+
+/// `p` percentile of a histogram in milliseconds (0 when empty).
+pub fn percentile_ms(h: &Histogram<u64>, p: f64) -> f64 {
+    if h.is_empty() {
+        0.0
+    } else {
+        h.value_at_quantile(p) as f64 * 1e-6
+    }
+}

@@ -1,0 +1,422 @@
+//! The `parta-segmenter` process: `perception/cloud` in, `perception/parts` out.
+//!
+//! ## Loop
+//! One thread, one WaitSet: the cloud subscriber's listener, and an interval of
+//! [`SegmenterSettings::report_every_s`] for the info summary and the `health` heartbeat. On a
+//! cloud notification the node takes the **newest** cloud (`receive_latest`): clouds that queued
+//! while the model ran are skipped and counted, never worked off late. It copies positions and
+//! normals (and labels in oracle mode) out of shared memory, releases the sample, runs
+//! [`Perception::segment`] (or [`Perception::segment_with_labels`] with `oracle = true`), and
+//! publishes the parts message: origin stamp, `cloud_sequence` (the cloud message's sequence) and
+//! `driver_time_ns` carried from the cloud, the `oracle` flag, at most `MAX_PARTS` parts with
+//! their poses, and one [`PointPart`](parta_schemas::PointPart) per cloud point.
+//!
+//! ## Faults
+//! Clouds failing schema validation (NaN, empty, length mismatch) are dropped by the runtime and
+//! counted on `health`; clouds the model refuses (`InvalidInput`), clouds over `max_points`, and
+//! label-less clouds in oracle mode are dropped with an error log and counted the same way. A
+//! frame whose handling (take → publish) exceeds `deadline_ms` is a deadline miss on `health`.
+//! The loop goes on in every case; SIGINT/SIGTERM end it cleanly.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+use parta_model::infer::{CloudView, Perception, PerceptionConfig, Segmentation};
+use parta_runtime::{
+    CallbackProgression, DeadlineMonitor, HealthReporter, LatencySummary, Publisher, ReceiveError,
+    Runtime, RuntimeError, Subscriber,
+};
+use parta_schemas::topics::{CloudTopic, PartsTopic};
+use parta_schemas::{PartsHeader, Topic};
+use serde::{Deserialize, Serialize};
+use tracing::{debug, error, info, warn};
+
+use crate::{SetupError, guarded, histogram, percentile_ms, positive_duration, wire};
+
+/// Default of [`SegmenterSettings::max_points`].
+pub const DEFAULT_MAX_POINTS: usize = 8192;
+
+/// Settings of the `parta-segmenter` node (launch file `[node.settings]`, TOML).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SegmenterSettings {
+    /// Weights file written by `parta train` (its `.json` sidecar beside it). Required. A
+    /// relative path is resolved against the working directory (see [`crate::resolve_path`]).
+    pub weights: Option<PathBuf>,
+    /// Segment from the cloud's sim labels instead of predicting instances. Default false.
+    pub oracle: bool,
+    /// Clustering and pose-fit settings. Default [`PerceptionConfig::default`].
+    pub perception: PerceptionConfig,
+    /// Per-frame deadline from taking a cloud to publishing its parts, ms. Default 150.
+    pub deadline_ms: f64,
+    /// Period of the info summary and the `health` heartbeat, s. Default 5.
+    pub report_every_s: f64,
+    /// Largest cloud accepted, points (sizes the shared memory of `perception/parts`).
+    /// Default 8192.
+    pub max_points: usize,
+}
+
+impl Default for SegmenterSettings {
+    fn default() -> Self {
+        Self {
+            weights: None,
+            oracle: false,
+            perception: PerceptionConfig::default(),
+            deadline_ms: 150.0,
+            report_every_s: 5.0,
+            max_points: DEFAULT_MAX_POINTS,
+        }
+    }
+}
+
+/// Why the node could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    /// Node, service or port setup failed.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// Weights or settings are unusable.
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    /// The WaitSet could not attach or wait.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
+
+/// What one run of the node did; returned when it stops (and written to `$PARTA_REPORT_FILE`
+/// by the binary).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct NodeReport {
+    /// Whether the node ran as the oracle.
+    pub oracle: bool,
+    /// Clouds taken for processing.
+    pub clouds: u64,
+    /// Parts messages published.
+    pub published: u64,
+    /// Clouds the model refused or failed on, or over `max_points`.
+    pub dropped: u64,
+    /// Clouds without labels refused in oracle mode.
+    pub unlabelled: u64,
+    /// Clouds that failed schema validation.
+    pub invalid: u64,
+    /// Clouds skipped because a newer one was queued.
+    pub skipped: u64,
+    /// Clouds lost to queue overflow before this node saw them.
+    pub lost: u64,
+    /// Frames over `deadline_ms`.
+    pub deadline_misses: u64,
+    /// Parts messages that could not be published.
+    pub send_failures: u64,
+    /// Per-frame time from taking the cloud to publishing, ns.
+    pub compute: LatencySummary,
+}
+
+impl std::fmt::Display for NodeReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "oracle={} clouds={} published={} dropped={} unlabelled={} invalid={} skipped={} \
+             lost={} deadline_misses={} send_failures={} | compute {}",
+            self.oracle,
+            self.clouds,
+            self.published,
+            self.dropped,
+            self.unlabelled,
+            self.invalid,
+            self.skipped,
+            self.lost,
+            self.deadline_misses,
+            self.send_failures,
+            self.compute
+        )
+    }
+}
+
+struct Core {
+    perception: Perception,
+    oracle: bool,
+    max_points: usize,
+    deadline: Duration,
+    parts: Publisher<PartsTopic>,
+    monitor: DeadlineMonitor,
+    positions: Vec<[f32; 3]>,
+    normals: Vec<[f32; 3]>,
+    labels: Vec<u16>,
+    compute: Histogram<u64>,
+    compute_interval: Histogram<u64>,
+    report: NodeReport,
+    send_error_logged: bool,
+}
+
+impl Core {
+    fn drop_cloud(&mut self, sequence: u64, reason: &dyn std::fmt::Display) {
+        self.report.dropped += 1;
+        error!(
+            topic = CloudTopic::NAME,
+            sequence,
+            oracle = self.oracle,
+            "dropping cloud: {reason}"
+        );
+        self.monitor.invalid_message(CloudTopic::NAME, reason);
+    }
+
+    fn on_cloud(&mut self, clouds: &Subscriber<CloudTopic>) {
+        let cloud = match clouds.receive_latest() {
+            Ok(Some(cloud)) => cloud,
+            Ok(None) => return,
+            Err(ReceiveError::Invalid(e)) => {
+                self.monitor.invalid_message(CloudTopic::NAME, &e);
+                return;
+            }
+            Err(e) => {
+                error!("{e}");
+                return;
+            }
+        };
+        let start = Instant::now();
+        self.report.clouds += 1;
+        let header = *cloud.header();
+        let (sequence, origin) = (header.message.sequence, header.message.origin_stamp_ns);
+        let points = cloud.payload();
+        if points.len() > self.max_points {
+            drop(cloud);
+            let reason = format!("{} points exceed max_points", self.max_points);
+            self.drop_cloud(sequence, &reason);
+            return;
+        }
+        if self.oracle && header.has_labels == 0 {
+            drop(cloud);
+            self.report.unlabelled += 1;
+            error!(
+                topic = CloudTopic::NAME,
+                sequence,
+                oracle = true,
+                "oracle: dropping cloud without labels (has_labels = 0)"
+            );
+            self.monitor
+                .invalid_message(CloudTopic::NAME, &"oracle mode needs labelled clouds");
+            return;
+        }
+        self.positions.clear();
+        self.normals.clear();
+        self.labels.clear();
+        self.positions.extend(points.iter().map(|p| p.position));
+        self.normals.extend(points.iter().map(|p| p.normal));
+        if self.oracle {
+            self.labels.extend(points.iter().map(|p| p.label));
+        }
+        // Release the sensor's memory before the long part: it has few samples to lend.
+        drop(cloud);
+
+        let view = CloudView {
+            positions: &self.positions,
+            normals: &self.normals,
+        };
+        let perception = &self.perception;
+        let labels = &self.labels;
+        let result = if self.oracle {
+            guarded(|| perception.segment_with_labels(view, labels))
+        } else {
+            guarded(|| perception.segment(view))
+        };
+        let model_ns = start.elapsed().as_nanos() as u64;
+        let seg = match result {
+            Ok(seg) => seg,
+            Err(e) => {
+                self.drop_cloud(sequence, &e);
+                return;
+            }
+        };
+        self.publish(&seg, &header, origin);
+        let elapsed = start.elapsed();
+        let elapsed_ns = (elapsed.as_nanos() as u64).max(1);
+        self.compute.saturating_record(elapsed_ns);
+        self.compute_interval.saturating_record(elapsed_ns);
+        debug!(
+            sequence,
+            points = self.positions.len(),
+            parts = seg.parts.len(),
+            oracle = self.oracle,
+            model_ms = model_ns as f64 * 1e-6,
+            compute_ms = elapsed_ns as f64 * 1e-6,
+            "parts"
+        );
+        if elapsed > self.deadline {
+            self.report.deadline_misses += 1;
+            self.monitor.missed(PartsTopic::NAME, self.deadline);
+        }
+    }
+
+    fn publish(&mut self, seg: &Segmentation, cloud: &parta_schemas::CloudHeader, origin: u64) {
+        let mut header = PartsHeader {
+            cloud_sequence: cloud.message.sequence,
+            driver_time_ns: cloud.driver_time_ns,
+            // The current schema version up front, so the check before sending can pass.
+            message: parta_schemas::MessageHeader::new(0, 0, 0),
+            ..PartsHeader::default()
+        };
+        wire::encode_header(seg, &mut header);
+        // The flag says how the parts were made, whatever the model reports.
+        header.oracle = self.oracle as u32;
+        let n = self.positions.len();
+        let parts = &mut self.parts;
+        let sent = parts.loan_uninit(n).and_then(|mut sample| {
+            *sample.user_header_mut() = header;
+            let sample = sample.write_from_fn(|i| wire::point_part(seg, i));
+            // Subscribers would drop an invalid message anyway; catching it here names the
+            // producer (a model returning NaN poses, say) instead of blaming the wire.
+            match PartsTopic::validate(sample.user_header(), sample.payload()) {
+                Ok(()) => parts.send(sample, origin).map(Ok),
+                Err(e) => Ok(Err(e)),
+            }
+        });
+        match sent {
+            Ok(Err(invalid)) => {
+                let sequence = cloud.message.sequence;
+                self.drop_cloud(
+                    sequence,
+                    &format_args!("model output is invalid: {invalid}"),
+                );
+            }
+            Ok(Ok(_)) => {
+                self.report.published += 1;
+                self.send_error_logged = false;
+            }
+            Err(e) => {
+                self.report.send_failures += 1;
+                if !self.send_error_logged {
+                    error!(
+                        sequence = cloud.message.sequence,
+                        "parts not published: {e}"
+                    );
+                    self.send_error_logged = true;
+                }
+            }
+        }
+    }
+
+    fn update_counters(&mut self, clouds: &Subscriber<CloudTopic>) {
+        let s = clouds.stats();
+        self.report.invalid = s.invalid;
+        self.report.skipped = s.skipped;
+        self.report.lost = s.lost;
+    }
+
+    fn summary(&mut self, clouds: &Subscriber<CloudTopic>) {
+        self.update_counters(clouds);
+        let h = &self.compute_interval;
+        let r = &self.report;
+        info!(
+            oracle = r.oracle,
+            clouds = r.clouds,
+            published = r.published,
+            dropped = r.dropped,
+            unlabelled = r.unlabelled,
+            invalid = r.invalid,
+            skipped = r.skipped,
+            lost = r.lost,
+            deadline_misses = r.deadline_misses,
+            compute_p50_ms = percentile_ms(h, 0.5),
+            compute_p90_ms = percentile_ms(h, 0.9),
+            compute_p99_ms = percentile_ms(h, 0.99),
+            compute_max_ms = percentile_ms(h, 1.0),
+            "{}",
+            if r.oracle {
+                "segmenter summary (ORACLE)"
+            } else {
+                "segmenter summary"
+            }
+        );
+        self.compute_interval.reset();
+        self.monitor.heartbeat();
+    }
+}
+
+/// Runs the node until SIGINT/SIGTERM (or until `stop` is set; it is checked on every wake-up,
+/// at least every `report_every_s`), then returns what it did.
+pub fn run(
+    rt: &Runtime,
+    settings: &SegmenterSettings,
+    stop: Option<&AtomicBool>,
+) -> Result<NodeReport, NodeError> {
+    let report_every = positive_duration("report_every_s", settings.report_every_s, 1.0)?;
+    let deadline = positive_duration("deadline_ms", settings.deadline_ms, 1e-3)?;
+    if settings.max_points == 0 {
+        return Err(SetupError::Setting {
+            key: "max_points",
+            value: "0".into(),
+            expected: "must be > 0",
+        }
+        .into());
+    }
+    // Weights before ports: a subscriber on perception/cloud means the node is ready.
+    let (perception, weights) =
+        crate::load_perception(settings.weights.as_deref(), &settings.perception)?;
+    let clouds = rt.subscriber::<CloudTopic>().newest_only().create()?;
+    let parts = rt
+        .publisher::<PartsTopic>()
+        .max_len(settings.max_points)
+        .create()?;
+    let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
+    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
+    let waitset = parta_runtime::waitset()?;
+    let cloud_guard = waitset
+        .attach_notification(clouds.listener())
+        .map_err(|e| ws_err(&e))?;
+    let report_guard = waitset
+        .attach_interval(report_every)
+        .map_err(|e| ws_err(&e))?;
+    let mut core = Core {
+        perception,
+        oracle: settings.oracle,
+        max_points: settings.max_points,
+        deadline,
+        parts,
+        monitor,
+        positions: Vec::with_capacity(settings.max_points),
+        normals: Vec::with_capacity(settings.max_points),
+        labels: Vec::with_capacity(settings.max_points),
+        compute: histogram(),
+        compute_interval: histogram(),
+        report: NodeReport {
+            oracle: settings.oracle,
+            ..NodeReport::default()
+        },
+        send_error_logged: false,
+    };
+    if settings.oracle {
+        warn!(
+            weights = %weights.display(),
+            "segmenter running as the ORACLE: instances come from sim labels"
+        );
+    }
+    info!(
+        weights = %weights.display(),
+        oracle = settings.oracle,
+        deadline_ms = settings.deadline_ms,
+        namespace = rt.namespace(),
+        "segmenter: waiting for {}",
+        rt.service_name(CloudTopic::NAME)
+    );
+    let result = waitset
+        .wait_and_process(|id| {
+            if id.has_event_from(&cloud_guard) {
+                core.on_cloud(&clouds);
+            }
+            if id.has_event_from(&report_guard) {
+                core.summary(&clouds);
+            }
+            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                CallbackProgression::Stop
+            } else {
+                CallbackProgression::Continue
+            }
+        })
+        .map_err(|e| ws_err(&e))?;
+    core.update_counters(&clouds);
+    core.report.compute = LatencySummary::of(&core.compute);
+    info!(?result, "segmenter stopping: {}", core.report);
+    Ok(core.report)
+}
