@@ -1,0 +1,412 @@
+//! Gripper frames and the waypoints of each primitive.
+//!
+//! The conventions are those `parta collect` recorded its trials with (so a trained
+//! affordance transfers; the few lines are copied, not shared, to keep the policy free of the
+//! simulator): the TCP's approach axis `+z` is `−n` (`n` the point's outward normal), its
+//! closing axis `+y` is the acted part's canonical `y` projected onto the plane normal to `n`
+//! (canonical `z` when that projection is shorter than 0.3, the normal's tangent `t` when that
+//! vanishes too), `+x = y × z`. All waypoints of a step keep that orientation.
+//!
+//! Goals per primitive (`c` = contact speed, `i` = interaction speed, `t` = transit speed):
+//!
+//! - **pull**, goal 1 (*approach*): stand-off `p + n (d_pre + s)` open (t) → pre-contact
+//!   `p + n d_pre` open (t) → grasp `p − n d_grasp` open (c, **stop on contact**). The
+//!   trajectory ends a goal at the first contact (`Aborted`/`Contact`), so the close and pull
+//!   that follow must be a second goal, planned from where the gripper stopped.
+//!   Goal 2 (*interact*): close at the measured position `h` (i) → pull `h + d L_pull`
+//!   closed (i) → release there, open (i) → retreat `h + d L_pull + n r` open (t).
+//! - **push**, one goal: stand-off `p + n (tip + clearance + s)` closed (t) → pre-contact
+//!   `p + n (tip + clearance)` closed (t) → contact `p + n (tip + gap)` closed (c) → push
+//!   `contact + d L_push` closed (i) → retreat `+ n r` closed (t) → release there, open (i).
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use parta_schemas::{Pose, Primitive, Waypoint, segment_flags};
+
+use crate::settings::PolicySettings;
+
+/// A world-frame vector, m or unitless.
+pub type Vec3 = Vector3<f64>;
+/// A world-frame rotation.
+pub type Rotation = UnitQuaternion<f64>;
+
+/// The tangent frame `(t, b)` of a unit normal, as `parta collect`'s direction scheme defines
+/// it: `t = normalize(a × n)`, `b = n × t`, `a` = world `z`, or world `x` when `|n · z| > 0.9`.
+pub fn tangent_frame(n: &Vec3) -> (Vec3, Vec3) {
+    let a = if n.z.abs() > 0.9 {
+        Vec3::x()
+    } else {
+        Vec3::z()
+    };
+    let t = a.cross(n).normalize();
+    (t, n.cross(&t))
+}
+
+/// The TCP orientation for acting at a point with unit normal `n` on a part whose canonical
+/// frame has world rotation `part` (see the module docs).
+pub fn gripper_orientation(n: &Vec3, part: &Rotation) -> Rotation {
+    let z = -n.normalize();
+    let project = |v: Vec3| v - v.dot(&z) * z;
+    let mut y = project(part * Vec3::y());
+    if y.norm() < 0.3 {
+        y = project(part * Vec3::z());
+    }
+    if y.norm() < 1e-3 {
+        y = tangent_frame(&-z).0;
+    }
+    let y = y.normalize();
+    let x = y.cross(&z);
+    let m = Matrix3::from_columns(&[x, y, z]);
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
+}
+
+/// One chosen action, world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Action {
+    /// The interaction point (m).
+    pub point: Vec3,
+    /// Outward unit normal at the point.
+    pub normal: Vec3,
+    /// Unit direction of the motion after contact.
+    pub direction: Vec3,
+    /// Pull or push.
+    pub primitive: Primitive,
+    /// Rotation of the acted part's canonical frame.
+    pub part_rotation: Rotation,
+}
+
+impl Action {
+    /// The TCP orientation of every waypoint of this action.
+    pub fn orientation(&self) -> Rotation {
+        gripper_orientation(&self.normal, &self.part_rotation)
+    }
+}
+
+/// What a goal is for; decides how its terminal status is judged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalKind {
+    /// Pull's approach: ends `Done` or `Aborted`/`Contact`, both fine.
+    Approach,
+    /// The motion along the direction, release and retreat.
+    Interact,
+    /// Open the fingers and back off after a failed interaction.
+    Release,
+    /// Stop where the gripper is (on abort).
+    Hold,
+}
+
+impl GoalKind {
+    /// Lower-case name for logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            GoalKind::Approach => "approach",
+            GoalKind::Interact => "interact",
+            GoalKind::Release => "release",
+            GoalKind::Hold => "hold",
+        }
+    }
+}
+
+/// Waypoints of one goal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GoalPlan {
+    /// What it is for.
+    pub kind: GoalKind,
+    /// 1..=16 waypoints.
+    pub waypoints: Vec<Waypoint>,
+}
+
+/// Why a step's waypoints cannot be sent.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PlanError {
+    /// A waypoint lies outside the workspace box.
+    #[error("waypoint {index} at {position:?} m is outside the workspace")]
+    OutsideWorkspace {
+        /// Index in the goal.
+        index: usize,
+        /// Its position.
+        position: [f64; 3],
+    },
+}
+
+fn waypoint(p: Vec3, q: &Rotation, fingers: f64, speed: f64, flags: u32) -> Waypoint {
+    let c = q.coords;
+    Waypoint {
+        pose: Pose {
+            position: [p.x, p.y, p.z],
+            orientation: [c.x, c.y, c.z, c.w],
+        },
+        finger_targets: [fingers, fingers],
+        speed_scale: speed,
+        flags,
+        reserved: 0,
+    }
+}
+
+fn checked(
+    kind: GoalKind,
+    waypoints: Vec<Waypoint>,
+    s: &PolicySettings,
+) -> Result<GoalPlan, PlanError> {
+    if let Some((index, w)) = waypoints
+        .iter()
+        .enumerate()
+        .find(|(_, w)| !s.in_workspace(&w.pose.position))
+    {
+        return Err(PlanError::OutsideWorkspace {
+            index,
+            position: w.pose.position,
+        });
+    }
+    Ok(GoalPlan { kind, waypoints })
+}
+
+/// Pull, goal 1: to the approach line, then toward the grasp pose until contact.
+pub fn pull_approach(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanError> {
+    let (p, n, q) = (a.point, a.normal, a.orientation());
+    let open = s.finger_open_m;
+    let pre = p + n * s.pre_grasp_distance_m;
+    let waypoints = vec![
+        waypoint(
+            pre + n * s.approach_standoff_m,
+            &q,
+            open,
+            s.transit_speed_scale,
+            0,
+        ),
+        waypoint(pre, &q, open, s.transit_speed_scale, 0),
+        waypoint(
+            p - n * s.grasp_depth_m,
+            &q,
+            open,
+            s.contact_speed_scale,
+            segment_flags::STOP_ON_CONTACT,
+        ),
+    ];
+    checked(GoalKind::Approach, waypoints, s)
+}
+
+/// Pull, goal 2: close where the approach ended (`here`, measured), pull, release, retreat.
+pub fn pull_interaction(
+    a: &Action,
+    here: &Vec3,
+    s: &PolicySettings,
+) -> Result<GoalPlan, PlanError> {
+    let (n, d, q) = (a.normal, a.direction, a.orientation());
+    let (open, closed) = (s.finger_open_m, s.finger_closed_m);
+    let end = here + d * s.pull_distance_m;
+    let speed = s.interaction_speed_scale;
+    let waypoints = vec![
+        waypoint(*here, &q, closed, speed, 0),
+        waypoint(end, &q, closed, speed, 0),
+        waypoint(end, &q, open, speed, 0),
+        waypoint(
+            end + n * s.retreat_distance_m,
+            &q,
+            open,
+            s.transit_speed_scale,
+            0,
+        ),
+    ];
+    checked(GoalKind::Interact, waypoints, s)
+}
+
+/// Push, the one goal: closed fingers to just off the surface, along the direction, retreat.
+pub fn push_motion(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanError> {
+    let (p, n, d, q) = (a.point, a.normal, a.direction, a.orientation());
+    let (open, closed) = (s.finger_open_m, s.finger_closed_m);
+    let pre = p + n * (s.finger_tip_offset_m + s.push_clearance_m);
+    let contact = p + n * (s.finger_tip_offset_m + s.push_contact_gap_m);
+    let end = contact + d * s.push_distance_m;
+    let retreat = end + n * s.retreat_distance_m;
+    let waypoints = vec![
+        waypoint(
+            pre + n * s.approach_standoff_m,
+            &q,
+            closed,
+            s.transit_speed_scale,
+            0,
+        ),
+        waypoint(pre, &q, closed, s.transit_speed_scale, 0),
+        waypoint(contact, &q, closed, s.contact_speed_scale, 0),
+        waypoint(end, &q, closed, s.interaction_speed_scale, 0),
+        waypoint(retreat, &q, closed, s.transit_speed_scale, 0),
+        waypoint(retreat, &q, open, s.interaction_speed_scale, 0),
+    ];
+    checked(GoalKind::Interact, waypoints, s)
+}
+
+/// After a failed interaction: open the fingers where the gripper is (`here`), then back off
+/// along the normal, so the next approach does not drag a grasped part.
+pub fn release(a: &Action, here: &Vec3, s: &PolicySettings) -> Result<GoalPlan, PlanError> {
+    let q = a.orientation();
+    let waypoints = vec![
+        waypoint(*here, &q, s.finger_open_m, s.interaction_speed_scale, 0),
+        waypoint(
+            here + a.normal * s.retreat_distance_m,
+            &q,
+            s.finger_open_m,
+            s.transit_speed_scale,
+            0,
+        ),
+    ];
+    checked(GoalKind::Release, waypoints, s)
+}
+
+/// The first goal of a step: pull's approach, or the whole push.
+pub fn first_goal(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanError> {
+    match a.primitive {
+        Primitive::Pull => pull_approach(a, s),
+        Primitive::Push => push_motion(a, s),
+    }
+}
+
+/// A goal that stops the gripper at `pose` with the fingers where they are (clamped to the
+/// open..closed range the policy commands). Not workspace-checked: it is where the robot is.
+pub fn hold(pose: &Pose, fingers: [f64; 2], s: &PolicySettings) -> GoalPlan {
+    let clamp = |f: f64| f.clamp(s.finger_closed_m, s.finger_open_m);
+    GoalPlan {
+        kind: GoalKind::Hold,
+        waypoints: vec![Waypoint {
+            pose: *pose,
+            finger_targets: fingers.map(clamp),
+            speed_scale: 1.0,
+            flags: 0,
+            reserved: 0,
+        }],
+    }
+}
+
+/// A pose's position as a vector.
+pub fn position(p: &Pose) -> Vec3 {
+    Vec3::from(p.position)
+}
+
+/// A pose's orientation as a rotation (normalized).
+pub fn rotation(p: &Pose) -> Rotation {
+    let [x, y, z, w] = p.orientation;
+    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn door_action(primitive: Primitive) -> Action {
+        Action {
+            point: Vec3::new(0.6, 0.1, 0.8),
+            normal: Vec3::x(),
+            direction: Vec3::new(0.6, -0.8, 0.0),
+            primitive,
+            part_rotation: Rotation::identity(),
+        }
+    }
+
+    fn pos(w: &Waypoint) -> Vec3 {
+        Vec3::from(w.pose.position)
+    }
+
+    fn rot(w: &Waypoint) -> Rotation {
+        rotation(&w.pose)
+    }
+
+    #[test]
+    fn approach_is_against_the_normal_and_closing_axis_across_it() {
+        for n in [
+            Vec3::x(),
+            Vec3::new(0.3, -0.8, 0.2).normalize(),
+            Vec3::z(),
+            -Vec3::y(),
+        ] {
+            let part = Rotation::from_euler_angles(0.3, -0.2, 0.9);
+            let q = gripper_orientation(&n, &part);
+            assert!((q * Vec3::z() + n).norm() < 1e-9, "approach for {n:?}");
+            let y = q * Vec3::y();
+            assert!(y.dot(&n).abs() < 1e-9, "closing axis ⟂ n for {n:?}");
+            let x = q * Vec3::x();
+            assert!(
+                (x - y.cross(&(q * Vec3::z()))).norm() < 1e-9,
+                "right-handed"
+            );
+            // The closing axis follows the part's canonical y where it can.
+            let py = part * Vec3::y();
+            let projected = py - py.dot(&n) * n;
+            if projected.norm() >= 0.3 {
+                assert!((y - projected.normalize()).norm() < 1e-9);
+            }
+        }
+        // A door facing +x with an identity canonical frame: fingers close along world y.
+        let q = gripper_orientation(&Vec3::x(), &Rotation::identity());
+        assert!((q * Vec3::y() - Vec3::y()).norm() < 1e-9);
+    }
+
+    #[test]
+    fn pull_waypoints_sit_at_the_offsets_with_the_right_fingers() {
+        let s = PolicySettings::default();
+        let a = door_action(Primitive::Pull);
+        let g = pull_approach(&a, &s).unwrap();
+        assert_eq!(g.kind, GoalKind::Approach);
+        assert_eq!(g.waypoints.len(), 3);
+        let p = a.point;
+        let pre = p + Vec3::x() * s.pre_grasp_distance_m;
+        assert!((pos(&g.waypoints[0]) - (pre + Vec3::x() * s.approach_standoff_m)).norm() < 1e-12);
+        assert!((pos(&g.waypoints[1]) - pre).norm() < 1e-12);
+        assert!((pos(&g.waypoints[2]) - (p - Vec3::x() * s.grasp_depth_m)).norm() < 1e-12);
+        for w in &g.waypoints {
+            assert_eq!(w.finger_targets, [s.finger_open_m; 2], "approach open");
+            assert!((rot(w) * Vec3::z() + a.normal).norm() < 1e-9);
+        }
+        assert_eq!(g.waypoints[2].flags, segment_flags::STOP_ON_CONTACT);
+        assert_eq!(g.waypoints[0].flags | g.waypoints[1].flags, 0);
+
+        let here = Vec3::new(0.595, 0.1, 0.8);
+        let g = pull_interaction(&a, &here, &s).unwrap();
+        let fingers: Vec<f64> = g.waypoints.iter().map(|w| w.finger_targets[0]).collect();
+        assert_eq!(
+            fingers,
+            [
+                s.finger_closed_m,
+                s.finger_closed_m,
+                s.finger_open_m,
+                s.finger_open_m
+            ]
+        );
+        assert!((pos(&g.waypoints[0]) - here).norm() < 1e-12);
+        let end = here + a.direction * s.pull_distance_m;
+        assert!((pos(&g.waypoints[1]) - end).norm() < 1e-12);
+        assert!((pos(&g.waypoints[2]) - end).norm() < 1e-12);
+        assert!((pos(&g.waypoints[3]) - (end + a.normal * s.retreat_distance_m)).norm() < 1e-12);
+        assert!(g.waypoints.iter().all(|w| w.flags == 0));
+    }
+
+    #[test]
+    fn push_keeps_fingers_closed_until_the_release() {
+        let s = PolicySettings::default();
+        let a = door_action(Primitive::Push);
+        let g = first_goal(&a, &s).unwrap();
+        assert_eq!(g.waypoints.len(), 6);
+        let contact = a.point + a.normal * (s.finger_tip_offset_m + s.push_contact_gap_m);
+        assert!((pos(&g.waypoints[2]) - contact).norm() < 1e-12);
+        let end = contact + a.direction * s.push_distance_m;
+        assert!((pos(&g.waypoints[3]) - end).norm() < 1e-12);
+        for w in &g.waypoints[..5] {
+            assert_eq!(w.finger_targets, [s.finger_closed_m; 2]);
+        }
+        assert_eq!(g.waypoints[5].finger_targets, [s.finger_open_m; 2]);
+        // Pre-contact is the clearance in front of the contact pose.
+        let gap = (pos(&g.waypoints[1]) - contact).dot(&a.normal);
+        assert!((gap - (s.push_clearance_m - s.push_contact_gap_m)).abs() < 1e-12);
+        assert!(g.waypoints.iter().all(|w| w.flags == 0));
+    }
+
+    #[test]
+    fn waypoints_outside_the_workspace_are_refused() {
+        let s = PolicySettings::default();
+        let mut a = door_action(Primitive::Pull);
+        a.point = Vec3::new(1.99, 0.0, 0.5);
+        assert!(matches!(
+            pull_approach(&a, &s),
+            Err(PlanError::OutsideWorkspace { index: 0, .. })
+        ));
+    }
+}

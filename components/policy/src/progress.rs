@@ -1,0 +1,353 @@
+//! Progress from perception alone: track the acted door or drawer across observations.
+//!
+//! The tracked part is the articulated instance the acted point belongs to: the acted part
+//! itself for `hinge_door`/`hinge_lid` (rotation) and `slider_drawer`/`slider_lid`
+//! (translation), or, for a handle (or any other class), the articulated instance whose point
+//! centroid lies nearest to the acted part's centroid. Each new observation re-identifies it:
+//! any articulated class (a door seen edge-on is easily taken for a drawer), the centroid
+//! nearest to the last one seen, within a gate; it is measured as it was first classified.
+//!
+//! Progress is measured on the part's **observed surface**, not on its fitted NPCS pose: the
+//! pose fit carries the network's NPCS error (several degrees, centimetres), and the difference
+//! of two noisy poses reads as motion. The sensor's normals and the segmented points are
+//! sharper: a door's angle is the angle between the mean normal of its points now and at the
+//! first observation; a drawer's travel is how far the front of its points (the 75th percentile
+//! of their positions along the first mean normal) has come out. Both err on the low side when
+//! the segmentation mixes in body points (their normals and positions do not move), so noise
+//! delays a success rather than faking one. Progress = motion / nominal range.
+
+use parta_schemas::{AffordanceHeader, MAX_PARTS, PartClass, PointAffordance};
+use serde::Serialize;
+
+use crate::geometry::{Vec3, position};
+
+/// How a tracked part moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Articulation {
+    /// Doors and lids on hinges: progress is an angle.
+    Revolute,
+    /// Drawers and slider lids: progress is a travel.
+    Prismatic,
+}
+
+/// The articulation of a class, if parts of it open.
+pub fn articulation(class: PartClass) -> Option<Articulation> {
+    match class {
+        PartClass::HingeDoor | PartClass::HingeLid => Some(Articulation::Revolute),
+        PartClass::SliderDrawer | PartClass::SliderLid => Some(Articulation::Prismatic),
+        _ => None,
+    }
+}
+
+/// Point centroid of each instance of a message (`None`: no points carry it).
+pub fn centroids(points: &[PointAffordance]) -> [Option<Vec3>; MAX_PARTS] {
+    let mut sum = [Vec3::zeros(); MAX_PARTS];
+    let mut count = [0u32; MAX_PARTS];
+    for p in points {
+        if let Ok(i) = usize::try_from(p.instance)
+            && i < MAX_PARTS
+        {
+            sum[i] += Vec3::new(
+                p.position[0] as f64,
+                p.position[1] as f64,
+                p.position[2] as f64,
+            );
+            count[i] += 1;
+        }
+    }
+    std::array::from_fn(|i| (count[i] > 0).then(|| sum[i] / count[i] as f64))
+}
+
+fn class_of(header: &AffordanceHeader, instance: usize) -> Option<PartClass> {
+    let part = header.parts[..(header.part_count as usize).min(MAX_PARTS)].get(instance)?;
+    PartClass::try_from(part.class).ok()
+}
+
+fn centre(header: &AffordanceHeader, c: &[Option<Vec3>; MAX_PARTS], i: usize) -> Vec3 {
+    c[i].unwrap_or_else(|| position(&header.parts[i].world_from_part))
+}
+
+/// The articulated instance that carries the acted part `acted` (see the module docs).
+pub fn target_instance(
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    acted: u16,
+) -> Option<u16> {
+    let acted = acted as usize;
+    if articulation(class_of(header, acted)?).is_some() {
+        return Some(acted as u16);
+    }
+    let c = centroids(points);
+    let from = centre(header, &c, acted);
+    (0..(header.part_count as usize).min(MAX_PARTS))
+        .filter(|&i| i != acted && class_of(header, i).and_then(articulation).is_some())
+        .map(|i| (i, (centre(header, &c, i) - from).norm()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i as u16)
+}
+
+/// Progress of one tracked part.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracker {
+    /// The part's class.
+    pub class: PartClass,
+    /// How it moves.
+    pub articulation: Articulation,
+    first_normal: Vec3,
+    first_front: f64,
+    last_centroid: Vec3,
+    range: f64,
+    gate: f64,
+}
+
+impl Tracker {
+    /// Starts tracking `instance` of this observation; `None` if it does not open.
+    /// `hinge_range_rad` / `slider_range_m` are the nominal ranges, `gate` the
+    /// re-identification distance.
+    pub fn start(
+        header: &AffordanceHeader,
+        points: &[PointAffordance],
+        instance: u16,
+        hinge_range_rad: f64,
+        slider_range_m: f64,
+        gate: f64,
+    ) -> Option<Self> {
+        let i = instance as usize;
+        let class = class_of(header, i)?;
+        let articulation = articulation(class)?;
+        let first_normal = mean_normal(points, i)?;
+        Some(Self {
+            class,
+            articulation,
+            first_front: front(points, i, &first_normal)?,
+            first_normal,
+            last_centroid: centre(header, &centroids(points), i),
+            range: match articulation {
+                Articulation::Revolute => hinge_range_rad,
+                Articulation::Prismatic => slider_range_m,
+            },
+            gate,
+        })
+    }
+
+    /// The instance in a new observation that is the tracked part: the same class, the
+    /// centroid nearest to the last one seen, within the gate.
+    pub fn reidentify(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<u16> {
+        let c = centroids(points);
+        (0..(header.part_count as usize).min(MAX_PARTS))
+            .filter(|&i| class_of(header, i).and_then(articulation).is_some())
+            .map(|i| (i, (centre(header, &c, i) - self.last_centroid).norm()))
+            .filter(|&(_, d)| d <= self.gate)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i as u16)
+    }
+
+    /// Re-identifies the part in a new observation and returns its progress (fraction of the
+    /// nominal range), or `None` when it is not found (the last centroid is kept).
+    pub fn update(&mut self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<f64> {
+        let i = self.reidentify(header, points)? as usize;
+        self.last_centroid = centre(header, &centroids(points), i);
+        let moved = match self.articulation {
+            Articulation::Revolute => {
+                let n = mean_normal(points, i)?;
+                n.dot(&self.first_normal).clamp(-1.0, 1.0).acos()
+            }
+            Articulation::Prismatic => {
+                (front(points, i, &self.first_normal)? - self.first_front).max(0.0)
+            }
+        };
+        Some(moved / self.range)
+    }
+}
+
+/// Unit mean of the normals of instance `i`'s points (`None`: no points or no net normal).
+fn mean_normal(points: &[PointAffordance], i: usize) -> Option<Vec3> {
+    let sum: Vec3 = points
+        .iter()
+        .filter(|p| p.instance == i as i16)
+        .map(|p| Vec3::new(p.normal[0] as f64, p.normal[1] as f64, p.normal[2] as f64))
+        .sum();
+    let norm = sum.norm();
+    (norm > 1e-9).then(|| sum / norm)
+}
+
+/// The 75th percentile of instance `i`'s point positions along `axis` (its front face).
+fn front(points: &[PointAffordance], i: usize, axis: &Vec3) -> Option<f64> {
+    let mut along: Vec<f64> = points
+        .iter()
+        .filter(|p| p.instance == i as i16)
+        .map(|p| {
+            Vec3::new(
+                p.position[0] as f64,
+                p.position[1] as f64,
+                p.position[2] as f64,
+            )
+            .dot(axis)
+        })
+        .collect();
+    if along.is_empty() {
+        return None;
+    }
+    along.sort_by(f64::total_cmp);
+    Some(along[(along.len() - 1) * 3 / 4])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Rotation;
+    use parta_schemas::{PartScore, Pose};
+
+    /// A door of width 0.4 m hinged on the vertical line through `hinge`, opened by `angle`,
+    /// with a handle near its free edge: instance 0 = door, 1 = handle (+ an unrelated drawer).
+    fn scene(angle: f64, hinge: Vec3) -> (AffordanceHeader, Vec<PointAffordance>) {
+        let r = Rotation::from_axis_angle(&Vec3::z_axis(), angle);
+        let on_door = |local: Vec3| hinge + r * local;
+        let pose = |t: Vec3, q: &Rotation| Pose {
+            position: [t.x, t.y, t.z],
+            orientation: [q.coords.x, q.coords.y, q.coords.z, q.coords.w],
+        };
+        let mut header = AffordanceHeader {
+            part_count: 3,
+            ..Default::default()
+        };
+        header.parts[0] = PartScore {
+            instance: 0,
+            class: PartClass::HingeDoor as u8,
+            world_from_part: pose(on_door(Vec3::new(0.0, 0.2, 0.0)), &r),
+            ..Default::default()
+        };
+        header.parts[1] = PartScore {
+            instance: 1,
+            class: PartClass::LineFixedHandle as u8,
+            world_from_part: pose(on_door(Vec3::new(0.04, 0.35, 0.0)), &r),
+            ..Default::default()
+        };
+        header.parts[2] = PartScore {
+            instance: 2,
+            class: PartClass::SliderDrawer as u8,
+            world_from_part: pose(Vec3::new(0.5, 0.0, 0.2), &Rotation::identity()),
+            ..Default::default()
+        };
+        let mut points = Vec::new();
+        let door_normal = r * Vec3::x();
+        let mut push = |p: Vec3, n: Vec3, instance: i16| {
+            points.push(PointAffordance {
+                position: [p.x as f32, p.y as f32, p.z as f32],
+                normal: [n.x as f32, n.y as f32, n.z as f32],
+                instance,
+                ..Default::default()
+            })
+        };
+        for k in 0..=8 {
+            for z in [-0.1, 0.0, 0.1] {
+                push(on_door(Vec3::new(0.0, 0.05 * k as f64, z)), door_normal, 0);
+            }
+        }
+        for z in [-0.05, 0.0, 0.05] {
+            push(on_door(Vec3::new(0.04, 0.35, z)), door_normal, 1);
+        }
+        for y in [-0.1, 0.1] {
+            push(Vec3::new(0.5, y, 0.2), Vec3::x(), 2);
+        }
+        (header, points)
+    }
+
+    #[test]
+    fn a_door_rotated_about_its_hinge_progresses_by_angle_over_range() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let (h0, p0) = scene(0.0, hinge);
+        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25).unwrap();
+        assert_eq!(t.articulation, Articulation::Revolute);
+        // Re-identified step by step as the door swings (its centroid moves ~0.07 m per step).
+        let mut last = 0.0;
+        for angle in [0.2, 0.4, 0.6, 0.8] {
+            let (h, p) = scene(angle, hinge);
+            last = t.update(&h, &p).expect("re-identified");
+        }
+        assert!((last - 0.8 / 1.2).abs() < 1e-6, "{last}");
+    }
+
+    #[test]
+    fn a_drawer_moved_15_cm_progresses_by_travel_over_range() {
+        let (h0, p0) = scene(0.0, Vec3::zeros());
+        let mut t = Tracker::start(&h0, &p0, 2, 1.2, 0.2, 0.25).unwrap();
+        assert_eq!(t.articulation, Articulation::Prismatic);
+        let (mut h, mut p) = (h0, p0.clone());
+        h.parts[2].world_from_part.position[0] += 0.15;
+        for q in p.iter_mut().filter(|q| q.instance == 2) {
+            q.position[0] += 0.15;
+        }
+        let progress = t.update(&h, &p).unwrap();
+        assert!((progress - 0.15 / 0.2).abs() < 1e-6, "{progress}");
+        // A noisy pose estimate alone is not progress: only the observed surface counts.
+        let (mut h, p) = (h0, p0);
+        h.parts[2].world_from_part.position[0] += 0.3;
+        assert_eq!(t.update(&h, &p), Some(0.0));
+    }
+
+    #[test]
+    fn body_points_in_the_door_segment_make_progress_read_low_not_high() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let (h0, p0) = scene(0.0, hinge);
+        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25).unwrap();
+        let (h, mut p) = scene(0.6, hinge);
+        // As many unmoved body points (front normal +x) as door points, mislabelled as door.
+        let door: Vec<PointAffordance> = p.iter().filter(|q| q.instance == 0).copied().collect();
+        for q in door {
+            p.push(PointAffordance {
+                normal: [1.0, 0.0, 0.0],
+                ..q
+            });
+        }
+        let progress = t.update(&h, &p).unwrap();
+        assert!(progress > 0.0 && progress < 0.6 / 1.2, "{progress}");
+    }
+
+    #[test]
+    fn a_handle_belongs_to_the_nearest_articulated_part() {
+        let (h, p) = scene(0.3, Vec3::new(0.5, 0.3, 0.8));
+        assert_eq!(target_instance(&h, &p, 1), Some(0), "handle → its door");
+        assert_eq!(
+            target_instance(&h, &p, 0),
+            Some(0),
+            "a door is its own target"
+        );
+        assert_eq!(target_instance(&h, &p, 2), Some(2));
+        // Far away from the door, the drawer is nearer.
+        let (mut h, mut p) = (h, p);
+        for q in p.iter_mut().filter(|q| q.instance == 1) {
+            q.position = [0.5, 0.05, 0.2];
+        }
+        h.parts[1].world_from_part.position = [0.5, 0.05, 0.2];
+        assert_eq!(target_instance(&h, &p, 1), Some(2));
+    }
+
+    #[test]
+    fn reidentification_needs_the_class_and_the_gate() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let (h0, p0) = scene(0.0, hinge);
+        let t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.1).unwrap();
+        // Instances renumbered: the door now comes second.
+        let (mut h, mut p) = scene(0.1, hinge);
+        h.parts.swap(0, 1);
+        for q in &mut p {
+            q.instance = match q.instance {
+                0 => 1,
+                1 => 0,
+                other => other,
+            };
+        }
+        assert_eq!(t.reidentify(&h, &p), Some(1));
+        // A door that jumped beyond the gate is not ours.
+        let (h, p) = scene(0.0, hinge + Vec3::new(0.0, 0.5, 0.0));
+        assert_eq!(t.reidentify(&h, &p), None);
+        // A door taken for a drawer is still the tracked part; a handle is not.
+        let (mut h, p) = scene(0.0, hinge);
+        h.parts[0].class = PartClass::SliderDrawer as u8;
+        assert_eq!(t.reidentify(&h, &p), Some(0));
+        h.parts[0].class = PartClass::LineFixedHandle as u8;
+        assert_ne!(t.reidentify(&h, &p), Some(0));
+    }
+}
