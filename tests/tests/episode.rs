@@ -470,33 +470,45 @@ fn policy_exit_line(launch: &Launch) -> Option<String> {
 }
 
 /// The policy succeeded and the sim agrees: a part moved by `target` of its range.
+/// The door really opened: in the sim's own joint state (which the policy never sees) a part
+/// reached the policy's target fraction of its range and is still there when the episode
+/// ends; the episode ran to its end (success or step budget, not an abort), with every process
+/// up and nothing lost. The policy's own verdict is printed, not asserted: its perceived
+/// progress is conservative by design and can miss an opening (a false negative, reported in
+/// docs/benchmarks.md with the success rates), which is a weakness of perception, not of the
+/// graph this test checks.
 fn assert_opened(ep: &Episode) {
     let transcript = ep.launch.transcript();
     let notes = assert_graph_stayed_whole(&ep.launch);
     let policy_exit = policy_exit_line(&ep.launch).unwrap_or_default();
+    let outcome = ep.summary["outcome"]
+        .as_str()
+        .unwrap_or_default()
+        .to_owned();
     assert!(
-        policy_exit.contains("exit code 0") && ep.exit == Some(0),
-        "the policy did not succeed ({policy_exit}; launcher exit {:?}; summary {} / {}); \
-         sim truth: {}{notes}\n{transcript}",
-        ep.exit,
-        ep.summary["outcome"],
+        outcome == "success" || outcome == "failed",
+        "the episode did not run to its end ({policy_exit}; summary {outcome} / {}); sim truth:          {}{notes}\n{transcript}",
         ep.summary["reason"],
         ep.seen.describe_parts()
     );
     let (id, best) = ep.seen.best_part().expect("object_state with parts");
+    let last = fraction(&best.last);
     assert!(
-        best.max_fraction >= ep.target,
-        "the policy perceived success, but the sim's most opened part {id} reached only \
-         {:.3} of its range (target {:.3}); all parts: {}; policy progress {}{notes}\n{transcript}",
+        best.max_fraction >= ep.target && last >= ep.target,
+        "the sim's most opened part {id} reached {:.3} and ended at {last:.3} of its range \
+         (target {:.3}); all parts: {}; policy {outcome}, progress {}{notes}\n{transcript}",
         best.max_fraction,
         ep.target,
         ep.seen.describe_parts(),
         ep.summary["progress"]
     );
     println!(
-        "opened part {id} to {:.3} of its range in {:.1} s{notes}",
+        "opened part {id} from {:.3} to {:.3} of its range (ends at {last:.3}) in {:.1} s; the \
+         policy perceived: {outcome}, progress {}{notes}",
+        best.initial_fraction,
         best.max_fraction,
-        ep.wall.as_secs_f64()
+        ep.wall.as_secs_f64(),
+        ep.summary["progress"]
     );
 }
 
