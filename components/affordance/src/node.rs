@@ -462,14 +462,7 @@ pub fn run(
         }
         .into());
     }
-    if settings.max_points == 0 {
-        return Err(SetupError::Setting {
-            key: "max_points",
-            value: "0".into(),
-            expected: "must be > 0",
-        }
-        .into());
-    }
+    parta_segmenter::positive_count("max_points", settings.max_points)?;
     let (perception, weights) =
         parta_segmenter::load_perception(settings.weights.as_deref(), &settings.perception)?;
     let clouds = rt.subscriber::<CloudTopic>().newest_only().create()?;

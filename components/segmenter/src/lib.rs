@@ -86,6 +86,19 @@ pub fn positive_duration(
     }
 }
 
+/// A count setting that must be > 0 (e.g. `max_points`, which sizes shared memory).
+pub fn positive_count(key: &'static str, value: usize) -> Result<usize, SetupError> {
+    if value > 0 {
+        Ok(value)
+    } else {
+        Err(SetupError::Setting {
+            key,
+            value: value.to_string(),
+            expected: "must be > 0",
+        })
+    }
+}
+
 /// A histogram of nanosecond durations from 1 ns to a minute.
 pub fn histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant histogram bounds are valid")

@@ -343,14 +343,7 @@ pub fn run(
 ) -> Result<NodeReport, NodeError> {
     let report_every = positive_duration("report_every_s", settings.report_every_s, 1.0)?;
     let deadline = positive_duration("deadline_ms", settings.deadline_ms, 1e-3)?;
-    if settings.max_points == 0 {
-        return Err(SetupError::Setting {
-            key: "max_points",
-            value: "0".into(),
-            expected: "must be > 0",
-        }
-        .into());
-    }
+    crate::positive_count("max_points", settings.max_points)?;
     // Weights before ports: a subscriber on perception/cloud means the node is ready.
     let (perception, weights) =
         crate::load_perception(settings.weights.as_deref(), &settings.perception)?;
