@@ -1,23 +1,33 @@
 //! Compiles `cpp/shim.cpp`: a C ABI over `ruckig::Ruckig<8>` that never allocates after
 //! construction. The Ruckig solver objects (`position_*.cpp`, `velocity_*.cpp`, `brake.cpp`) come
 //! from the `ruckig` crate's own compiled library; the headers they match are taken from that
-//! same crate's source on disk (`<ruckig package dir>/include`), found through
-//! `cargo metadata`, so nothing from outside is copied into this repository.
+//! same crate's source on disk, so nothing from outside is copied into this repository.
+//!
+//! Finding that source without asking cargo: `ruckig` declares no `links` key, so cargo hands
+//! its location to nobody. Its one `links` dependency, `cxx` (`links = "cxxbridge1"`), does: a
+//! direct dependent receives `DEP_CXXBRIDGE1_HEADER = <cxx source>/include/cxx.h`. `cxx` and
+//! `ruckig` come from the same source (crates.io), and cargo unpacks every package of a source
+//! side by side under one directory before it builds anything: `<dir>/<name>-<version>` in the
+//! registry cache, `<dir>/<name>` (or versioned) in a `cargo vendor` tree. So ruckig's headers
+//! sit at a path derived from what cargo passed in, with no listing or query of the cargo cache,
+//! no subprocess and no network (an earlier version ran `cargo metadata --offline`, which
+//! failed on a fresh cargo cache that did not yet hold the workspace's dev-dependencies).
+//! `PARTA_RUCKIG_DIR` overrides the derivation for layouts where ruckig comes from elsewhere
+//! (a `[patch]` path or a git source).
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+
+/// The exact version pinned in Cargo.toml; the headers must be that package's.
+const RUCKIG_VERSION: &str = "0.19.4";
 
 fn main() {
-    let include = ruckig_include_dir();
-    let third_party = include
-        .parent()
-        .map(|dir| dir.join("third_party"))
-        .unwrap_or_default();
+    let ruckig_dir = ruckig_package_dir();
+    let include = ruckig_dir.join("include");
     cc::Build::new()
         .cpp(true)
         .std("c++20")
         .include(&include)
-        .include(&third_party)
+        .include(ruckig_dir.join("third_party"))
         // The same configuration the ruckig crate compiles its objects with, so the shim's
         // view of `ruckig::Ruckig` matches theirs (one definition). The cloud client is
         // compiled in but never reached: the shim sets no intermediate waypoints.
@@ -28,83 +38,79 @@ fn main() {
     println!("cargo:rerun-if-changed=cpp");
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed={}", include.display());
+    println!("cargo:rerun-if-env-changed=PARTA_RUCKIG_DIR");
 }
 
-/// The `include/` directory of the `ruckig` package this crate depends on, from the resolved
-/// dependency graph (`$CARGO metadata`, offline: the dependency's source is already on disk
-/// because cargo builds it before running this script).
-fn ruckig_include_dir() -> PathBuf {
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let manifest_dir = PathBuf::from(
-        std::env::var_os("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"),
-    );
-    let manifest = manifest_dir.join("Cargo.toml");
-    // `--filter-platform`: without it metadata also wants packages of dependency edges that
-    // never apply (e.g. cxx's `cfg(any())` build-dependency on cxxbridge-cmd), which are not on
-    // disk, and `--offline` then fails.
-    let target = std::env::var("TARGET").expect("cargo sets TARGET");
-    let output = Command::new(&cargo)
-        .args(["metadata", "--format-version", "1", "--offline"])
-        .args(["--filter-platform", &target, "--manifest-path"])
-        .arg(&manifest)
-        .output()
-        .unwrap_or_else(|e| {
-            panic!("parta-trajectory build: could not run `{cargo:?} metadata`: {e}")
+/// The source directory of the `ruckig` package this crate compiles against.
+fn ruckig_package_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("PARTA_RUCKIG_DIR") {
+        let dir = PathBuf::from(dir);
+        return check_ruckig_dir(&dir).unwrap_or_else(|why| {
+            panic!(
+                "parta-trajectory build: PARTA_RUCKIG_DIR={}: {why}",
+                dir.display()
+            )
         });
-    if !output.status.success() {
-        panic!(
-            "parta-trajectory build: `cargo metadata --offline` failed ({}); it is needed to find \
-             the `ruckig` crate's C++ headers:\n{}",
-            output.status,
-            String::from_utf8_lossy(&output.stderr)
-        );
     }
-    let metadata: serde_json::Value = serde_json::from_slice(&output.stdout)
-        .unwrap_or_else(|e| panic!("parta-trajectory build: cargo metadata is not JSON: {e}"));
-    let packages = metadata["packages"]
-        .as_array()
-        .map(Vec::as_slice)
-        .unwrap_or_default();
-    let manifest_of = |id: &str| {
-        packages
-            .iter()
-            .find(|p| p["id"].as_str() == Some(id))
-            .and_then(|p| p["manifest_path"].as_str())
-            .map(PathBuf::from)
-    };
-    // This package's node in the resolved graph, then its dependency named `ruckig`.
-    let this_id = packages
-        .iter()
-        .find(|p| p["manifest_path"].as_str().map(Path::new) == Some(manifest.as_path()))
-        .and_then(|p| p["id"].as_str())
-        .unwrap_or_else(|| {
-            panic!(
-                "parta-trajectory build: {} not found in cargo metadata",
-                manifest.display()
-            )
-        });
-    let ruckig_manifest = metadata["resolve"]["nodes"]
-        .as_array()
-        .and_then(|nodes| nodes.iter().find(|n| n["id"].as_str() == Some(this_id)))
-        .and_then(|node| node["deps"].as_array())
-        .and_then(|deps| deps.iter().find(|d| d["name"].as_str() == Some("ruckig")))
-        .and_then(|dep| dep["pkg"].as_str())
-        .and_then(manifest_of)
-        .unwrap_or_else(|| {
-            panic!(
-                "parta-trajectory build: the `ruckig` dependency is missing from the resolved \
-                 graph of `cargo metadata`; its headers are needed to compile cpp/shim.cpp"
-            )
-        });
-    let include = ruckig_manifest
+    let cxx_header = std::env::var_os("DEP_CXXBRIDGE1_HEADER").unwrap_or_else(|| {
+        panic!(
+            "parta-trajectory build: cargo did not pass DEP_CXXBRIDGE1_HEADER (the `cxx` \
+             dependency's header path, from which the ruckig headers are found); is `cxx` still \
+             a direct dependency in Cargo.toml?"
+        )
+    });
+    let cxx_header = PathBuf::from(cxx_header);
+    // <source dir>/<cxx package>/include/cxx.h
+    let source_dir = cxx_header
         .parent()
-        .map(|dir| dir.join("include"))
-        .unwrap_or_default();
-    if !include.join("ruckig").join("ruckig.hpp").is_file() {
-        panic!(
-            "parta-trajectory build: the ruckig crate at {} has no include/ruckig/ruckig.hpp",
-            ruckig_manifest.display()
-        );
+        .and_then(Path::parent)
+        .and_then(Path::parent)
+        .unwrap_or_else(|| {
+            panic!(
+                "parta-trajectory build: DEP_CXXBRIDGE1_HEADER={} is not <dir>/<cxx>/include/cxx.h",
+                cxx_header.display()
+            )
+        });
+    let candidates = [
+        source_dir.join(format!("ruckig-{RUCKIG_VERSION}")),
+        source_dir.join("ruckig"),
+    ];
+    let mut reasons = Vec::new();
+    for dir in &candidates {
+        match check_ruckig_dir(dir) {
+            Ok(dir) => return dir,
+            Err(why) => reasons.push(format!("{}: {why}", dir.display())),
+        }
     }
-    include
+    panic!(
+        "parta-trajectory build: the ruckig {RUCKIG_VERSION} sources are not beside the cxx \
+         sources ({}); set PARTA_RUCKIG_DIR to the ruckig package directory. Tried:\n  {}",
+        source_dir.display(),
+        reasons.join("\n  ")
+    );
+}
+
+/// `dir` if it holds the pinned ruckig version with its headers, else why not.
+fn check_ruckig_dir(dir: &Path) -> Result<PathBuf, String> {
+    let manifest = dir.join("Cargo.toml");
+    let text = std::fs::read_to_string(&manifest).map_err(|e| format!("no Cargo.toml ({e})"))?;
+    let package = format!("\n{text}");
+    let package = package
+        .split("\n[")
+        .find(|section| section.starts_with("package]"))
+        .ok_or("Cargo.toml has no [package] section")?;
+    let is_ruckig = package
+        .lines()
+        .any(|line| line.replace(' ', "") == "name=\"ruckig\"");
+    let version_line = format!("version=\"{RUCKIG_VERSION}\"");
+    let is_pinned_version = package
+        .lines()
+        .any(|line| line.replace(' ', "") == version_line);
+    if !is_ruckig || !is_pinned_version {
+        return Err(format!("not the ruckig {RUCKIG_VERSION} package"));
+    }
+    if !dir.join("include/ruckig/ruckig.hpp").is_file() {
+        return Err("no include/ruckig/ruckig.hpp".into());
+    }
+    Ok(dir.to_path_buf())
 }
