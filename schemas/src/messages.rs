@@ -406,7 +406,9 @@ pub struct MotionGoalHeader {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
 pub enum MotionState {
-    /// No goal has been received.
+    /// No goal is running. Before any goal; and from a lockstep trajectory once per freeze
+    /// (the scene has settled and the driver stands still at the status's `driver_time_ns`),
+    /// naming the newest accepted goal.
     Idle = 0,
     /// The goal was accepted and is running.
     Running = 1,

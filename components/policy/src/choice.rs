@@ -1,6 +1,6 @@
 //! Choosing what to act on in one `perception/affordance` result.
 
-use parta_schemas::{AffordanceHeader, PartClass, PointAffordance, Primitive};
+use parta_schemas::{AffordanceHeader, PartClass, PartScore, PointAffordance, Primitive};
 
 use crate::geometry::{Action, Vec3, rotation};
 
@@ -39,65 +39,118 @@ fn unit(v: [f32; 3]) -> Option<Vec3> {
     (norm.is_finite() && norm > 1e-6).then(|| v / norm)
 }
 
+/// Most candidate points per part in [`rank`]: the part's best point and the next best ones.
+pub const MAX_POINTS_PER_PART: usize = 4;
+/// Candidate points of one part lie at least this far apart (m): a neighbour of a point whose
+/// approach failed would fail the same way.
+pub const MIN_CANDIDATE_SPACING_M: f64 = 0.02;
+
 /// Picks the best-scoring actionable part with `score ≥ min_score`, then its best point,
-/// that point's normal and direction. Parts whose best point has no usable normal or direction
-/// (zero length) are passed over for the next best.
-///
-/// The primitive is the part's (`PartScore::primitive`); the point's `direction` is for the
-/// point's own better primitive, so when the two disagree the point's primitive is used:
-/// acting along a direction scored for the other primitive would be meaningless.
+/// that point's normal and direction: the first of [`rank`].
 pub fn choose(
     header: &AffordanceHeader,
     points: &[PointAffordance],
     min_score: f32,
 ) -> Result<Choice, NothingActionable> {
+    rank(header, points, min_score).map(|ranked| ranked[0])
+}
+
+/// Every candidate of one message in the order the policy tries them: parts by score (those
+/// with `score ≥ min_score`, actionable classes only), and within a part its best point
+/// (`PartScore::best_point`) first, then up to [`MAX_POINTS_PER_PART`] − 1 more of its points by
+/// score, each at least [`MIN_CANDIDATE_SPACING_M`] from the ones before. Points without a
+/// usable normal or direction (zero length) are passed over. Never empty when `Ok`.
+///
+/// A point's `direction` is for the point's own better primitive, so that primitive is used
+/// (the part's when the point's is not a valid value): acting along a direction scored for the
+/// other primitive would be meaningless.
+pub fn rank(
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    min_score: f32,
+) -> Result<Vec<Choice>, NothingActionable> {
     let count = (header.part_count as usize).min(header.parts.len());
-    let mut candidates: Vec<_> = header.parts[..count]
+    let mut parts: Vec<_> = header.parts[..count]
         .iter()
         .filter_map(|p| Some((p, PartClass::try_from(p.class).ok()?)))
         .filter(|(_, class)| class.is_actionable())
         .collect();
-    let best_score = candidates.iter().map(|(p, _)| p.score).reduce(f32::max);
-    candidates.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
-    for (part, class) in candidates {
+    let best_score = parts.iter().map(|(p, _)| p.score).reduce(f32::max);
+    // Stable: equal scores keep message order, so the ranking is a function of the message.
+    parts.sort_by(|a, b| b.0.score.total_cmp(&a.0.score));
+    let mut ranked = Vec::new();
+    for (part, class) in parts {
         if part.score < min_score {
             break;
         }
-        let Some(point) = points.get(part.best_point as usize) else {
-            continue;
-        };
-        let (Some(normal), Some(direction)) = (unit(point.normal), unit(point.direction)) else {
-            continue;
-        };
-        let primitive = Primitive::try_from(point.primitive)
-            .or_else(|_| Primitive::try_from(part.primitive))
-            .unwrap_or(Primitive::Pull);
-        let p = point.position;
-        return Ok(Choice {
-            instance: part.instance,
-            class,
-            point_index: part.best_point,
-            score: part.score,
-            action: Action {
-                point: Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64),
-                normal,
-                direction,
-                primitive,
-                part_rotation: rotation(&part.world_from_part),
-            },
+        let mut order: Vec<u32> = (0..points.len() as u32)
+            .filter(|&i| {
+                i != part.best_point && points[i as usize].instance == part.instance as i16
+            })
+            .collect();
+        order.sort_by(|&a, &b| {
+            points[b as usize]
+                .score
+                .total_cmp(&points[a as usize].score)
+                .then(a.cmp(&b))
+        });
+        let first = ranked.len();
+        for index in std::iter::once(part.best_point).chain(order) {
+            if ranked.len() - first >= MAX_POINTS_PER_PART {
+                break;
+            }
+            let Some(choice) = candidate(part, class, points, index) else {
+                continue;
+            };
+            let spaced = ranked[first..].iter().all(|c: &Choice| {
+                (c.action.point - choice.action.point).norm() >= MIN_CANDIDATE_SPACING_M
+            });
+            if spaced {
+                ranked.push(choice);
+            }
+        }
+    }
+    if ranked.is_empty() {
+        return Err(NothingActionable {
+            parts: header.part_count,
+            best_score,
+            min_score,
         });
     }
-    Err(NothingActionable {
-        parts: header.part_count,
-        best_score,
-        min_score,
+    Ok(ranked)
+}
+
+/// Acting at point `index` of `part`, if the point exists and has a usable normal and direction.
+fn candidate(
+    part: &PartScore,
+    class: PartClass,
+    points: &[PointAffordance],
+    index: u32,
+) -> Option<Choice> {
+    let point = points.get(index as usize)?;
+    let (normal, direction) = (unit(point.normal)?, unit(point.direction)?);
+    let primitive = Primitive::try_from(point.primitive)
+        .or_else(|_| Primitive::try_from(part.primitive))
+        .unwrap_or(Primitive::Pull);
+    let p = point.position;
+    Some(Choice {
+        instance: part.instance,
+        class,
+        point_index: index,
+        score: part.score,
+        action: Action {
+            point: Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64),
+            normal,
+            direction,
+            primitive,
+            part_rotation: rotation(&part.world_from_part),
+        },
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parta_schemas::PartScore;
 
     fn point(x: f32, primitive: Primitive) -> PointAffordance {
         PointAffordance {
@@ -176,12 +229,42 @@ mod tests {
         let h = header(&[part(0, PartClass::HingeDoor, 0.9, 0)]);
         assert!(choose(&h, &flat, 0.05).is_err());
         // The next best part is taken when the best one's point is degenerate.
-        let points = [flat[0], point(0.4, Primitive::Pull)];
+        let mut points = [flat[0], point(0.4, Primitive::Pull)];
+        points[1].instance = 1;
         let h = header(&[
             part(0, PartClass::HingeDoor, 0.9, 0),
             part(1, PartClass::HingeDoor, 0.5, 1),
         ]);
         assert_eq!(choose(&h, &points, 0.05).unwrap().instance, 1);
         assert!(choose(&header(&[]), &[], 0.05).is_err());
+    }
+
+    #[test]
+    fn rank_orders_parts_then_points_spaced_apart() {
+        let mut points: Vec<PointAffordance> = (0..8)
+            .map(|i| {
+                let mut p = point(0.1 + 0.01 * i as f32, Primitive::Pull);
+                p.instance = if i < 6 { 0 } else { 1 };
+                p.score = [0.2, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3][i];
+                p
+            })
+            .collect();
+        // Point 1 (the best) is 1 cm from points 0 and 2: too close to count as other tries.
+        points[3].position[0] = 0.5;
+        points[4].position[0] = 0.6;
+        points[5].direction = [0.0; 3];
+        points[6].position[0] = 0.9;
+        let h = header(&[
+            part(0, PartClass::HingeDoor, 0.6, 1),
+            part(1, PartClass::LineFixedHandle, 0.7, 7),
+        ]);
+        let ranked = rank(&h, &points, 0.05).unwrap();
+        let order: Vec<(u16, u32)> = ranked.iter().map(|c| (c.instance, c.point_index)).collect();
+        // Part 1 first (score 0.7): its best point 7, then point 6. Part 0: best point 1, then
+        // by score 2 (1 cm from 1: skipped), 3, 4, 5 (degenerate: skipped), 0 (1 cm from 1:
+        // skipped).
+        assert_eq!(order, vec![(1, 7), (1, 6), (0, 1), (0, 3), (0, 4)]);
+        assert_eq!(choose(&h, &points, 0.05).unwrap(), ranked[0]);
+        assert!(ranked.iter().all(|c| c.score >= 0.6));
     }
 }

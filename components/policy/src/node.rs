@@ -8,12 +8,17 @@
 //! blocking stages, each waiting on that WaitSet with a timeout no longer than its deadline:
 //!
 //! 1. first `robot/state` (the driver is up); `T_end` = 0, the driver clock's start;
-//! 2. **perception**: a valid `perception/affordance` message whose `driver_time_ns ≥ T_end +
-//!    settle_s` (and newer than the last one used). Older ones are skipped and counted, never
-//!    copied; while no stage waits for perception every message counts as stale, since it was
-//!    captured before the running motion's end. Of several fresh messages the newest is used;
+//! 2. **perception**: a valid `perception/affordance` message captured (driver time) at or
+//!    after the scene came to rest, and newer than the last one used: in realtime at or after
+//!    `T_end + settle_s`; in lockstep at or after the time the trajectory froze the driver
+//!    (its `Idle` status after `T_end`; before the first motion, `settle_s`), i.e. the one
+//!    frame of the frozen scene. Messages captured before `T_end` are skipped and counted,
+//!    never copied; of several fresh ones the newest is used;
 //! 3. progress of the tracked part ([`crate::progress`]) → success, or budget spent → failure;
-//! 4. choice ([`crate::choice`]); nothing actionable → a failed step, back to 2;
+//! 4. choice: the first candidate of [`crate::choice::rank`] not yet tried on this observation
+//!    whose first goal can be planned (unplannable ones are passed over without spending a
+//!    step); nothing left → a failed step, back to 2 (lockstep: the episode ends, since a
+//!    scene nobody moves never changes);
 //! 5. **motion**: the step's goals ([`crate::geometry`]), each with a fresh id and
 //!    `start_deadline_ns = now + goal_start_deadline_s`, each awaited until its terminal status;
 //!    the terminal status's `driver_time_ns` becomes `T_end` (the newest `robot/state`'s when a
@@ -22,6 +27,16 @@
 //!    gripper to be at rest (the trajectory refuses goals while it brakes) and starts from the
 //!    measured position. Any other `Aborted`/`Rejected`/`Preempted` is a failed step, logged
 //!    with its reason; after a failed interaction a release goal opens the fingers and backs off.
+//!
+//! ## Lockstep
+//! Nothing the policy decides may depend on the wall clock, so that an episode is a function
+//! of seed and weights on an idle and on a loaded machine: every goal after the first of a step
+//! is sent only once the trajectory has reported the driver frozen after the previous one (the
+//! trajectory's settle-and-freeze; see `parta-trajectory`), rest after a contact is that
+//! report (never a speed read at some wall-clock moment), and the observation is the frame of
+//! the frozen scene. A step that moved nothing (its goals rejected, none sent) leaves the scene
+//! frozen where the observation saw it: the next step acts on the same observation, at its next
+//! untried candidate, instead of waiting for a frame that will not come.
 //!
 //! ## Deadlines (wall clock, `CLOCK_MONOTONIC`)
 //! `perception_deadline_s` per wait, `motion_deadline_s` per goal, `episode_deadline_s`
@@ -46,7 +61,7 @@ use parta_schemas::{
 };
 use tracing::{debug, error, info, warn};
 
-use crate::choice::{Choice, choose};
+use crate::choice::{Choice, rank};
 use crate::deadline::{Clock, Deadline, Decision, MonotonicClock, Reactor, Stage};
 use crate::geometry::{self, Action, GoalKind, GoalPlan, Vec3};
 use crate::progress::{Tracker, target_instance};
@@ -149,12 +164,13 @@ struct Episode<'a> {
 
     robot: Option<RobotState>,
     robot_sequence: u64,
-    /// The last `robot/state` repeated the driver time of the one before.
-    driver_frozen: bool,
     first_driver_ns: Option<u64>,
     statuses: VecDeque<MotionStatus>,
-    wants_perception: bool,
-    fresh: Option<Observation>,
+    /// The newest perception result not yet used (copied out of shared memory), kept only if
+    /// it could still be fresh: captured no earlier than `t_end_ns` at its arrival.
+    latest: Option<Observation>,
+    /// Lockstep: driver time of the newest freeze the trajectory reported (`Idle` status).
+    frozen_at_ns: Option<u64>,
     t_end_ns: u64,
     last_used_driver_ns: Option<u64>,
     next_goal_id: u64,
@@ -220,10 +236,6 @@ impl<'a> Episode<'a> {
                 Ok(Some(sample)) => {
                     if let Some(state) = sample.payload().first() {
                         self.first_driver_ns.get_or_insert(state.driver_time_ns);
-                        // A lockstep driver repeats its last state while nobody steps it.
-                        self.driver_frozen = self
-                            .robot
-                            .is_some_and(|r| r.driver_time_ns == state.driver_time_ns);
                         self.robot = Some(*state);
                         self.robot_sequence += 1;
                     }
@@ -240,7 +252,15 @@ impl<'a> Episode<'a> {
         }
         loop {
             match self.io.status.receive() {
-                Ok(Some(sample)) => self.statuses.extend(sample.payload().first().copied()),
+                Ok(Some(sample)) => {
+                    let Some(status) = sample.payload().first().copied() else {
+                        continue;
+                    };
+                    if status.state == MotionState::Idle as u8 && status.driver_time_ns != 0 {
+                        self.frozen_at_ns = self.frozen_at_ns.max(Some(status.driver_time_ns));
+                    }
+                    self.statuses.push_back(status);
+                }
                 Ok(None) => break,
                 Err(ReceiveError::Invalid(e)) => {
                     self.io.monitor.invalid_message(MotionStatusTopic::NAME, &e)
@@ -255,15 +275,16 @@ impl<'a> Episode<'a> {
             match self.io.affordance.receive() {
                 Ok(Some(sample)) => {
                     let header = *sample.header();
-                    let fresh_from = self.t_end_ns + (self.s.settle_s * 1e9) as u64;
                     let newer = self
                         .last_used_driver_ns
                         .is_none_or(|used| header.driver_time_ns > used);
-                    if !self.wants_perception || header.driver_time_ns < fresh_from || !newer {
+                    // Captured before the last motion's end: it can never be fresh, do not copy.
+                    if header.driver_time_ns < self.t_end_ns || !newer {
                         self.perception.stale_skipped += 1;
                         debug!(
                             driver_time_ns = header.driver_time_ns,
-                            fresh_from, "skipping stale perception"
+                            t_end_ns = self.t_end_ns,
+                            "skipping stale perception"
                         );
                         continue;
                     }
@@ -273,8 +294,15 @@ impl<'a> Episode<'a> {
                         received_ns: self.now(),
                         waited_ns: 0,
                     };
-                    if self.fresh.replace(observation).is_some() {
-                        self.perception.superseded += 1;
+                    if let Some(old) = self.latest.replace(observation) {
+                        let was_fresh = self
+                            .fresh_from_ns()
+                            .is_some_and(|from| old.driver_time_ns() >= from);
+                        if was_fresh {
+                            self.perception.superseded += 1;
+                        } else {
+                            self.perception.stale_skipped += 1;
+                        }
                     }
                 }
                 Ok(None) => break,
@@ -305,14 +333,31 @@ impl<'a> Episode<'a> {
         Ok(())
     }
 
-    /// Waits for a usable observation; `None` when the perception deadline passed (reported).
+    /// The earliest driver time a usable observation may have been captured at, once known:
+    /// `T_end + settle_s` in realtime and for the first observation (the lockstep trajectory
+    /// settles as long as the policy does, so exactly one frame is that late); after a lockstep
+    /// motion, the time the trajectory froze the driver at, reported after `T_end`.
+    fn fresh_from_ns(&self) -> Option<u64> {
+        if self.s.lockstep && self.last_used_driver_ns.is_some() {
+            self.frozen_at_ns.filter(|&t| t >= self.t_end_ns)
+        } else {
+            Some(self.t_end_ns + (self.s.settle_s * 1e9) as u64)
+        }
+    }
+
+    /// Waits for a usable observation: the newest one captured at or after
+    /// [`Self::fresh_from_ns`]; `None` when the perception deadline passed (reported).
     fn wait_perception(&mut self) -> Result<Option<Observation>, Interrupt> {
         let limit = Duration::from_secs_f64(self.s.perception_deadline_s);
         let deadline = Deadline::start(Stage::Perception, limit, &self.clock);
-        self.wants_perception = true;
         let result = loop {
-            if let Some(observation) = self.fresh.take() {
-                break Ok(Some(observation));
+            if let Some(fresh_from) = self.fresh_from_ns()
+                && let Some(latest) = self.latest.take()
+            {
+                if latest.driver_time_ns() >= fresh_from {
+                    break Ok(Some(latest));
+                }
+                self.perception.stale_skipped += 1;
             }
             if deadline.missed(&self.clock) {
                 self.misses.perception += 1;
@@ -323,7 +368,6 @@ impl<'a> Episode<'a> {
                 break Err(e);
             }
         };
-        self.wants_perception = false;
         let mut result = result;
         if let Ok(Some(observation)) = &mut result {
             self.perception.used += 1;
@@ -335,8 +379,37 @@ impl<'a> Episode<'a> {
         result
     }
 
+    /// Lockstep: waits until the trajectory reports the driver frozen (an `Idle` status) at a
+    /// driver time at or after `after_ns` and the `robot/state` of that time has arrived too,
+    /// and returns that time; `None` when the deadline passed first. Only then does the scene
+    /// stand still at a time that depends on the goal sequence alone, so the next goal (planned
+    /// from the measured pose) or frame cannot depend on the machine's load. The state comes on
+    /// another topic than the status: under load the status can be read first.
+    fn wait_settled(&mut self, after_ns: u64, limit: Duration) -> Result<Option<u64>, Interrupt> {
+        let deadline = Deadline::start(Stage::Motion, limit, &self.clock);
+        loop {
+            if let Some(frozen) = self.frozen_at_ns.filter(|&t| t >= after_ns)
+                && self.robot.is_some_and(|r| r.driver_time_ns >= frozen)
+            {
+                return Ok(Some(frozen));
+            }
+            if deadline.missed(&self.clock) {
+                return Ok(None);
+            }
+            self.pump(deadline.remaining(&self.clock))?;
+        }
+    }
+
     /// Sends a goal and waits for its terminal status or its deadline.
     fn run_goal(&mut self, plan: &GoalPlan, origin_ns: u64) -> Result<GoalEnd, Interrupt> {
+        let limit = Duration::from_secs_f64(self.s.motion_deadline_s);
+        // Lockstep: a goal sent while the last one's settle is still stepping the sim would
+        // start at a cycle that depends on when it arrived.
+        if self.s.lockstep && self.wait_settled(self.t_end_ns, limit)?.is_none() {
+            self.misses.motion += 1;
+            self.io.monitor.missed(Stage::Motion.subject(), limit);
+            return Ok(GoalEnd::DeadlineMissed);
+        }
         self.next_goal_id += 1;
         let goal_id = self.next_goal_id;
         let now = self.now();
@@ -363,7 +436,6 @@ impl<'a> Episode<'a> {
             waypoints = plan.waypoints.len(),
             "goal sent"
         );
-        let limit = Duration::from_secs_f64(self.s.motion_deadline_s);
         let deadline = Deadline::start(Stage::Motion, limit, &self.clock);
         loop {
             while let Some(status) = self.statuses.pop_front() {
@@ -417,21 +489,23 @@ impl<'a> Episode<'a> {
         }
     }
 
-    /// Waits for a `robot/state`, newer than the last one seen, of a gripper at rest — or for
-    /// a lockstep driver that repeats its state: the trajectory has settled its brake and
-    /// stopped stepping (a gripper pressed against a handle may never read below
-    /// `rest_speed`, and a frozen sim never changes its last velocity).
+    /// Waits until the gripper is at rest after the last goal: in realtime a `robot/state`,
+    /// newer than the last one seen, slower than `rest_speed` (linear and angular); in lockstep
+    /// the trajectory's freeze after `t_end` (a gripper pressed against a handle may never read
+    /// below `rest_speed`, and a speed read at a wall-clock moment would make the episode
+    /// depend on the machine's load). `false` when the motion deadline passed first.
     fn wait_rest(&mut self) -> Result<bool, Interrupt> {
         let limit = Duration::from_secs_f64(self.s.motion_deadline_s);
+        if self.s.lockstep {
+            return Ok(self.wait_settled(self.t_end_ns, limit)?.is_some());
+        }
         let deadline = Deadline::start(Stage::Motion, limit, &self.clock);
         let seen = self.robot_sequence;
         loop {
             if self.robot_sequence > seen
                 && let Some(r) = self.robot
-                && (self.driver_frozen
-                    || (!self.s.lockstep
-                        && speed(&r.linear_velocity) < self.s.rest_speed
-                        && speed(&r.angular_velocity) < self.s.rest_speed))
+                && speed(&r.linear_velocity) < self.s.rest_speed
+                && speed(&r.angular_velocity) < self.s.rest_speed
             {
                 return Ok(true);
             }
@@ -499,8 +573,13 @@ impl<'a> Episode<'a> {
                 Self::describe(&status)
             )));
         }
-        if contact && !self.wait_rest()? {
-            return Ok(StepEnd::Failed("gripper not at rest after contact".into()));
+        // The interaction starts from the measured position: read it at rest. In lockstep
+        // also after a `Done`, since the state a wall-clock moment happens to show while the
+        // trajectory settles is not a function of the goal sequence.
+        if (contact || self.s.lockstep) && !self.wait_rest()? {
+            return Ok(StepEnd::Failed(
+                "gripper not at rest after the approach".into(),
+            ));
         }
         // The trajectory may still be braking from the contact: one more try after rest.
         for attempt in 0..2 {
@@ -544,11 +623,12 @@ impl<'a> Episode<'a> {
         origin_ns: u64,
         goals: &mut Vec<u64>,
     ) -> Result<(), Interrupt> {
+        // Planned from the pose at rest (see `execute`).
+        self.wait_rest()?;
         let Some(here) = self.here() else {
             return Ok(());
         };
         if let Ok(plan) = geometry::release(action, &here, self.s) {
-            self.wait_rest()?;
             let end = self.run_goal(&plan, origin_ns)?;
             goals.push(self.next_goal_id);
             if let GoalEnd::Status(status) = end
@@ -614,6 +694,45 @@ impl<'a> Episode<'a> {
     }
 }
 
+/// The best candidate of `observation` ([`rank`]) not in `tried` whose first goal can be
+/// planned; every candidate looked at joins `tried`. Unplannable ones (e.g. an approach that
+/// leaves the workspace) are passed over without spending a step. The error says why none is
+/// left.
+fn next_candidate(
+    s: &PolicySettings,
+    observation: &Observation,
+    tried: &mut Vec<u32>,
+) -> Result<Choice, String> {
+    let ranked = rank(&observation.header, &observation.points, s.min_part_score)
+        .map_err(|e| e.to_string())?;
+    let tried_before = ranked
+        .iter()
+        .filter(|c| tried.contains(&c.point_index))
+        .count();
+    let mut unplannable = 0;
+    for choice in &ranked {
+        if tried.contains(&choice.point_index) {
+            continue;
+        }
+        tried.push(choice.point_index);
+        match geometry::first_goal(&choice.action, s) {
+            Ok(_) => return Ok(*choice),
+            Err(e) => {
+                unplannable += 1;
+                info!(
+                    instance = choice.instance,
+                    point = choice.point_index,
+                    "passing over an unplannable candidate: {e}"
+                );
+            }
+        }
+    }
+    Err(format!(
+        "no candidate left: {} ranked, {tried_before} tried before, {unplannable} unplannable",
+        ranked.len()
+    ))
+}
+
 /// One episode's result and counters, turned into the summary.
 struct Ending {
     outcome: Outcome,
@@ -641,51 +760,72 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
         return interrupted(ep, i);
     }
     let mut steps_spent = 0u32;
+    // The observation the last step acted on, and the points of it already tried.
+    let mut current: Option<Observation> = None;
+    let mut tried: Vec<u32> = Vec::new();
     loop {
-        let observation = match ep.wait_perception() {
-            Err(i) => return interrupted(ep, i),
-            Ok(Some(observation)) => {
-                ep.reactor.completed();
-                observation
-            }
-            Ok(None) => match ep.reactor.missed(Stage::Perception) {
-                Decision::Retry(n) => {
-                    ep.retries += 1;
-                    warn!(retry = n, "no usable perception in time: waiting again");
-                    continue;
+        // Lockstep: a step that moved nothing (its goals rejected, or none sent) leaves the
+        // scene frozen as the observation saw it and no new frame will come, so the same
+        // observation is acted on again at its next untried candidate.
+        let unchanged = ep.s.lockstep
+            && current
+                .as_ref()
+                .is_some_and(|o| ep.t_end_ns <= o.driver_time_ns());
+        if !unchanged {
+            let observation = match ep.wait_perception() {
+                Err(i) => return interrupted(ep, i),
+                Ok(Some(observation)) => {
+                    ep.reactor.completed();
+                    observation
                 }
-                Decision::Abort => {
-                    let reason = format!(
-                        "perception deadline ({} s) missed {} times in a row",
-                        ep.s.perception_deadline_s,
-                        ep.reactor.retries_in_a_row() + 1
-                    );
-                    return interrupted(ep, Interrupt::Abort(reason));
-                }
-            },
-        };
-        if let Some(tracker) = &mut ep.tracker {
-            match tracker.update(&observation.header, &observation.points) {
-                Some(progress) => {
-                    ep.progress = Some(progress);
-                    if let Some(last) = ep.records.last_mut() {
-                        last.progress_after = Some(progress);
+                Ok(None) => match ep.reactor.missed(Stage::Perception) {
+                    Decision::Retry(n) => {
+                        ep.retries += 1;
+                        warn!(retry = n, "no usable perception in time: waiting again");
+                        continue;
                     }
-                    info!(progress, "perceived progress");
-                }
-                None => warn!("tracked part not re-identified in this observation"),
-            }
-        }
-        if ep.progress.is_some_and(|p| p >= ep.s.target_open_fraction) {
-            return Ending {
-                outcome: Outcome::Success,
-                reason: format!(
-                    "perceived progress {:.3} reached {:.3}",
-                    ep.progress.unwrap_or_default(),
-                    ep.s.target_open_fraction
-                ),
+                    Decision::Abort => {
+                        let reason = format!(
+                            "perception deadline ({} s) missed {} times in a row",
+                            ep.s.perception_deadline_s,
+                            ep.reactor.retries_in_a_row() + 1
+                        );
+                        return interrupted(ep, Interrupt::Abort(reason));
+                    }
+                },
             };
+            if ep.s.lockstep {
+                // Lockstep only ever uses the frame of a frozen scene.
+                ep.frozen_at_ns = ep.frozen_at_ns.max(Some(observation.driver_time_ns()));
+            }
+            if let Some(tracker) = &mut ep.tracker {
+                match tracker.update(&observation.header, &observation.points) {
+                    Some(progress) => {
+                        ep.progress = Some(progress);
+                        if let Some(last) = ep.records.last_mut() {
+                            last.progress_after = Some(progress);
+                        }
+                        info!(progress, "perceived progress");
+                    }
+                    None => warn!("tracked part not re-identified in this observation"),
+                }
+            }
+            if ep.progress.is_some_and(|p| p >= ep.s.target_open_fraction) {
+                return Ending {
+                    outcome: Outcome::Success,
+                    reason: format!(
+                        "perceived progress {:.3} reached {:.3}",
+                        ep.progress.unwrap_or_default(),
+                        ep.s.target_open_fraction
+                    ),
+                };
+            }
+            current = Some(observation);
+            tried.clear();
         }
+        let Some(observation) = current.as_ref() else {
+            continue;
+        };
         if steps_spent >= ep.s.step_budget {
             return Ending {
                 outcome: Outcome::Failed,
@@ -712,17 +852,23 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
             motion_ms: 0.0,
             goals: Vec::new(),
         };
-        let choice: Choice = match choose(
-            &observation.header,
-            &observation.points,
-            ep.s.min_part_score,
-        ) {
+        let choice = match next_candidate(ep.s, observation, &mut tried) {
             Ok(choice) => choice,
-            Err(e) => {
+            Err(reason) => {
                 ep.perception.nothing_actionable += 1;
-                warn!(step = steps_spent, "failed step: {e}");
-                record.result = e.to_string();
+                warn!(step = steps_spent, "failed step: {reason}");
+                record.result = reason.clone();
                 ep.records.push(record);
+                if ep.s.lockstep {
+                    // Nothing moved, so nothing will change: waiting would only end in a
+                    // perception deadline.
+                    return Ending {
+                        outcome: Outcome::Failed,
+                        reason: format!(
+                            "{reason}; the lockstep scene stands still, nothing is left to try"
+                        ),
+                    };
+                }
                 continue;
             }
         };
@@ -856,11 +1002,10 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         next_heartbeat_ns: started_ns,
         robot: None,
         robot_sequence: 0,
-        driver_frozen: false,
         first_driver_ns: None,
         statuses: VecDeque::new(),
-        wants_perception: false,
-        fresh: None,
+        latest: None,
+        frozen_at_ns: None,
         t_end_ns: 0,
         last_used_driver_ns: None,
         next_goal_id: started_ns,
@@ -884,7 +1029,14 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
     let ending = run_episode(&mut ep);
     let (aff, st, rs) = (affordance.stats(), status.stats(), state.stats());
     ep.perception.invalid = ep.perception.invalid.max(aff.invalid);
-    let driver_time_s = match (ep.first_driver_ns, ep.robot) {
+    // Lockstep episodes start at driver time 0 (the trajectory steps the sim from there), not
+    // at whichever state this process happened to see first.
+    let episode_start_ns = if settings.lockstep {
+        Some(0)
+    } else {
+        ep.first_driver_ns
+    };
+    let driver_time_s = match (episode_start_ns, ep.robot) {
         (Some(first), Some(last)) => last.driver_time_ns.saturating_sub(first) as f64 * 1e-9,
         _ => 0.0,
     };

@@ -85,9 +85,11 @@ pub struct PolicySettings {
     /// goal waits for a `robot/state` slower than this (m/s, and rad/s for rotation).
     /// Default 0.01.
     pub rest_speed: f64,
-    /// The driver runs the lockstep clock: rest after a contact stop is the driver repeating
-    /// its state (the trajectory settled and froze it), never a speed reading, so the next
-    /// goal starts from one deterministic state. Default false.
+    /// The driver runs the lockstep clock: every goal after a motion, and every observation,
+    /// waits for the trajectory's report that it settled and froze the driver (an `Idle`
+    /// status), never for a speed reading or a wall-clock moment, so each goal starts from one
+    /// deterministic state; a step that moved nothing acts again on the same observation
+    /// (see the node docs). Default false.
     pub lockstep: bool,
 
     // --- deadlines (wall clock) ---------------------------------------------------------

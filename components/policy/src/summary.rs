@@ -168,7 +168,8 @@ pub struct EpisodeSummary {
     pub step_records: Vec<StepRecord>,
     /// Episode wall time (s).
     pub wall_time_s: f64,
-    /// Driver time from the first to the last `robot/state` (s).
+    /// Driver time the episode spanned (s): to the last `robot/state`, from driver time 0 in
+    /// lockstep (where the episode starts), from the first state seen in realtime.
     pub driver_time_s: f64,
     /// Deadline misses.
     pub deadline_misses: DeadlineMisses,

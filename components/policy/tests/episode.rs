@@ -223,6 +223,25 @@ struct World {
     affordance_sent: u64,
     decoys_sent: u64,
     publish_perception: bool,
+    /// Set: the world runs like the lockstep sim and trajectory (see [`Lockstep`]).
+    lockstep: Option<Lockstep>,
+}
+
+/// A lockstep driver and trajectory: driver time advances (1 ms per cycle) only while a goal
+/// runs and while the scene settles for [`SETTLE_S`] after it; then the trajectory reports the
+/// freeze (`Idle`) and perception shows the frozen scene, at the frozen driver time, until the
+/// next goal. A rejected goal moves nothing: the scene stays frozen and no new frame comes.
+#[derive(Debug, Default)]
+struct Lockstep {
+    driver_ns: u64,
+    /// Driver time the settle ends at; `None` once frozen or while a goal runs.
+    settle_until_ns: Option<u64>,
+    frozen: bool,
+    /// Goals (by arrival order, from 0) to reject as outside the workspace.
+    reject: Vec<usize>,
+    /// Goals that arrived while the driver was not frozen (stepping: a nondeterministic start).
+    goals_while_stepping: u32,
+    last_goal_id: u64,
 }
 
 impl World {
@@ -260,13 +279,45 @@ impl World {
             affordance_sent: 0,
             decoys_sent: 0,
             publish_perception: true,
+            lockstep: None,
         };
         (world, Taps { goals, health })
     }
 
     /// The driver clock: monotonic time since the test started, offset so it is never 0.
     fn driver_ns(&self) -> u64 {
-        now_ns() - self.t0 + 1_000_000_000
+        match &self.lockstep {
+            Some(l) => l.driver_ns,
+            None => now_ns() - self.t0 + 1_000_000_000,
+        }
+    }
+
+    /// Runs like the lockstep graph, rejecting the goals at these arrival indices.
+    fn make_lockstep(&mut self, reject: Vec<usize>) {
+        self.lockstep = Some(Lockstep {
+            settle_until_ns: Some((SETTLE_S * 1e9) as u64),
+            reject,
+            ..Default::default()
+        });
+    }
+
+    /// Lockstep: one cycle's worth of driver time while stepping; the freeze at the settle's
+    /// end (its `Idle` status). Returns whether the driver is frozen.
+    fn lockstep_step(&mut self) -> bool {
+        let running = self.running.is_some();
+        let Some(l) = &mut self.lockstep else {
+            return false;
+        };
+        if running || l.settle_until_ns.is_some() {
+            l.driver_ns += 1_000_000;
+        }
+        if !running && l.settle_until_ns.is_some_and(|t| l.driver_ns >= t) {
+            l.settle_until_ns = None;
+            l.frozen = true;
+            let id = l.last_goal_id;
+            self.send_status(id, MotionState::Idle, MotionReason::None);
+        }
+        self.lockstep.as_ref().is_some_and(|l| l.frozen)
     }
 
     fn send_status(&mut self, goal_id: u64, state: MotionState, reason: MotionReason) -> u64 {
@@ -311,6 +362,21 @@ impl World {
                 waypoints: waypoints.clone(),
                 door_angle: self.door_angle,
             });
+            if let Some(l) = &mut self.lockstep {
+                let index = self.received_goals.len() - 1;
+                if l.reject.contains(&index) {
+                    self.send_status(
+                        header.goal_id,
+                        MotionState::Rejected,
+                        MotionReason::OutsideWorkspace,
+                    );
+                    continue;
+                }
+                l.goals_while_stepping += u32::from(!l.frozen);
+                l.frozen = false;
+                l.settle_until_ns = None;
+                l.last_goal_id = header.goal_id;
+            }
             if let Some((old, _, _)) = self.running.take() {
                 self.send_status(old, MotionState::Preempted, MotionReason::None);
             }
@@ -352,7 +418,11 @@ impl World {
                 self.send_status(id, MotionState::Done, MotionReason::None)
             };
             self.terminal_driver_ns.push(driver);
+            if let Some(l) = &mut self.lockstep {
+                l.settle_until_ns = Some(driver + (SETTLE_S * 1e9) as u64);
+            }
         }
+        let frozen = self.lockstep_step();
 
         if self.publish_perception && Instant::now() >= self.next_affordance {
             self.next_affordance = Instant::now() + Duration::from_millis(25);
@@ -363,9 +433,15 @@ impl World {
                 .map_or(0, |t| t + (SETTLE_S * 1e9) as u64);
             // While a goal runs or the scene settles, everything perception sees is stale;
             // those messages show a decoy the policy must never act on.
-            let stale = self.running.is_some() || driver < settled_from;
+            // Lockstep: only the frozen scene's frame is fresh (it is sent again and again with
+            // the same driver time, as a frozen sim's frame is the newest for ever).
+            let stale = match &self.lockstep {
+                Some(_) => !frozen,
+                None => self.running.is_some() || driver < settled_from,
+            };
             let (mut header, points) = door_observation(self.door_angle, stale);
-            header.driver_time_ns = if stale && self.decoys_sent % 2 == 1 {
+            header.driver_time_ns = if stale && self.decoys_sent % 2 == 1 && self.lockstep.is_none()
+            {
                 // Older than the last motion's end, not merely inside the settle window.
                 self.terminal_driver_ns
                     .last()
@@ -597,4 +673,66 @@ fn a_misspelled_setting_stops_the_node_naming_the_key() {
     let status = policy.child.wait().expect("wait");
     assert_eq!(status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("step_budgt"), "{stderr}");
+}
+
+#[test]
+fn lockstep_step_that_moves_nothing_acts_on_the_same_observation_again() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = namespace("lockstep");
+    let summary_path = temp_file("lockstep");
+    let (mut world, taps) = World::new(&ns);
+    // The first approach is refused (outside the workspace): nothing moves, no frame comes.
+    world.make_lockstep(vec![0]);
+    // One missed perception deadline aborts: a policy that waited for a new frame after the
+    // refused step would end there.
+    let settings = format!(
+        "lockstep = true\nsettle_s = {SETTLE_S}\nperception_deadline_s = 2.0\n\
+         perception_deadline_reaction = \"abort\"\nmotion_deadline_s = 3.0\n\
+         episode_deadline_s = 30.0\nsummary_file = {:?}\n",
+        summary_path.display().to_string()
+    );
+    let mut policy = PolicyProcess::start(&ns, &settings);
+    let status = run_until_exit(&mut world, &taps, &mut policy, Duration::from_secs(40));
+    let (stdout, stderr) = policy.output();
+    assert_eq!(
+        status.code(),
+        Some(0),
+        "exit 0 on success\n{stdout}\n{stderr}"
+    );
+    let summary = read_summary(&summary_path);
+    assert_eq!(summary["outcome"], "success", "{summary:#}");
+    assert_eq!(summary["deadline_misses"]["perception"], 0, "{summary:#}");
+    let records = summary["step_records"].as_array().unwrap();
+    assert_eq!(records.len(), 3, "refused, then two pulls: {summary:#}");
+    let refused = &records[0];
+    assert!(
+        refused["result"]
+            .as_str()
+            .unwrap()
+            .contains("Rejected/OutsideWorkspace"),
+        "{refused:#}"
+    );
+    assert_eq!(refused["point_index"], HANDLE_BEST);
+    // The next step acts on the same frame (nothing moved), at the next candidate: another
+    // point of the same handle, not the refused one again.
+    let next = &records[1];
+    assert_eq!(
+        next["observation_driver_time_ns"], refused["observation_driver_time_ns"],
+        "{summary:#}"
+    );
+    assert_eq!(next["instance"], 1);
+    assert_ne!(next["point_index"], HANDLE_BEST);
+    assert_eq!(next["result"], "done");
+    // After a motion the next frame is the frozen scene's, later than the first.
+    assert!(
+        records[2]["observation_driver_time_ns"].as_u64()
+            > next["observation_driver_time_ns"].as_u64()
+    );
+    let lockstep = world.lockstep.as_ref().unwrap();
+    assert_eq!(
+        lockstep.goals_while_stepping, 0,
+        "every goal was sent to a frozen driver (after its Idle report)"
+    );
+    // Refused approach, then approach + close-and-pull twice.
+    assert_eq!(world.received_goals.len(), 5);
 }

@@ -206,6 +206,17 @@ impl Core {
             }
         }
         *depth.user_header_mut() = depth_header(&self.scene.camera, sim_time_ns);
+        if tracing::enabled!(tracing::Level::DEBUG) {
+            // A fingerprint of the rendered frame: two runs that should see the same scene can
+            // be compared frame by frame from their logs.
+            let hash = depth
+                .payload()
+                .iter()
+                .fold(0xcbf2_9ce4_8422_2325u64, |h, d| {
+                    (h ^ d.to_bits() as u64).wrapping_mul(0x0100_0000_01b3)
+                });
+            tracing::debug!(sim_time_ns, hash = format_args!("{hash:016x}"), "frame");
+        }
         self.depth.send(depth, exposure)?;
         Ok(())
     }

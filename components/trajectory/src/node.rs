@@ -74,8 +74,12 @@
 //!   cycle the node became idle in (for a goal that ends `Done` or is rejected/aborted at rest,
 //!   the cycle it ended in; for a brake, the cycle the brake came to rest in: braking needs
 //!   cycles, so the node keeps stepping while it brakes). That state is not served: the sim
-//!   freezes on it until a goal is accepted, which is then served first. What the policy sees
-//!   is then a function of the goal sequence alone, not of when its goals arrived.
+//!   freezes on it until a goal is accepted, which is then served first. Each freeze publishes
+//!   a `motion/status` with state `Idle` for the newest accepted goal and the frozen driver
+//!   time: a peer that sends its next goal, or takes its next frame, only after that status
+//!   sees a function of the goal sequence alone, not of when its goals arrived.
+//! - No wall-clock staleness checks on goals (start deadline, `max_goal_age_s`): the driver
+//!   stands still while a goal travels, so its wall-clock age says nothing about the scene.
 //! - No cycle-overrun checks (the wall clock does not pace anything). Robot state lost: a
 //!   published setpoint not answered by a new state within `robot_state_timeout_ms` (wall
 //!   clock); never while frozen, since nothing is owed then. It aborts the goal and brakes,
@@ -515,6 +519,8 @@ struct LockstepState {
     idle_since_ns: Option<u64>,
     /// No setpoints are sent until a goal is accepted.
     frozen: bool,
+    /// The goal the freeze's `Idle` status names: the newest accepted one (0 before any).
+    last_goal_id: u64,
     /// Wall time the last setpoint was sent while its answer has not arrived yet.
     awaiting_since_ns: Option<u64>,
 }
@@ -840,7 +846,11 @@ impl Core {
             self.duplicates += 1;
             return;
         }
-        if header.start_deadline_ns != 0 && now > header.start_deadline_ns {
+        // Lockstep: the driver stands still while a goal travels, so the wall time a goal took
+        // to arrive says nothing about the scene; a wall-clock check here would make the
+        // episode depend on the machine's load. Only dead peers are watched on the wall clock.
+        let lockstep = self.settings.clock == Clock::Lockstep;
+        if !lockstep && header.start_deadline_ns != 0 && now > header.start_deadline_ns {
             let late_ms = (now - header.start_deadline_ns) as f64 * 1e-6;
             self.reject(
                 id,
@@ -858,7 +868,11 @@ impl Core {
         let now_s = self.secs(now);
         let goal = Goal {
             id,
-            stamp: self.secs(header.message.publish_stamp_ns),
+            stamp: if lockstep {
+                now_s
+            } else {
+                self.secs(header.message.publish_stamp_ns)
+            },
             deadline: now_s + NO_DEADLINE_S,
             waypoints: &self.waypoints[..n],
         };
@@ -877,6 +891,7 @@ impl Core {
                 self.next_status_ns = self.status_clock_ns(now) + self.status_period_ns();
                 self.watch.rescan();
                 self.next_goal_check_ns = now;
+                self.lockstep.last_goal_id = id;
                 if self.lockstep.frozen {
                     self.lockstep.frozen = false;
                     info!(
@@ -920,7 +935,17 @@ impl Core {
                 info!(
                     driver_time_ns = t,
                     idle_since_ns = self.lockstep.idle_since_ns,
+                    position = ?self.state.pose.position,
                     "lockstep: settled, freezing the driver until the next goal"
+                );
+                // The policy's cue that the scene is settled and stands still at `t`: its next
+                // goal, or the frame it waits for, is then a function of driver time alone.
+                let origin = self.state_origin_ns;
+                self.publish_status(
+                    self.lockstep.last_goal_id,
+                    WireState::Idle,
+                    MotionReason::None,
+                    origin,
                 );
             } else {
                 self.lockstep_cycle(wake)?;

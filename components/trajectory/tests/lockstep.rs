@@ -568,6 +568,15 @@ fn lockstep_goal_settles_freezes_and_resumes() {
         .collect();
     assert_eq!(late, vec![frozen], "frames at or after T_end + settle");
     assert_eq!(r.frames.last(), Some(&frozen));
+    // Each freeze is reported once, as an Idle status of the newest accepted goal (0 before
+    // any) at the frozen driver time: what a policy waits for before its next goal.
+    let idle: Vec<(u64, u64)> = r
+        .statuses
+        .iter()
+        .filter(|s| s.state == MotionState::Idle as u8)
+        .map(|s| (s.goal_id, s.driver_time_ns))
+        .collect();
+    assert_eq!(idle, vec![(0, frozen0), (1, frozen)], "Idle statuses");
     let hold = hold_pose(&r);
     for i in 0..3 {
         assert!((hold.pose.position[i] - target.pose.position[i]).abs() < 1e-9);
@@ -579,6 +588,11 @@ fn lockstep_goal_settles_freezes_and_resumes() {
     assert_eq!(running2.driver_time_ns, frozen);
     assert!(frozen2 > done2.driver_time_ns && done2.driver_time_ns > frozen);
     let r = graph.recorder.snapshot();
+    assert_eq!(
+        r.status(2, MotionState::Idle).map(|s| s.driver_time_ns),
+        Some(frozen2),
+        "the second freeze's Idle status"
+    );
     check_limits(&r.setpoints);
     println!(
         "lockstep freeze: {} setpoints over {:.3} s of driver time, {} received, {:.2} s wall",
@@ -665,8 +679,8 @@ fn lockstep_episodes_are_bit_identical() {
     assert_eq!(a.statuses, b.statuses, "statuses");
     assert_eq!(
         a.statuses.len(),
-        4,
-        "Running + Done per goal: {:?}",
+        7,
+        "an Idle per freeze (start and after each goal), Running + Done per goal: {:?}",
         a.statuses
     );
     let mut compared = 0;

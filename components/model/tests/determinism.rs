@@ -1,0 +1,111 @@
+//! Perception is a pure function of the cloud and the weights: the same cloud gives
+//! bit-identical segmentation and affordance every time, whatever else the machine runs. A
+//! lockstep episode depends on it (issue 11); candle's CPU kernels and the matmuls spread work
+//! over threads, which is allowed only while no reduction order depends on their timing.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use parta_model::infer::{CloudView, Perception, PerceptionConfig};
+
+fn shipped_weights() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../weights/parta-small.safetensors")
+}
+
+/// A cabinet front seen from +x: a door panel, a bar handle on it and a side wall, with a
+/// little deterministic jitter (2048 points).
+fn cabinet_cloud() -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut uniform = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let (mut positions, mut normals) = (Vec::new(), Vec::new());
+    while positions.len() < 2048 {
+        let (a, b, j) = (uniform(), uniform(), 0.002 * (uniform() - 0.5));
+        match positions.len() % 8 {
+            0..=4 => {
+                positions.push([0.3 + j, -0.3 + 0.6 * a, 0.2 + 0.6 * b]);
+                normals.push([1.0, 0.0, 0.0]);
+            }
+            5 => {
+                positions.push([0.34 + j, 0.2 + 0.01 * a, 0.4 + 0.2 * b]);
+                normals.push([1.0, 0.0, 0.0]);
+            }
+            _ => {
+                positions.push([-0.2 + 0.5 * a, -0.3 + j, 0.2 + 0.6 * b]);
+                normals.push([0.0, -1.0, 0.0]);
+            }
+        }
+    }
+    (positions, normals)
+}
+
+fn perceive(perception: &Perception, cloud: CloudView<'_>) -> String {
+    let segmentation = perception.segment(cloud).expect("segment");
+    let affordance = perception
+        .affordance(cloud, &segmentation)
+        .expect("affordance");
+    // Debug prints floats in round-trip form: equal strings are equal bits.
+    format!("{segmentation:?}\n{affordance:?}")
+}
+
+#[test]
+fn perception_is_bit_identical_across_runs_and_under_load() {
+    let perception =
+        Perception::load(&shipped_weights(), PerceptionConfig::default()).expect("weights");
+    let (positions, normals) = cabinet_cloud();
+    let cloud = CloudView {
+        positions: &positions,
+        normals: &normals,
+    };
+    let (other_positions, other_normals) = {
+        let (mut p, n) = cabinet_cloud();
+        p.iter_mut().for_each(|p| p[2] += 0.1);
+        (p, n)
+    };
+    let other = CloudView {
+        positions: &other_positions,
+        normals: &other_normals,
+    };
+    let parts = perception.segment(cloud).expect("segment").parts.len();
+    assert!(
+        parts >= 2,
+        "the cloud must exercise clustering, pose fitting and the part heads: {parts} parts"
+    );
+    let reference = perceive(&perception, cloud);
+    // Two busy threads compete with candle's and gemm's workers for the 2 cores.
+    let stop = Arc::new(AtomicBool::new(false));
+    let load: Vec<_> = (0..2)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_add(1));
+                }
+            })
+        })
+        .collect();
+    let mut differing = 0;
+    for round in 0..40 {
+        // Another cloud in between: nothing may carry over from one frame to the next.
+        if round % 2 == 1 {
+            perceive(&perception, other);
+        }
+        if perceive(&perception, cloud) != reference {
+            differing += 1;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    for t in load {
+        t.join().expect("load thread");
+    }
+    assert_eq!(
+        differing, 0,
+        "{differing} of 40 runs differed from the first"
+    );
+}
