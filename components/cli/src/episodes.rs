@@ -71,6 +71,12 @@ impl CategoryArg {
         CategoryArg::Safe,
     ];
 
+    /// The generator's category.
+    pub(crate) fn category(self) -> parta_world::Category {
+        let index = Self::ALL.iter().position(|&c| c == self).unwrap_or(0);
+        parta_world::Category::ALL[index]
+    }
+
     fn name(self) -> &'static str {
         match self {
             CategoryArg::StorageFurniture => "storage_furniture",

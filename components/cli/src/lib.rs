@@ -3,6 +3,7 @@
 pub mod bench_ipc;
 mod bench_trajectory;
 mod episodes;
+mod evaluate;
 mod launch_cmd;
 mod model_cmd;
 pub mod probe;
@@ -45,10 +46,13 @@ enum Command {
     Dataset(parta_collect::cli::DatasetArgs),
     /// Train the perception model on a collected dataset (safetensors weights + JSON sidecar).
     Train(model_cmd::TrainArgs),
-    /// Evaluate trained weights.
+    /// Evaluate a method on generated objects (`--method`), or trained weights (subcommands).
+    #[command(args_conflicts_with_subcommands = true)]
     Eval {
         #[command(subcommand)]
-        which: model_cmd::EvalCommand,
+        which: Option<model_cmd::EvalCommand>,
+        #[command(flatten)]
+        run: evaluate::EvalArgs,
     },
     /// Render a scene: depth and label images as PNG (and the cloud as PLY).
     Render(render::RenderArgs),
@@ -88,7 +92,10 @@ pub fn main() -> ExitCode {
         Command::Collect(args) => parta_collect::cli::run_collect(&args),
         Command::Dataset(args) => parta_collect::cli::run_dataset(&args),
         Command::Train(args) => model_cmd::run_train(args),
-        Command::Eval { which } => model_cmd::run_eval(which),
+        Command::Eval {
+            which: Some(which), ..
+        } => model_cmd::run_eval(which),
+        Command::Eval { which: None, run } => evaluate::run(run),
         Command::Bench { which } => match which {
             BenchCommand::Ipc(args) => bench_ipc::run(args),
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),

@@ -29,6 +29,7 @@ pub mod cli;
 pub mod collect;
 pub mod directions;
 pub mod error;
+pub mod expert;
 pub mod labels;
 pub mod scene;
 pub mod shard;

@@ -233,14 +233,19 @@ impl CabinetLayout {
                             [ry[0] + handle.inset, 0.5 * (rz[0] + rz[1])],
                             Along::Z,
                         ),
+                        // Top and bottom hinges sit on the panel's *outer* edge, as on real
+                        // ovens and dishwashers: the panel then swings out without ever
+                        // dipping past the hinge line, where the floor or the front below is
+                        // 2 mm away (a hinge on the inner edge put the outer edge into the
+                        // floor at ~0.1 rad).
                         HingeSide::Top => (
-                            [xf, 0.5 * (ry[0] + ry[1]), rz[1]],
+                            [xf + ft, 0.5 * (ry[0] + ry[1]), rz[1]],
                             [0.0, -1.0, 0.0],
                             [0.5 * (ry[0] + ry[1]), rz[0] + handle.inset],
                             Along::Y,
                         ),
                         HingeSide::Bottom => (
-                            [xf, 0.5 * (ry[0] + ry[1]), rz[0]],
+                            [xf + ft, 0.5 * (ry[0] + ry[1]), rz[0]],
                             [0.0, 1.0, 0.0],
                             [0.5 * (ry[0] + ry[1]), rz[1] - handle.inset],
                             Along::Y,
@@ -257,6 +262,16 @@ impl CabinetLayout {
                     if let Some(p) = handle_part(xf + ft, ry, rz, handle, hpos, along, &name) {
                         parts.push(PartSpec { id: take_id(), ..p });
                     }
+                    // The drawn range, shortened where a protruding handle would swing past
+                    // the hinge line (into the floor or the front below) before its end; the
+                    // initial opening keeps its fraction of the range.
+                    let upper = match hinge {
+                        HingeSide::Top | HingeSide::Bottom => joint
+                            .upper
+                            .min(flap_swing_limit(&parts, origin, *hinge) - FLAP_LIMIT_MARGIN),
+                        HingeSide::Left | HingeSide::Right => joint.upper,
+                    };
+                    let initial = joint.initial * (upper / joint.upper.max(f32::EPSILON));
                     links.push(LinkSpec {
                         name,
                         joint: Some(JointSpec {
@@ -264,9 +279,9 @@ impl CabinetLayout {
                             parent: 0,
                             origin,
                             axis,
-                            limits: [0.0, joint.upper],
+                            limits: [0.0, upper],
                             friction: joint.friction,
-                            initial: joint.initial.clamp(0.0, joint.upper),
+                            initial: initial.clamp(0.0, upper),
                         }),
                         mass: joint.mass,
                         parts,
@@ -325,6 +340,33 @@ impl CabinetLayout {
             links,
         }
     }
+}
+
+/// Kept between a flap's swing limit and the drawn upper limit (rad).
+const FLAP_LIMIT_MARGIN: f32 = 0.05;
+
+/// The largest opening (rad) of a top- or bottom-hinged door at which no corner of its shapes
+/// has swung past the hinge's horizontal plane (below it for a bottom hinge, above it for a
+/// top hinge), so the door never reaches the floor, a worktop or the front beside the hinge.
+/// Panel corners behind the hinge (the hinge is on the outer face) move away from the plane;
+/// only what protrudes in front of it (the handle) bounds the swing: a corner `dx` in front of
+/// the hinge and `dz` from it along the door reaches the plane at `atan2(dz, dx)`.
+fn flap_swing_limit(parts: &[PartSpec], hinge: [f32; 3], side: HingeSide) -> f32 {
+    let toward_door = if side == HingeSide::Bottom { 1.0 } else { -1.0 };
+    let mut limit = std::f32::consts::FRAC_PI_2;
+    for shape in parts.iter().flat_map(|p| &p.shapes) {
+        let (lo, hi) = shape.aabb();
+        for x in [lo[0], hi[0]] {
+            for z in [lo[2], hi[2]] {
+                let dx = x - hinge[0];
+                let dz = (z - hinge[2]) * toward_door;
+                if dx > 1e-6 {
+                    limit = limit.min(dz.max(0.0).atan2(dx));
+                }
+            }
+        }
+    }
+    limit
 }
 
 /// The front panel of a door or drawer (`x` from `xf` to `xf + ft`), with a finger pocket

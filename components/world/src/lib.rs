@@ -47,7 +47,9 @@ pub use spec::{
     Axis, CanonicalFrame, Category, GRIPPER_LABEL, HandleStyle, JointAnnotation, JointKind,
     JointSpec, LinkSpec, ObjectSpec, PartAnnotation, PartClass, PartSpec, ShapeSpec, Split,
 };
-pub use world::{GripperConfig, GripperContact, GripperLink, GripperState, World, WorldConfig};
+pub use world::{
+    GripperConfig, GripperContact, GripperLink, GripperState, Penetration, World, WorldConfig,
+};
 
 /// rapier's math types used in this API (`Pose` = glam-based rigid transform, `Vector` = `Vec3`,
 /// `Rotation` = unit quaternion).

@@ -280,6 +280,22 @@ struct GripperRt {
     target_width: f32,
 }
 
+/// Two colliders of the object (or the object and the floor) that overlap
+/// ([`World::object_penetrations`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Penetration {
+    /// Part id (label) of the first collider; 0 is the floor.
+    pub part_a: u16,
+    /// Its link, `None` for the floor.
+    pub link_a: Option<usize>,
+    /// Part id (label) of the second collider.
+    pub part_b: u16,
+    /// Its link, `None` for the floor.
+    pub link_b: Option<usize>,
+    /// How deep they overlap (m, > 0).
+    pub depth: f32,
+}
+
 /// A simulated scene: one articulated object, an optional floor, the gripper.
 pub struct World {
     config: WorldConfig,
@@ -848,6 +864,66 @@ impl World {
     /// The underlying rapier world, read-only (for queries this API does not cover).
     pub fn physics(&self) -> &PhysicsWorld {
         &self.phys
+    }
+
+    /// Pairs of object colliders on different links (or a link and the floor) that overlap by
+    /// more than `tolerance_m`, deepest first. Links joined by a joint do not collide in the
+    /// simulation (their contacts are disabled), so a part that starts inside its neighbour,
+    /// the floor or the body is found only by asking: a generated object must have none.
+    pub fn object_penetrations(&self, tolerance_m: f32) -> Vec<Penetration> {
+        let mut colliders = Vec::new();
+        for (link, l) in self.links.iter().enumerate() {
+            let Some(body) = self.phys.bodies.get(l.body) else {
+                continue;
+            };
+            for &ch in body.colliders() {
+                if let Some(co) = self.phys.colliders.get(ch) {
+                    let local = co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+                    colliders.push((Some(link), co, body.position() * local));
+                }
+            }
+        }
+        let object_bodies = self.link_bodies();
+        for (_, co) in self.phys.colliders.iter() {
+            let on_floor = co.user_data == 0
+                && co.parent().is_some_and(|b| {
+                    !object_bodies.contains(&b) && !self.gripper_bodies().contains(&b)
+                });
+            if on_floor {
+                colliders.push((None, co, *co.position()));
+            }
+        }
+        let mut found = Vec::new();
+        for (i, (link_a, a, pose_a)) in colliders.iter().enumerate() {
+            for (link_b, b, pose_b) in &colliders[i + 1..] {
+                if link_a == link_b {
+                    continue;
+                }
+                // `contact` alone can report a deep penetration for thin boxes that do not
+                // touch (seen with rotated door panels): the intersection test confirms it.
+                let intersecting =
+                    rapier3d::parry::query::intersection_test(pose_a, a.shape(), pose_b, b.shape())
+                        .is_ok_and(|r| r.intersecting);
+                if !intersecting {
+                    continue;
+                }
+                let contact =
+                    rapier3d::parry::query::contact(pose_a, a.shape(), pose_b, b.shape(), 0.0);
+                if let Ok(Some(c)) = contact
+                    && -c.dist > tolerance_m
+                {
+                    found.push(Penetration {
+                        part_a: a.user_data as u16,
+                        link_a: *link_a,
+                        part_b: b.user_data as u16,
+                        link_b: *link_b,
+                        depth: -c.dist,
+                    });
+                }
+            }
+        }
+        found.sort_by(|x, y| y.depth.total_cmp(&x.depth));
+        found
     }
 
     /// Handles of the gripper's colliders `[palm, left, right]`.

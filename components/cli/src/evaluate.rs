@@ -1,0 +1,303 @@
+//! `parta eval --method METHOD`: in-process evaluation of a method on generated objects, with
+//! the same success definition for every method: a task's door or drawer open by at least half
+//! its range at the end of the episode (sim truth). The scripted expert is the first method:
+//! the upper bound of the gripper, the motion and the physics (`parta_collect::expert`).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use parta_collect::expert::{
+    ExpertConfig, ExpertJob, ExpertResult, ExpertStatus, TaskKind, run_expert_batch,
+};
+use parta_world::{Category, Split};
+use serde::Serialize;
+
+/// Methods `parta eval --method` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Grasps the true handle (or hooks the free edge of an ajar part) and moves it along the
+    /// true joint: the upper bound of the gripper, the motion and the physics.
+    ScriptedExpert,
+}
+
+/// Splits evaluated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitChoice {
+    /// Training shapes and handles.
+    Train,
+    /// Held-out shapes and handle style.
+    Test,
+    /// Both, reported apart.
+    Both,
+}
+
+/// `parta eval --method ...`.
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// The method to evaluate (without a subcommand, `parta eval` runs this).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
+    /// Objects per category and split.
+    #[arg(long, default_value_t = 40)]
+    pub objects: u64,
+    /// Object seed of the first object; object i uses seed + i.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Split(s) of the generated objects.
+    #[arg(long, value_enum, default_value_t = SplitChoice::Both)]
+    pub split: SplitChoice,
+    /// Only this category (default: all seven).
+    #[arg(long, value_enum)]
+    pub category: Option<crate::episodes::CategoryArg>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Write every episode and the table as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the table as Markdown here.
+    #[arg(long)]
+    pub markdown: Option<PathBuf>,
+}
+
+/// Successes, tasks and the Wilson 95 % interval of one table row.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Category name, or "all".
+    pub category: String,
+    /// Split name.
+    pub split: String,
+    /// Objects generated.
+    pub objects: usize,
+    /// Objects with at least one task (door or drawer with a handle, or ajar handle-less).
+    pub episodes: usize,
+    /// Of those, episodes whose first task has a handle.
+    pub handle_episodes: usize,
+    /// Episodes that ended with a task's part open by half its range.
+    pub successes: usize,
+    /// `successes / episodes`.
+    pub rate: f64,
+    /// Wilson 95 % interval of the rate.
+    pub interval: [f64; 2],
+    /// Attempts per status, over all attempts.
+    pub statuses: Vec<(ExpertStatus, usize)>,
+}
+
+/// The Wilson score interval (95 %) of `k` successes in `n` trials.
+pub fn wilson(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (k, n, z) = (k as f64, n as f64, 1.959_963_984_540_054);
+    let p = k / n;
+    let centre = (p + z * z / (2.0 * n)) / (1.0 + z * z / n);
+    let half = z * ((p * (1.0 - p) + z * z / (4.0 * n)) / n).sqrt() / (1.0 + z * z / n);
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+fn row(category: String, split: String, results: &[&ExpertResult]) -> Row {
+    let with_task: Vec<_> = results
+        .iter()
+        .filter(|r| !r.episode.tasks.is_empty())
+        .collect();
+    let successes = with_task.iter().filter(|r| r.episode.success).count();
+    let handle_episodes = with_task
+        .iter()
+        .filter(|r| matches!(r.episode.tasks[0].kind, TaskKind::Handle { .. }))
+        .count();
+    let mut statuses: Vec<(ExpertStatus, usize)> = Vec::new();
+    for a in results.iter().flat_map(|r| &r.episode.attempts) {
+        match statuses.iter_mut().find(|(s, _)| *s == a.status) {
+            Some((_, n)) => *n += 1,
+            None => statuses.push((a.status, 1)),
+        }
+    }
+    statuses.sort_by_key(|(s, _)| *s as u8);
+    let n = with_task.len();
+    Row {
+        category,
+        split,
+        objects: results.len(),
+        episodes: n,
+        handle_episodes,
+        successes,
+        rate: if n > 0 {
+            successes as f64 / n as f64
+        } else {
+            0.0
+        },
+        interval: wilson(successes, n),
+        statuses,
+    }
+}
+
+fn split_name(s: Split) -> &'static str {
+    match s {
+        Split::Train => "train",
+        Split::Test => "test",
+    }
+}
+
+fn category_name(c: Category) -> String {
+    serde_json::to_value(c)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_else(|| format!("{c:?}"))
+}
+
+/// The per-category and per-split table of `results`, then one "all" row per split.
+pub fn table(results: &[ExpertResult], splits: &[Split], categories: &[Category]) -> Vec<Row> {
+    let mut rows = Vec::new();
+    for &split in splits {
+        for &category in categories {
+            let of: Vec<&ExpertResult> = results
+                .iter()
+                .filter(|r| r.job.split == split && r.job.category == category)
+                .collect();
+            rows.push(row(category_name(category), split_name(split).into(), &of));
+        }
+        let all: Vec<&ExpertResult> = results.iter().filter(|r| r.job.split == split).collect();
+        rows.push(row("all".into(), split_name(split).into(), &all));
+    }
+    rows
+}
+
+/// The table as Markdown.
+pub fn markdown(rows: &[Row], method: Method, command: &str) -> String {
+    let mut out = format!(
+        "`{command}`\n\nMethod `{}`. Success: the task's door or drawer open by ≥ 0.5 of its \
+         range at the end of the episode (sim truth). Episodes: objects with a task (a door or \
+         drawer with a handle, or a handle-less one ajar by ≥ 5 cm at its free edge, where the \
+         closed fingers reach behind it from above); closed handle-less parts are no task, and \
+         objects without a task are counted in `objects` only.\n\n",
+        serde_json::to_value(method)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_default()
+    );
+    out.push_str(
+        "| split | category | objects | episodes (handle) | success | rate | 95 % interval | attempts by status |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let statuses = r
+            .statuses
+            .iter()
+            .map(|(s, n)| format!("{s:?} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        out.push_str(&format!(
+            "| {} | {} | {} | {} ({}) | {} | {:.1} % | {:.1}–{:.1} % | {} |\n",
+            r.split,
+            r.category,
+            r.objects,
+            r.episodes,
+            r.handle_episodes,
+            r.successes,
+            100.0 * r.rate,
+            100.0 * r.interval[0],
+            100.0 * r.interval[1],
+            statuses
+        ));
+    }
+    out
+}
+
+/// Runs `parta eval --method ...`.
+pub fn run(args: EvalArgs) -> Result<ExitCode> {
+    let Some(method) = args.method else {
+        anyhow::bail!(
+            "parta eval needs --method METHOD or a subcommand (metrics, invariance, episodes); \
+             see parta eval --help"
+        );
+    };
+    let splits: Vec<Split> = match args.split {
+        SplitChoice::Train => vec![Split::Train],
+        SplitChoice::Test => vec![Split::Test],
+        SplitChoice::Both => vec![Split::Train, Split::Test],
+    };
+    let categories: Vec<Category> = match args.category {
+        Some(c) => vec![c.category()],
+        None => Category::ALL.to_vec(),
+    };
+    let jobs: Vec<ExpertJob> = splits
+        .iter()
+        .flat_map(|&split| {
+            categories.iter().flat_map(move |&category| {
+                (args.seed..args.seed + args.objects).map(move |seed| ExpertJob {
+                    category,
+                    split,
+                    seed,
+                })
+            })
+        })
+        .collect();
+    let cfg = ExpertConfig::default();
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta}) {msg}",
+        )
+        .context("progress bar template")?,
+    );
+    let done_ok = AtomicUsize::new(0);
+    let started = Instant::now();
+    let results = run_expert_batch(&jobs, &cfg, args.threads, |r| {
+        let ok = done_ok.fetch_add(usize::from(r.episode.success), Ordering::Relaxed)
+            + usize::from(r.episode.success);
+        bar.set_message(format!("{ok} opened"));
+        bar.inc(1);
+    })?;
+    bar.finish();
+    let wall = started.elapsed().as_secs_f64();
+    let rows = table(&results, &splits, &categories);
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let text = markdown(&rows, method, &command);
+    println!("{text}");
+    println!(
+        "{} episodes in {wall:.1} s wall ({:.2} s each on {} threads)",
+        results.len(),
+        wall / results.len().max(1) as f64,
+        args.threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+    );
+    if let Some(path) = &args.markdown {
+        std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.json {
+        let doc = serde_json::json!({
+            "command": command,
+            "method": method,
+            "wall_s": wall,
+            "rows": rows,
+            "episodes": results,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&doc)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_matches_known_values() {
+        // 8 of 10: the textbook Wilson interval is 0.490–0.943.
+        let [lo, hi] = wilson(8, 10);
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let [lo, hi] = wilson(0, 20);
+        assert!(lo == 0.0 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+        assert_eq!(wilson(0, 0), [0.0, 1.0]);
+        let [lo, hi] = wilson(40, 40);
+        assert!((lo - 0.9124).abs() < 1e-3 && hi == 1.0, "{lo}");
+    }
+}
