@@ -135,25 +135,66 @@ fn scene(config: &CollectConfig, index: usize) -> Result<SceneData> {
     )
 }
 
-/// The `(sample, primitive, direction)` jobs of a scene, cycled to `n`.
+/// The `(sample, primitive, direction)` jobs of a scene, cycled to `n`, the sampled point
+/// varying fastest: `n` below `points × 2 × D` still covers every point (a few directions
+/// each) instead of all directions of the first one or two points, which said more about
+/// those points than about the scene.
 fn jobs(
     scene: &SceneData,
     config: &CollectConfig,
     prims: &[Primitive],
     n: usize,
 ) -> Vec<(usize, Primitive, usize)> {
-    let d = config.directions;
-    let all: Vec<_> = (0..scene.samples.len())
-        .flat_map(|k| {
+    let (d, points) = (config.directions, scene.samples.len());
+    let all: Vec<_> = (0..d)
+        .flat_map(|i| {
             prims
                 .iter()
-                .flat_map(move |p| (0..d).map(move |i| (k, *p, i)))
+                .flat_map(move |p| (0..points).map(move |k| (k, *p, i)))
         })
         .collect();
     if all.is_empty() {
         return all;
     }
     (0..n).map(|i| all[i % all.len()]).collect()
+}
+
+/// Every direction of both primitives at the scene's first sampled point.
+fn one_point_jobs(config: &CollectConfig) -> Vec<(usize, Primitive, usize)> {
+    Primitive::ALL
+        .iter()
+        .flat_map(|p| (0..config.directions).map(move |i| (0, *p, i)))
+        .collect()
+}
+
+/// Scenes (in preset order) of `category` tried before the bench settles for one without a
+/// task.
+const TASK_SCENE_SEARCH: usize = 20;
+
+/// The first scene of `category` whose object poses a task with a handle
+/// ([`crate::expert::episode_tasks`]): trials on an object nothing can open (closed, no
+/// handle) measure the object, not the trial, and an ajar handle-less part opens only by a
+/// hook behind its edge, which the trial primitives do not do yet.
+fn task_scene(config: &CollectConfig, category: usize) -> Result<SceneData> {
+    let categories = parta_world::Category::ALL.len();
+    let expert = crate::expert::ExpertConfig::default();
+    for k in 0..TASK_SCENE_SEARCH {
+        let index = category + k * categories;
+        let record = SceneRecord::new(config.seed, index, &config.sim)?;
+        let world =
+            parta_world::World::from_spec(&record.object, parta_world::WorldConfig::default())
+                .map_err(|source| CollectError::World {
+                    scene: index,
+                    source,
+                })?;
+        let has_handle_task = crate::expert::episode_tasks(&world, &expert)
+            .iter()
+            .any(|t| matches!(t.kind, crate::expert::TaskKind::Handle { .. }));
+        if has_handle_task {
+            return scene(config, index);
+        }
+    }
+    scene(config, category)
 }
 
 fn run(
@@ -245,9 +286,9 @@ pub fn bench_collect(cfg: &BenchConfig) -> Result<BenchReport> {
         m,
     ));
 
-    // Scene size: one scene per category (scene index = category index).
+    // Scene size: one scene per category, the first that poses a task.
     for index in 1..parta_world::Category::ALL.len() {
-        let sc = scene(c, index)?;
+        let sc = task_scene(c, index)?;
         let colliders: usize = sc
             .record
             .object
@@ -279,7 +320,7 @@ pub fn bench_collect(cfg: &BenchConfig) -> Result<BenchReport> {
             directions: d,
             ..c.clone()
         };
-        let j = jobs(&base, &cd, &Primitive::ALL, 2 * d);
+        let j = one_point_jobs(&cd);
         let m = run(&base, &cd, &j, false)?;
         report
             .rows
