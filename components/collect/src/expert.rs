@@ -26,13 +26,13 @@
 //! range at the end (after the release), not merely at some moment.
 
 use parta_trajectory::{
-    CycleInput, Goal, GripperPose, MotionGenerator, MotionState, Setpoint, TrajectoryConfig,
+    CycleInput, Goal, MotionGenerator, MotionState, Setpoint, TrajectoryConfig,
 };
 use parta_world::{GripperLink, JointKind, ObjectSpec, PartClass, Pose, Rotation, Vector, World};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CollectError, Result};
-use crate::trial::{TrialConfig, gripper_clear, gripper_orientation};
+use crate::trial::{TrialConfig, gripper_clear, gripper_orientation, gripper_pose};
 
 /// Settings of the expert; defaults in one place ([`ExpertConfig::default`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -313,16 +313,6 @@ impl Driver {
             self.step(world);
             watch(world);
         }
-    }
-}
-
-fn gripper_pose(p: &Pose, fingers: f64) -> GripperPose {
-    let t = p.translation;
-    let q = p.rotation;
-    GripperPose {
-        position: [t.x as f64, t.y as f64, t.z as f64],
-        orientation: [q.x as f64, q.y as f64, q.z as f64, q.w as f64],
-        fingers: [fingers, fingers],
     }
 }
 

@@ -382,7 +382,8 @@ pub fn gripper_clear(world: &World, tcp: &Pose, width: f32) -> bool {
     true
 }
 
-fn gripper_pose(p: &Pose, fingers: f64) -> GripperPose {
+/// The motion generator's state for TCP pose `p` with both fingers at `fingers` (m).
+pub(crate) fn gripper_pose(p: &Pose, fingers: f64) -> GripperPose {
     let t = p.translation;
     let q = p.rotation;
     GripperPose {
