@@ -38,7 +38,8 @@ use crate::trial::{TrialConfig, gripper_clear, gripper_orientation, gripper_pose
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExpertConfig {
-    /// Simulated time the world settles before the expert moves (s). Default 0.25.
+    /// Simulated time the world settles, at the episode's start, before the tasks are read
+    /// and the expert moves (s). Default 0.25.
     pub settle_time: f32,
     /// Start of the straight approach, in front of the grip point (m). Default 0.10.
     pub approach_distance: f32,
@@ -466,7 +467,6 @@ pub fn open_part(world: &mut World, task: &Task, cfg: &ExpertConfig) -> Result<E
     }
     let mut driver = Driver::new(world, cfg, pre, approach_fingers)?;
     let mut watch = |w: &World| max_fraction.set(max_fraction.get().max(fraction(w)));
-    driver.hold(world, cfg.settle_time, &mut watch);
 
     let s = cfg.speed_scaling;
     if !matches!(
@@ -666,6 +666,14 @@ pub fn run_expert_episode(
 ) -> Result<ExpertEpisode> {
     let mut world = World::from_spec(spec, world_config.clone())
         .map_err(|source| CollectError::World { scene: 0, source })?;
+    // The world settles (the gripper held where it starts) before the tasks are read off it
+    // and any grip point is computed from it.
+    let parked = world.gripper_state();
+    world.set_gripper_target(parked.pose, parked.finger_width);
+    let steps = (cfg.settle_time / world.config().dt).ceil() as usize;
+    for _ in 0..steps {
+        world.step();
+    }
     let tasks = episode_tasks(&world, cfg);
     let mut attempts = Vec::new();
     for task in tasks.iter().take(max_attempts) {
