@@ -331,19 +331,12 @@ fn waypoint(p: &Pose, fingers: f64, speed_scaling: f64) -> parta_trajectory::Way
 
 /// World pose of each collider of part `id` (body pose times the collider's local pose).
 fn part_shape_centres(world: &World, id: u16) -> Vec<Vector> {
-    let phys = world.physics();
-    phys.colliders
+    world
+        .physics()
+        .colliders
         .iter()
         .filter(|(_, co)| co.user_data as u16 == id)
-        .map(
-            |(_, co)| match co.parent().and_then(|b| phys.bodies.get(b)) {
-                Some(body) => {
-                    (*body.position() * co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY))
-                        .translation
-                }
-                None => co.position().translation,
-            },
-        )
+        .map(|(_, co)| world.collider_pose(co).translation)
         .collect()
 }
 
@@ -571,17 +564,11 @@ fn pads_clear(world: &World, tcp: &Pose) -> bool {
     let m = 0.002;
     // Closed: the two pads side by side across the closing axis, as one box.
     let pads = Cuboid::new(Vector::new(fx + m, 2.0 * fy + m, fz + m));
-    let phys = world.physics();
-    phys.colliders.iter().all(|(_, co)| {
+    world.physics().colliders.iter().all(|(_, co)| {
         if co.user_data as u16 == parta_world::GRIPPER_LABEL {
             return true;
         }
-        let pose = match co.parent().and_then(|b| phys.bodies.get(b)) {
-            Some(body) => {
-                *body.position() * co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY)
-            }
-            None => *co.position(),
-        };
+        let pose = world.collider_pose(co);
         !rapier3d::parry::query::intersection_test(tcp, &pads, &pose, co.shape())
             .map(|r| r.intersecting)
             .unwrap_or(true)

@@ -363,13 +363,7 @@ pub fn gripper_clear(world: &World, tcp: &Pose, width: f32) -> bool {
         if co.user_data as u16 == parta_world::GRIPPER_LABEL {
             continue;
         }
-        // Body pose times the collider's local pose: collider poses refresh only on a step.
-        let pose = match co.parent().and_then(|b| phys.bodies.get(b)) {
-            Some(body) => {
-                *body.position() * co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY)
-            }
-            None => *co.position(),
-        };
+        let pose = world.collider_pose(co);
         for (bp, shape) in &boxes {
             let hit = rapier3d::parry::query::intersection_test(bp, *shape, &pose, co.shape())
                 .map(|r| r.intersecting)

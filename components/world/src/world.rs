@@ -866,6 +866,17 @@ impl World {
         &self.phys
     }
 
+    /// The current world pose of a collider: its body's pose times its pose on the body
+    /// (a collider's own pose refreshes only on a step, so after a teleport it is stale).
+    pub fn collider_pose(&self, co: &rapier3d::prelude::Collider) -> Pose {
+        match co.parent().and_then(|b| self.phys.bodies.get(b)) {
+            Some(body) => {
+                *body.position() * co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY)
+            }
+            None => *co.position(),
+        }
+    }
+
     /// Pairs of object colliders on different links (or a link and the floor) that overlap by
     /// more than `tolerance_m`, deepest first. Links joined by a joint do not collide in the
     /// simulation (their contacts are disabled), so a part that starts inside its neighbour,
@@ -878,8 +889,7 @@ impl World {
             };
             for &ch in body.colliders() {
                 if let Some(co) = self.phys.colliders.get(ch) {
-                    let local = co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
-                    colliders.push((Some(link), co, body.position() * local));
+                    colliders.push((Some(link), co, self.collider_pose(co)));
                 }
             }
         }
