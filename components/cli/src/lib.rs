@@ -1,6 +1,7 @@
 //! The `parta` command: launch a graph, render, collect data, train and evaluate, benchmark.
 
 pub mod bench_ipc;
+mod bench_model;
 mod bench_trajectory;
 mod episodes;
 mod evaluate;
@@ -69,8 +70,11 @@ enum BenchCommand {
     Ipc(bench_ipc::IpcBenchArgs),
     /// Interaction trials per second, and how their cost grows with scene size and directions.
     Collect(parta_collect::cli::BenchCollectArgs),
-    /// Segmentation + affordance time per cloud with trained weights.
-    Perception(model_cmd::PerceptionBenchArgs),
+    /// Segmentation + affordance time per cloud with trained weights, stock candle vs the
+    /// custom ops, per stage.
+    Perception(bench_model::PerceptionBenchArgs),
+    /// Time of one training step (8 clouds × 2048 points), stock candle vs the custom ops.
+    Train(bench_model::TrainBenchArgs),
     /// Per-cycle compute and jitter of the parta-trajectory process at its control rate.
     Trajectory(bench_trajectory::TrajectoryBenchArgs),
     /// Receiving side of `bench ipc` (started by it; not for direct use).
@@ -81,6 +85,21 @@ enum BenchCommand {
 /// Parses the command line and runs it.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    let workload = match &cli.command {
+        Command::Train(_)
+        | Command::Eval {
+            which: Some(model_cmd::EvalCommand::Invariance(_) | model_cmd::EvalCommand::Metrics(_)),
+            ..
+        }
+        | Command::Bench {
+            which: BenchCommand::Perception(_) | BenchCommand::Train(_),
+        } => parta_model::tuning::Workload::Networks,
+        _ => parta_model::tuning::Workload::General,
+    };
+    // Not for `eval episodes` and `launch`: their child processes inherit the environment, and
+    // the sim renders on rayon's pool. SAFETY: argument parsing started no thread, and no
+    // command has run yet.
+    unsafe { parta_model::tuning::apply(workload) };
     let result = match cli.command {
         Command::Launch {
             file,
@@ -101,7 +120,8 @@ pub fn main() -> ExitCode {
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),
             BenchCommand::Trajectory(args) => bench_trajectory::run(args),
             BenchCommand::Collect(args) => parta_collect::cli::run_bench_collect(&args),
-            BenchCommand::Perception(args) => model_cmd::run_bench(args),
+            BenchCommand::Perception(args) => bench_model::run_perception(args),
+            BenchCommand::Train(args) => bench_model::run_train(args),
         },
     };
     match result {

@@ -1,13 +1,12 @@
-//! `parta train`, `parta eval invariance` and `parta bench perception`: the model's tools.
+//! `parta train`, `parta eval invariance` and `parta eval metrics`: the model's tools.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use parta_collect::{Manifest, Shard};
-use parta_model::infer::{CloudView, Perception, PerceptionConfig};
+use parta_model::infer::{Perception, PerceptionConfig};
 use parta_model::train::{
     Metrics, Progress, TrainConfig, TrainInstance, TrainSample, TrainScene, evaluate, train,
 };
@@ -98,20 +97,6 @@ pub struct MetricsArgs {
     /// Dataset directory.
     #[arg(long)]
     pub data: PathBuf,
-}
-
-/// `parta bench perception`.
-#[derive(Debug, clap::Args)]
-pub struct PerceptionBenchArgs {
-    /// Weights (default: the shipped ones).
-    #[arg(long, default_value = "weights/parta-small.safetensors")]
-    pub weights: PathBuf,
-    /// Dataset to take clouds from (default: a synthetic scene rendered here).
-    #[arg(long)]
-    pub data: Option<PathBuf>,
-    /// Timed iterations.
-    #[arg(long, default_value_t = 50)]
-    pub iterations: usize,
 }
 
 /// Reads every scene of a dataset as training scenes.
@@ -346,65 +331,8 @@ fn run_invariance(args: InvarianceArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `parta bench perception`.
-pub fn run_bench(args: PerceptionBenchArgs) -> Result<ExitCode> {
-    let perception = Perception::load(&args.weights, PerceptionConfig::default())?;
-    let scene = match &args.data {
-        Some(dir) => load_scenes(dir)?
-            .into_iter()
-            .next()
-            .context("the dataset has no scenes")?,
-        None => synthetic_scene()?,
-    };
-    let cloud = CloudView {
-        positions: &scene.positions,
-        normals: &scene.normals,
-    };
-    // Warm-up: first calls fault in the weights and candle's buffers.
-    for _ in 0..3 {
-        let seg = perception.segment(cloud)?;
-        perception.affordance(cloud, &seg)?;
-    }
-    let mut seg_h = hdrhistogram::Histogram::<u64>::new(3)?;
-    let mut aff_h = hdrhistogram::Histogram::<u64>::new(3)?;
-    let mut tot_h = hdrhistogram::Histogram::<u64>::new(3)?;
-    let mut parts = 0;
-    for _ in 0..args.iterations.max(1) {
-        let t0 = Instant::now();
-        let seg = perception.segment(cloud)?;
-        let t1 = Instant::now();
-        let aff = perception.affordance(cloud, &seg)?;
-        let t2 = Instant::now();
-        parts = aff.parts.len();
-        seg_h.record((t1 - t0).as_micros() as u64)?;
-        aff_h.record((t2 - t1).as_micros() as u64)?;
-        tot_h.record((t2 - t0).as_micros() as u64)?;
-    }
-    println!(
-        "perception on {} points ({} parts found), {} iterations, threads = {}:",
-        scene.positions.len(),
-        parts,
-        args.iterations,
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    );
-    println!("| stage | p50 ms | p90 ms | p99 ms |\n|---|---|---|---|");
-    for (name, h) in [
-        ("segment", &seg_h),
-        ("affordance", &aff_h),
-        ("total", &tot_h),
-    ] {
-        println!(
-            "| {name} | {:.2} | {:.2} | {:.2} |",
-            h.value_at_quantile(0.5) as f64 / 1e3,
-            h.value_at_quantile(0.9) as f64 / 1e3,
-            h.value_at_quantile(0.99) as f64 / 1e3
-        );
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
 /// The default object seen by the default camera, sensed as the graph does (2048 points).
-fn synthetic_scene() -> Result<TrainScene> {
+pub(crate) fn synthetic_scene() -> Result<TrainScene> {
     let settings = parta_sim::SimSettings::default();
     let scene = parta_sim::Scene::build(&settings)?;
     let mut depth = Vec::new();

@@ -13,14 +13,16 @@
 //! Inputs are world-frame positions (m) and unit normals; the API centres the cloud itself.
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use std::borrow::Borrow;
 use std::collections::HashMap;
+use std::sync::Mutex;
 
 use candle_core::{Device, Tensor};
 use parta_schemas::{PartClass, Primitive};
 
-use crate::knn::knn;
+use crate::knn::knn_into;
 use crate::net::{Model, ModelError};
 use crate::pose::{RansacConfig, Similarity, fit_ransac};
 
@@ -90,6 +92,19 @@ pub struct Segmentation {
     pub oracle: bool,
 }
 
+/// Where the time of one [`Perception::segment_profiled`] call went.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SegmentProfile {
+    /// Centring and the kNN graph.
+    pub knn: Duration,
+    /// The network (backbone and heads) and reading its outputs back.
+    pub network: Duration,
+    /// Instance clustering.
+    pub clustering: Duration,
+    /// RANSAC + Umeyama pose fits and the instance map.
+    pub poses: Duration,
+}
+
 /// Per-point result of [`Perception::affordance`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PointScore {
@@ -156,12 +171,17 @@ pub enum PartFrame {
 pub struct Perception<M: Borrow<Model> = Model> {
     model: M,
     config: PerceptionConfig,
+    knn_buffer: Mutex<Vec<u32>>,
 }
 
 impl<'a> Perception<&'a Model> {
     /// Borrows a model (validation during training).
     pub fn from_model_ref(model: &'a Model, config: PerceptionConfig) -> Self {
-        Self { model, config }
+        Self {
+            model,
+            config,
+            knn_buffer: Mutex::default(),
+        }
     }
 }
 
@@ -174,7 +194,11 @@ impl Perception {
 
     /// Wraps an in-memory model (training, tests).
     pub fn from_model(model: Model, config: PerceptionConfig) -> Self {
-        Self { model, config }
+        Self {
+            model,
+            config,
+            knn_buffer: Mutex::default(),
+        }
     }
 }
 
@@ -196,7 +220,17 @@ impl<M: Borrow<Model>> Perception<M> {
     /// Errors: lengths differ, the cloud has too few points for the kNN graph, or a value is
     /// not finite ([`ModelError::InvalidInput`] naming the point).
     pub fn segment(&self, cloud: CloudView<'_>) -> Result<Segmentation, ModelError> {
-        let net = self.run_backbone(cloud)?;
+        Ok(self.segment_profiled(cloud)?.0)
+    }
+
+    /// [`Self::segment`] with the time of each of its steps (for benchmarks and stop lines).
+    pub fn segment_profiled(
+        &self,
+        cloud: CloudView<'_>,
+    ) -> Result<(Segmentation, SegmentProfile), ModelError> {
+        let mut profile = SegmentProfile::default();
+        let net = self.run_backbone(cloud, &mut profile)?;
+        let t = Instant::now();
         let mut clusters = cluster_instances(
             &net.centred,
             &net.offsets,
@@ -211,7 +245,11 @@ impl<M: Borrow<Model>> Perception<M> {
                 (class, points)
             })
             .collect();
-        self.finish(cloud, net, parts, false)
+        profile.clustering = t.elapsed();
+        let t = Instant::now();
+        let segmentation = self.finish(cloud, net, parts, false)?;
+        profile.poses = t.elapsed();
+        Ok((segmentation, profile))
     }
 
     /// The oracle: instances from sim part ids (`labels[i]`, 0 = none, 65535 = gripper), the
@@ -229,7 +267,7 @@ impl<M: Borrow<Model>> Perception<M> {
                 cloud.positions.len()
             )));
         }
-        let net = self.run_backbone(cloud)?;
+        let net = self.run_backbone(cloud, &mut SegmentProfile::default())?;
         let mut by_label: HashMap<u16, Vec<u32>> = HashMap::new();
         for (i, &label) in labels.iter().enumerate() {
             if label != 0 && label != u16::MAX {
@@ -322,14 +360,19 @@ impl<M: Borrow<Model>> Perception<M> {
                 .collect();
             let canonical = Tensor::from_vec(canonical, (rows.len(), 3), &dev)?;
             let out = self.model().point_affordance(&canonical, part.class)?;
-            let score: Vec<Vec<f32>> = out.score.to_vec2()?;
-            let dirs: Vec<Vec<Vec<f32>>> = out.direction.to_vec3()?;
+            // Flat read-backs: one vector per output, not one per row.
+            let score: Vec<f32> = out.score.flatten_all()?.to_vec1()?;
+            let dirs: Vec<f32> = out.direction.flatten_all()?.to_vec1()?;
             let part_score: Vec<f32> = out.part_score.to_vec1()?;
             rankings[p].score = [part_score[0], part_score[1]];
-            for (j, &i) in rows.iter().enumerate() {
+            for ((&i, s), d) in rows
+                .iter()
+                .zip(score.chunks_exact(2))
+                .zip(dirs.chunks_exact(6))
+            {
                 let ps = &mut points[i as usize];
-                ps.score_pre = [score[j][0], score[j][1]];
-                for (out_dir, d) in ps.direction.iter_mut().zip(&dirs[j]) {
+                ps.score_pre = [s[0], s[1]];
+                for (out_dir, d) in ps.direction.iter_mut().zip(d.chunks_exact(3)) {
                     let d = [d[0], d[1], d[2]].map(f64::from);
                     *out_dir = normalized(rotate(&pose.rotation, d));
                 }
@@ -339,8 +382,12 @@ impl<M: Borrow<Model>> Perception<M> {
         let input = input_tensor(&centred, cloud.normals, &dev)?;
         let a_pre: Vec<f32> = points.iter().flat_map(|p| p.score_pre).collect();
         let a_pre = Tensor::from_vec(a_pre, (n, 2), &dev)?;
-        let residual: Vec<Vec<f32>> = self.model().residual(&input, &a_pre)?.to_vec2()?;
-        for (p, r) in points.iter_mut().zip(&residual) {
+        let residual: Vec<f32> = self
+            .model()
+            .residual(&input, &a_pre)?
+            .flatten_all()?
+            .to_vec1()?;
+        for (p, r) in points.iter_mut().zip(residual.chunks_exact(2)) {
             for ((score, pre), res) in p.score.iter_mut().zip(p.score_pre).zip(r) {
                 *score = (pre + res).clamp(0.0, 1.0);
             }
@@ -360,22 +407,40 @@ impl<M: Borrow<Model>> Perception<M> {
         })
     }
 
-    fn run_backbone(&self, cloud: CloudView<'_>) -> Result<BackboneResult, ModelError> {
+    fn run_backbone(
+        &self,
+        cloud: CloudView<'_>,
+        profile: &mut SegmentProfile,
+    ) -> Result<BackboneResult, ModelError> {
         let k = self.model().config().k;
         check_cloud(cloud, k + 1)?;
+        let t = Instant::now();
         let (centred, _) = centre(cloud.positions);
-        let idx =
-            knn(&centred, k).map_err(|e| ModelError::InvalidInput(format!("kNN graph: {e}")))?;
+        // The index buffer is reused across frames; a concurrent caller (never the processes,
+        // which run one frame at a time) gets a fresh one instead of waiting.
+        let mut own = Vec::new();
+        let mut shared = self.knn_buffer.try_lock();
+        let idx = match shared.as_deref_mut() {
+            Ok(buffer) => buffer,
+            Err(_) => &mut own,
+        };
+        knn_into(&centred, k, idx)
+            .map_err(|e| ModelError::InvalidInput(format!("kNN graph: {e}")))?;
+        profile.knn = t.elapsed();
+        let t = Instant::now();
         let dev = self.model().device();
         let out = self
             .model()
-            .forward(&input_tensor(&centred, cloud.normals, dev)?, &idx)?;
-        let probs: Vec<Vec<f32>> =
-            candle_nn::ops::softmax_last_dim(&out.class_logits)?.to_vec2()?;
-        let npcs: Vec<Vec<f32>> = out.npcs.to_vec2()?;
-        let offsets: Vec<Vec<f32>> = out.offsets.to_vec2()?;
-        let mut point_class = Vec::with_capacity(probs.len());
-        for row in &probs {
+            .forward(&input_tensor(&centred, cloud.normals, dev)?, idx)?;
+        drop(shared);
+        let classes = self.model().config().num_classes;
+        let probs: Vec<f32> = candle_nn::ops::softmax_last_dim(&out.class_logits)?
+            .flatten_all()?
+            .to_vec1()?;
+        let npcs: Vec<f32> = out.npcs.flatten_all()?.to_vec1()?;
+        let offsets: Vec<f32> = out.offsets.flatten_all()?.to_vec1()?;
+        let mut point_class = Vec::with_capacity(probs.len() / classes.max(1));
+        for row in probs.chunks_exact(classes.max(1)) {
             let best = (0..row.len())
                 .max_by(|&a, &b| row[a].total_cmp(&row[b]))
                 .unwrap_or(0);
@@ -386,12 +451,17 @@ impl<M: Borrow<Model>> Perception<M> {
                     .unwrap_or(PartClass::Other),
             );
         }
+        profile.network = t.elapsed();
         Ok(BackboneResult {
             centred,
             point_class,
             probs,
-            npcs: npcs.iter().map(|v| [v[0], v[1], v[2]]).collect(),
-            offsets: offsets.iter().map(|v| [v[0], v[1], v[2]]).collect(),
+            classes,
+            npcs: npcs.chunks_exact(3).map(|v| [v[0], v[1], v[2]]).collect(),
+            offsets: offsets
+                .chunks_exact(3)
+                .map(|v| [v[0], v[1], v[2]])
+                .collect(),
         })
     }
 
@@ -422,7 +492,7 @@ impl<M: Borrow<Model>> Perception<M> {
             let c = class.index() as usize;
             let confidence = points
                 .iter()
-                .map(|&i| net.probs[i as usize][c])
+                .map(|&i| net.probs[i as usize * net.classes + c])
                 .sum::<f32>()
                 / points.len() as f32;
             parts.push(PartEstimate {
@@ -459,7 +529,9 @@ impl<M: Borrow<Model>> Perception<M> {
 struct BackboneResult {
     centred: Vec<[f32; 3]>,
     point_class: Vec<PartClass>,
-    probs: Vec<Vec<f32>>,
+    /// Class probabilities, `classes` per point.
+    probs: Vec<f32>,
+    classes: usize,
     npcs: Vec<[f32; 3]>,
     offsets: Vec<[f32; 3]>,
 }
@@ -559,30 +631,39 @@ pub fn cluster_instances(
             continue;
         }
         let class = point_class[start];
-        seen[start] = true;
-        let mut members = vec![start as u32];
+        let mut members = Vec::new();
         let mut frontier = vec![start as u32];
+        let start_cell = cell(&shifted[start]);
+        if let Some(bucket) = grid.get_mut(&(class, start_cell)) {
+            bucket.retain(|&j| j as usize != start);
+        }
+        seen[start] = true;
+        members.push(start as u32);
         while let Some(i) = frontier.pop() {
             let p = shifted[i as usize];
             let c = cell(&p);
             for dx in -1..=1 {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
-                        let Some(bucket) = grid.get(&(class, [c[0] + dx, c[1] + dy, c[2] + dz]))
-                        else {
+                        let key = (class, [c[0] + dx, c[1] + dy, c[2] + dz]);
+                        let Some(bucket) = grid.get_mut(&key) else {
                             continue;
                         };
-                        for &j in bucket {
+                        // A point joins once and leaves its bucket, so the offsets that
+                        // gather an instance into one cell do not make later scans quadratic.
+                        bucket.retain(|&j| {
                             let q = shifted[j as usize];
                             let d2 = (p[0] - q[0]).powi(2)
                                 + (p[1] - q[1]).powi(2)
                                 + (p[2] - q[2]).powi(2);
-                            if !seen[j as usize] && d2 <= r2 {
+                            let joins = d2 <= r2;
+                            if joins {
                                 seen[j as usize] = true;
                                 members.push(j);
                                 frontier.push(j);
                             }
-                        }
+                            !joins
+                        });
                     }
                 }
             }

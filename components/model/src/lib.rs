@@ -1,5 +1,5 @@
 //! parta's model library: pose fitting from NPCS ([`pose`]), neighbour indices in plain Rust
-//! ([`knn`]) and the candle networks ([`net`]) of the part-aware affordance method
+//! ([`knn`]), the candle networks ([`net`]) and their custom CPU ops ([`ops`]) of the part-aware affordance method
 //! (`seed/paper.md` §3.1).
 #![warn(missing_docs)]
 
@@ -7,6 +7,8 @@ pub mod infer;
 pub mod invariance;
 pub mod knn;
 pub mod net;
+pub mod ops;
 pub mod pose;
 pub mod rng;
 pub mod train;
+pub mod tuning;

@@ -43,6 +43,7 @@ use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{Linear, Module, VarBuilder, VarMap};
 use parta_schemas::PartClass;
 
+use crate::ops::{self, Kernels};
 use crate::rng::SplitMix64;
 
 /// Version of the weights + sidecar format written by [`Model::save`].
@@ -225,12 +226,80 @@ impl EdgeConv {
         })
     }
 
-    /// `x`: `[N, C]` contiguous; `idx`: `[N·k]` u32. Returns `[N, out]`.
-    fn forward(&self, x: &Tensor, idx: &Tensor, n: usize, k: usize) -> candle_core::Result<Tensor> {
-        let p = self.p.forward(x)?;
-        let gathered = p.index_select(idx, 0)?; // [N·k, out], rows stay contiguous
-        let m = gathered.reshape((n, k, self.out))?.max(1)?;
-        self.q.forward(x)?.add(&m)?.relu()
+    /// `x`: `[N, C]` contiguous; `idx`: `[N, k]` u32. Returns `[N, out]`.
+    fn forward(
+        &self,
+        x: &Tensor,
+        idx: &Tensor,
+        kernels: Kernels,
+        for_backward: bool,
+    ) -> candle_core::Result<Tensor> {
+        match kernels {
+            Kernels::Stock => {
+                let (n, k) = idx.dims2()?;
+                let p = self.p.forward(x)?;
+                let gathered = p.index_select(&idx.flatten_all()?, 0)?; // [N·k, out]
+                let m = gathered.reshape((n, k, self.out))?.max(1)?;
+                self.q.forward(x)?.add(&m)?.relu()
+            }
+            Kernels::Fused => {
+                let m = ops::gather_max(&self.p.forward(x)?, idx, for_backward)?;
+                let q = x.matmul(&self.q.weight().t()?)?;
+                ops::bias_add_relu(&q, bias_of(&self.q)?, &m)
+            }
+        }
+    }
+}
+
+fn bias_of(layer: &Linear) -> candle_core::Result<&Tensor> {
+    layer
+        .bias()
+        .ok_or_else(|| candle_core::Error::Msg("layer has no bias".into()))
+}
+
+/// `x · Wᵀ + b`.
+fn dense(layer: &Linear, x: &Tensor, kernels: Kernels) -> candle_core::Result<Tensor> {
+    match (kernels, layer.bias()) {
+        (Kernels::Fused, Some(b)) => ops::bias_add(&x.matmul(&layer.weight().t()?)?, b),
+        _ => layer.forward(x),
+    }
+}
+
+/// `relu(x · Wᵀ + b)`.
+fn dense_relu(layer: &Linear, x: &Tensor, kernels: Kernels) -> candle_core::Result<Tensor> {
+    match (kernels, layer.bias()) {
+        (Kernels::Fused, Some(b)) => ops::bias_relu(&x.matmul(&layer.weight().t()?)?, b),
+        _ => layer.forward(x)?.relu(),
+    }
+}
+
+/// `relu((local · W_lᵀ + b_l) + pooled · W_gᵀ)`: a per-point layer that also reads the pooled
+/// feature `[1, G]` of the whole set (the pooled term acts as a second bias).
+fn local_global_relu(
+    local_layer: &Linear,
+    global_layer: &Linear,
+    local: &Tensor,
+    pooled: &Tensor,
+    kernels: Kernels,
+) -> candle_core::Result<Tensor> {
+    match kernels {
+        Kernels::Stock => local_layer
+            .forward(local)?
+            .broadcast_add(&global_layer.forward(pooled)?)?
+            .relu(),
+        Kernels::Fused => ops::bias_add_relu(
+            &local.matmul(&local_layer.weight().t()?)?,
+            bias_of(local_layer)?,
+            &global_layer.forward(pooled)?,
+        ),
+    }
+}
+
+/// The max over rows `[R, C] → [1, C]` (max-pooling a point set).
+fn pool(x: &Tensor, kernels: Kernels) -> candle_core::Result<Tensor> {
+    match kernels {
+        Kernels::Stock => x.max_keepdim(0),
+        Kernels::Fused => ops::column_max(x),
     }
 }
 
@@ -265,6 +334,8 @@ pub struct Model {
     config: ModelConfig,
     varmap: VarMap,
     device: Device,
+    kernels: Kernels,
+    gradients: bool,
     edges: Vec<EdgeConv>,
     embed: Linear,
     feat_local: Linear,
@@ -337,6 +408,8 @@ impl Model {
             config,
             varmap,
             device: device.clone(),
+            kernels: Kernels::default(),
+            gradients: true,
         };
         model.init_deterministic(seed)?;
         Ok(model)
@@ -369,6 +442,31 @@ impl Model {
         let mut v: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         v.sort_by(|a, b| a.0.cmp(&b.0));
         v
+    }
+
+    /// The same model running `kernels` for its hot spots (default [`Kernels::Fused`]; the
+    /// outputs agree within float rounding, see [`crate::ops`]).
+    pub fn with_kernels(mut self, kernels: Kernels) -> Self {
+        self.kernels = kernels;
+        self
+    }
+
+    /// Whether forward passes keep what the fused ops' backward needs (default `true`;
+    /// [`Model::load`] gives `false`, as loaded weights serve inference): without it a forward
+    /// costs less and a backward through it fails with a clear error.
+    pub fn with_gradients(mut self, gradients: bool) -> Self {
+        self.gradients = gradients;
+        self
+    }
+
+    /// Whether forward passes support a backward pass ([`Self::with_gradients`]).
+    pub fn records_gradients(&self) -> bool {
+        self.gradients
+    }
+
+    /// The implementation of the hot spots this model runs.
+    pub fn kernels(&self) -> Kernels {
+        self.kernels
     }
 
     /// The configuration.
@@ -414,29 +512,26 @@ impl Model {
                 "knn index {bad} out of range for {n} points"
             )));
         }
-        let idx = Tensor::from_slice(knn, n * k, &self.device)?;
+        let kr = self.kernels;
+        let idx = Tensor::from_slice(knn, (n, k), &self.device)?;
         let mut x = points.contiguous()?;
         let mut locals = Vec::with_capacity(self.edges.len());
         for layer in &self.edges {
-            x = layer.forward(&x, &idx, n, k)?;
+            x = layer.forward(&x, &idx, kr, self.gradients)?;
             locals.push(x.clone());
         }
         // Contiguous copy: a strided `cat` result is rejected by `Linear` (notes/candle-cpu.md).
         let local = Tensor::cat(&locals, 1)?.contiguous()?;
-        let global = self.embed.forward(&local)?.relu()?.max_keepdim(0)?; // [1, E]
-        let features = self
-            .feat_local
-            .forward(&local)?
-            .broadcast_add(&self.feat_global.forward(&global)?)?
-            .relu()?;
-        let class_logits = self.cls2.forward(&self.cls1.forward(&features)?.relu()?)?;
-        let npcs = candle_nn::ops::sigmoid(
-            &self
-                .npcs2
-                .forward(&self.npcs1.forward(&features)?.relu()?)?,
-        )?
+        let global = pool(&dense_relu(&self.embed, &local, kr)?, kr)?; // [1, E]
+        let features = local_global_relu(&self.feat_local, &self.feat_global, &local, &global, kr)?;
+        let class_logits = dense(&self.cls2, &dense_relu(&self.cls1, &features, kr)?, kr)?;
+        let npcs = candle_nn::ops::sigmoid(&dense(
+            &self.npcs2,
+            &dense_relu(&self.npcs1, &features, kr)?,
+            kr,
+        )?)?
         .affine(1.0, -0.5)?;
-        let offsets = self.off2.forward(&self.off1.forward(&features)?.relu()?)?;
+        let offsets = dense(&self.off2, &dense_relu(&self.off1, &features, kr)?, kr)?;
         Ok(Outputs {
             features,
             class_logits,
@@ -467,15 +562,12 @@ impl Model {
                 )));
             }
         };
+        let kr = self.kernels;
         let x = canonical.contiguous()?;
-        let h = self.aff2.forward(&self.aff1.forward(&x)?.relu()?)?.relu()?;
-        let g = h.max_keepdim(0)?; // [1, A]
-        let z = self
-            .aff_local
-            .forward(&h)?
-            .broadcast_add(&self.aff_global.forward(&g)?)?
-            .relu()?;
-        let out = self.aff_out.forward(&z)?; // [M, 8]
+        let h = dense_relu(&self.aff2, &dense_relu(&self.aff1, &x, kr)?, kr)?;
+        let g = pool(&h, kr)?; // [1, A]
+        let z = local_global_relu(&self.aff_local, &self.aff_global, &h, &g, kr)?;
+        let out = dense(&self.aff_out, &z, kr)?; // [M, 8]
         let score = candle_nn::ops::sigmoid(&out.narrow(1, 0, 2)?.contiguous()?)?;
         let dir = out.narrow(1, 2, 6)?.contiguous()?.reshape((m, 2, 3))?;
         let norm = dir.sqr()?.sum_keepdim(2)?.affine(1.0, 1e-12)?.sqrt()?;
@@ -486,9 +578,12 @@ impl Model {
         }
         let onehot = Tensor::from_vec(onehot, (1, self.config.num_classes), &self.device)?;
         let part_in = Tensor::cat(&[&g, &onehot], 1)?.contiguous()?;
-        let part_score =
-            candle_nn::ops::sigmoid(&self.part2.forward(&self.part1.forward(&part_in)?.relu()?)?)?
-                .squeeze(0)?;
+        let part_score = candle_nn::ops::sigmoid(&dense(
+            &self.part2,
+            &dense_relu(&self.part1, &part_in, kr)?,
+            kr,
+        )?)?
+        .squeeze(0)?;
         Ok(AffordanceOutputs {
             score,
             direction,
@@ -511,15 +606,12 @@ impl Model {
                 a_pre.dims()
             )));
         }
+        let kr = self.kernels;
         let x = Tensor::cat(&[points, a_pre], 1)?.contiguous()?;
-        let h = self.res2.forward(&self.res1.forward(&x)?.relu()?)?.relu()?;
-        let g = h.max_keepdim(0)?;
-        let z = self
-            .res_local
-            .forward(&h)?
-            .broadcast_add(&self.res_global.forward(&g)?)?
-            .relu()?;
-        Ok(self.res_out.forward(&z)?.tanh()?.affine(0.5, 0.0)?)
+        let h = dense_relu(&self.res2, &dense_relu(&self.res1, &x, kr)?, kr)?;
+        let g = pool(&h, kr)?;
+        let z = local_global_relu(&self.res_local, &self.res_global, &h, &g, kr)?;
+        Ok(dense(&self.res_out, &z, kr)?.tanh()?.affine(0.5, 0.0)?)
     }
 
     /// Sidecar path for a weights path: same path with extension `json`.
@@ -572,7 +664,7 @@ impl Model {
                 found_version: meta.format_version,
             });
         }
-        let model = Self::new(meta.config, device, 0)?;
+        let model = Self::new(meta.config, device, 0)?.with_gradients(false);
         model.load_weights(weights)?;
         Ok(model)
     }
@@ -639,6 +731,8 @@ impl std::fmt::Debug for Model {
         f.debug_struct("Model")
             .field("config", &self.config)
             .field("device", &self.device)
+            .field("kernels", &self.kernels)
+            .field("gradients", &self.gradients)
             .finish_non_exhaustive()
     }
 }
@@ -753,6 +847,89 @@ mod tests {
     }
 
     #[test]
+    fn fused_kernels_match_stock_in_values_and_gradients() {
+        let dev = Device::Cpu;
+        let cfg = ModelConfig::default();
+        let fused = Model::new(cfg.clone(), &dev, 11).expect("model");
+        assert_eq!(fused.kernels(), Kernels::Fused);
+        let n = 700;
+        let (xyz, nrm) = toy_cloud(4, n);
+        let idx = knn(&xyz, cfg.k).expect("knn");
+        let pts = cloud_tensor(&xyz, &nrm, &dev).expect("tensor");
+        // One loss over every head, so every variable gets a gradient.
+        let run = |model: &Model| {
+            let out = model.forward(&pts, &idx).expect("forward");
+            let aff = model
+                .point_affordance(&out.npcs, PartClass::HingeDoor)
+                .expect("affordance");
+            let res = model.residual(&pts, &aff.score).expect("residual");
+            let loss = [
+                out.class_logits.sqr().expect("sqr"),
+                out.npcs.clone(),
+                out.offsets.sqr().expect("sqr"),
+                aff.score.clone(),
+                aff.direction.clone(),
+                aff.part_score.clone(),
+                res.clone(),
+            ]
+            .iter()
+            .map(|t| t.sum_all().expect("sum"))
+            .reduce(|a, b| a.add(&b).expect("add"))
+            .expect("loss");
+            let grads = loss.backward().expect("backward");
+            let per_var: Vec<Tensor> = model
+                .vars()
+                .iter()
+                .map(|v| {
+                    grads
+                        .get(v)
+                        .cloned()
+                        .expect("every variable has a gradient")
+                })
+                .collect();
+            (out, aff, res, per_var)
+        };
+        let (a_out, a_aff, a_res, a_grads) = run(&fused);
+        let stock = fused.with_kernels(Kernels::Stock);
+        let (b_out, b_aff, b_res, b_grads) = run(&stock);
+        for (name, a, b) in [
+            ("class", &a_out.class_logits, &b_out.class_logits),
+            ("npcs", &a_out.npcs, &b_out.npcs),
+            ("offsets", &a_out.offsets, &b_out.offsets),
+            ("score", &a_aff.score, &b_aff.score),
+            ("direction", &a_aff.direction, &b_aff.direction),
+            ("part", &a_aff.part_score, &b_aff.part_score),
+            ("residual", &a_res, &b_res),
+        ] {
+            let d = max_abs_diff(a, b);
+            assert!(d == 0.0, "{name}: fused and stock differ by {d}");
+        }
+        for (((name, _), a), b) in stock.sorted_vars().iter().zip(&a_grads).zip(&b_grads) {
+            let scale = b.abs().and_then(|t| t.flatten_all()).and_then(|t| t.max(0));
+            let scale = scale
+                .and_then(|t| t.to_scalar::<f32>())
+                .expect("scale")
+                .max(1e-3);
+            let d = max_abs_diff(a, b);
+            assert!(
+                d <= 1e-3 * scale,
+                "gradient of {name}: fused and stock differ by {d} (scale {scale})"
+            );
+        }
+        // A model for inference gives the same outputs, and refuses a backward pass clearly.
+        let inference = stock.with_kernels(Kernels::Fused).with_gradients(false);
+        let out = inference.forward(&pts, &idx).expect("forward");
+        assert!(max_abs_diff(&out.class_logits, &a_out.class_logits) == 0.0);
+        let err = out
+            .class_logits
+            .sum_all()
+            .and_then(|l| l.backward())
+            .expect_err("no backward without gradients")
+            .to_string();
+        assert!(err.contains("with_gradients(true)"), "{err}");
+    }
+
+    #[test]
     fn save_load_round_trip_and_errors() {
         let dev = Device::Cpu;
         let cfg = ModelConfig::tiny();
@@ -765,6 +942,10 @@ mod tests {
         model.save(&path).expect("save");
         let loaded = Model::load(&path, &dev).expect("load");
         assert_eq!(loaded.config(), &cfg);
+        assert!(
+            !loaded.records_gradients(),
+            "loaded weights serve inference"
+        );
         let (a, b) = (
             model.forward(&pts, &idx).expect("a"),
             loaded.forward(&pts, &idx).expect("b"),

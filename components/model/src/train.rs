@@ -27,6 +27,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
+
 use candle_core::{D, DType, Device, Tensor};
 use candle_nn::Optimizer;
 use parta_schemas::PartClass;
@@ -426,14 +429,7 @@ pub fn train(
     }
     let steps_per_epoch = train_set.len().div_ceil(config.clouds_per_step.max(1));
     let total_steps = steps_per_epoch * config.epochs.max(1);
-    let mut opt = candle_nn::AdamW::new(
-        model.vars(),
-        candle_nn::ParamsAdamW {
-            lr: config.learning_rate,
-            weight_decay: config.weight_decay,
-            ..Default::default()
-        },
-    )?;
+    let mut opt = optimizer(&model, config)?;
     progress(&Progress::Start {
         steps_per_epoch,
         epochs: config.epochs,
@@ -444,6 +440,7 @@ pub fn train(
     let mut last_losses = Losses::default();
     let mut epochs_done = first_epoch;
     let mut order: Vec<usize> = (0..train_set.len()).collect();
+    let mut neighbours = NeighbourCache::default();
     for epoch in first_epoch..config.epochs {
         let mut rng = SplitMix64::new(config.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9));
         for i in (1..order.len()).rev() {
@@ -456,22 +453,9 @@ pub fn train(
             let lr = config.learning_rate
                 * (0.05 + 0.95 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()));
             opt.set_learning_rate(lr);
-            let mut sum: Option<Tensor> = None;
-            let mut step_losses = Losses::default();
-            for &i in chunk {
-                let scene = augment(train_set[i], config, &mut rng);
-                let (loss, parts) = scene_loss(&model, &scene, config, &mut rng)?;
-                step_losses.add(&parts);
-                sum = Some(match sum {
-                    Some(s) => s.add(&loss)?,
-                    None => loss,
-                });
-            }
-            if let Some(loss) = sum {
-                let loss = loss.affine(1.0 / chunk.len() as f64, 0.0)?;
-                opt.backward_step(&loss)?;
-            }
-            let step_losses = step_losses.scaled(1.0 / chunk.len() as f32);
+            let batch: Vec<&TrainScene> = chunk.iter().map(|&i| train_set[i]).collect();
+            let step_losses =
+                train_step(&model, &mut opt, &batch, config, &mut rng, &mut neighbours)?;
             epoch_losses.add(&step_losses);
             steps += 1;
             progress(&Progress::Step {
@@ -530,6 +514,71 @@ pub fn train(
         last_losses,
         metrics,
     })
+}
+
+/// The optimizer [`train`] uses: AdamW over every variable at the configured learning rate and
+/// weight decay.
+pub fn optimizer(model: &Model, config: &TrainConfig) -> Result<candle_nn::AdamW, ModelError> {
+    Ok(candle_nn::AdamW::new(
+        model.vars(),
+        candle_nn::ParamsAdamW {
+            lr: config.learning_rate,
+            weight_decay: config.weight_decay,
+            ..Default::default()
+        },
+    )?)
+}
+
+/// kNN indices per training scene (by [`TrainScene::index`]), computed once: the augmentation
+/// is a rigid motion, which leaves the neighbours as they are (`../shared/notes/candle-cpu.md`),
+/// and the graph costs ≈ 2.7 ms a cloud. Holds `N·k` u32 per scene (128 KiB at 2048 × 16).
+#[derive(Debug, Default)]
+pub struct NeighbourCache {
+    by_scene: HashMap<u64, Vec<u32>>,
+}
+
+impl NeighbourCache {
+    /// The scene's kNN indices (computed on its un-augmented positions on first use).
+    pub fn get(&mut self, scene: &TrainScene, k: usize) -> Result<&[u32], ModelError> {
+        match self.by_scene.entry(scene.index) {
+            Entry::Occupied(known) => Ok(known.into_mut()),
+            Entry::Vacant(slot) => {
+                let (centred, _) = centre(&scene.positions);
+                let idx = knn(&centred, k)
+                    .map_err(|e| ModelError::InvalidInput(format!("scene {}: {e}", scene.index)))?;
+                Ok(slot.insert(idx))
+            }
+        }
+    }
+}
+
+/// One optimisation step on `batch` (augmented with `rng`): the mean of the scenes' losses,
+/// backpropagated once. Returns the mean loss terms.
+pub fn train_step(
+    model: &Model,
+    opt: &mut candle_nn::AdamW,
+    batch: &[&TrainScene],
+    config: &TrainConfig,
+    rng: &mut SplitMix64,
+    neighbours: &mut NeighbourCache,
+) -> Result<Losses, ModelError> {
+    let mut sum: Option<Tensor> = None;
+    let mut step_losses = Losses::default();
+    for scene in batch {
+        let idx = neighbours.get(scene, model.config().k)?;
+        let scene = augment(scene, config, rng);
+        let (loss, parts) = scene_loss_with_knn(model, &scene, idx, config, rng)?;
+        step_losses.add(&parts);
+        sum = Some(match sum {
+            Some(s) => s.add(&loss)?,
+            None => loss,
+        });
+    }
+    if let Some(loss) = sum {
+        let loss = loss.affine(1.0 / batch.len() as f64, 0.0)?;
+        opt.backward_step(&loss)?;
+    }
+    Ok(step_losses.scaled(1.0 / batch.len().max(1) as f32))
 }
 
 /// The symmetry group of a class's canonical frame, as rotations of NPCS coordinates.
@@ -597,14 +646,26 @@ pub fn scene_loss(
     config: &TrainConfig,
     rng: &mut SplitMix64,
 ) -> Result<(Tensor, Losses), ModelError> {
+    let (centred, _) = centre(&scene.positions);
+    let idx = knn(&centred, model.config().k)
+        .map_err(|e| ModelError::InvalidInput(format!("scene {}: {e}", scene.index)))?;
+    scene_loss_with_knn(model, scene, &idx, config, rng)
+}
+
+/// [`scene_loss`] with the scene's kNN indices given (e.g. from a [`NeighbourCache`]).
+pub fn scene_loss_with_knn(
+    model: &Model,
+    scene: &TrainScene,
+    idx: &[u32],
+    config: &TrainConfig,
+    rng: &mut SplitMix64,
+) -> Result<(Tensor, Losses), ModelError> {
     let dev = model.device().clone();
     let n = scene.positions.len();
     let w = &config.weights;
     let (centred, centroid) = centre(&scene.positions);
-    let idx = knn(&centred, model.config().k)
-        .map_err(|e| ModelError::InvalidInput(format!("scene {}: {e}", scene.index)))?;
     let input = input_tensor(&centred, &scene.normals, &dev)?;
-    let out = model.forward(&input, &idx)?;
+    let out = model.forward(&input, idx)?;
     let labels: Vec<u32> = scene.class.iter().map(|c| c.index() as u32).collect();
     let seg =
         candle_nn::loss::cross_entropy(&out.class_logits, &Tensor::from_vec(labels, n, &dev)?)?;
@@ -1069,6 +1130,33 @@ pub(crate) mod tests {
             let _ = k;
         }
         s
+    }
+
+    #[test]
+    fn neighbour_cache_computes_once_per_scene() {
+        let scene = toy_scene(5);
+        let mut cache = NeighbourCache::default();
+        let (centred, _) = centre(&scene.positions);
+        let want = knn(&centred, 8).expect("knn");
+        assert_eq!(cache.get(&scene, 8).expect("first"), &want[..]);
+        // The same scene index reads the cached graph, even with other positions (a stretch,
+        // whose own graph differs: so nothing was recomputed).
+        let mut moved = scene.clone();
+        for p in &mut moved.positions {
+            *p = [10.0 * p[0], p[1], p[2]];
+        }
+        let (stretched, _) = centre(&moved.positions);
+        assert_ne!(knn(&stretched, 8).expect("knn"), want);
+        assert_eq!(cache.get(&moved, 8).expect("cached"), &want[..]);
+        let other = TrainScene {
+            index: scene.index + 1,
+            ..moved
+        };
+        let (centred, _) = centre(&other.positions);
+        assert_eq!(
+            cache.get(&other, 8).expect("other"),
+            &knn(&centred, 8).expect("knn")[..]
+        );
     }
 
     #[test]
