@@ -36,6 +36,9 @@ pub struct PerceptionBenchArgs {
     /// Timed iterations per arm.
     #[arg(long, default_value_t = 50)]
     pub iterations: usize,
+    /// Run only one arm (to profile it alone); the table then leaves the other blank.
+    #[arg(long, value_enum)]
+    pub only: Option<Arm>,
 }
 
 /// `parta bench train`.
@@ -142,10 +145,12 @@ pub fn run_perception(args: PerceptionBenchArgs) -> Result<ExitCode> {
             .with_kernels(kernels);
         Ok(Perception::from_model(model, PerceptionConfig::default()))
     };
-    let arms = [
-        (Kernels::Stock, load(Kernels::Stock)?),
-        (Kernels::Fused, load(Kernels::Fused)?),
-    ];
+    let mut arms = Vec::new();
+    for kernels in [Kernels::Stock, Kernels::Fused] {
+        if args.only.is_none_or(|arm| arm.kernels() == kernels) {
+            arms.push((kernels, load(kernels)?));
+        }
+    }
     let scene = match &args.data {
         Some(dir) => load_scenes(dir)?
             .into_iter()
@@ -179,7 +184,8 @@ pub fn run_perception(args: PerceptionBenchArgs) -> Result<ExitCode> {
     let mut parts = [0usize; 2];
     let mut outputs = Vec::new();
     for _ in 0..args.iterations.max(1) {
-        for (slot, (kernels, p)) in arms.iter().enumerate() {
+        for (kernels, p) in &arms {
+            let slot = usize::from(*kernels == Kernels::Fused);
             let t0 = Instant::now();
             let (seg, prof) = p.segment_profiled(cloud)?;
             let t1 = Instant::now();
@@ -197,7 +203,7 @@ pub fn run_perception(args: PerceptionBenchArgs) -> Result<ExitCode> {
             ]) {
                 stage.record(*kernels, d)?;
             }
-            if outputs.len() < 2 {
+            if outputs.len() < arms.len() {
                 outputs.push((seg, aff));
             }
         }

@@ -117,9 +117,12 @@ pub fn knn_into(points: &[[f32; 3]], k: usize, out: &mut Vec<u32>) -> Result<(),
     for (qi, q) in points.iter().enumerate() {
         best.clear();
         let g = cell_of(q);
-        let mut r = 0usize;
+        // The first pass takes the whole 3×3×3 block: the own cell alone almost never ends a
+        // search (its faces are closer than the k-th neighbour), and each pass costs a select.
+        let mut r = 1usize;
+        let mut whole_block = true;
         loop {
-            // Visit the cells at Chebyshev distance exactly r from g.
+            // Visit the cells at Chebyshev distance exactly r from g (all up to r at first).
             let rng = |c: usize| {
                 let a = g[c].saturating_sub(r);
                 let b = (g[c] + r).min(dims[c] - 1);
@@ -129,7 +132,7 @@ pub fn knn_into(points: &[[f32; 3]], k: usize, out: &mut Vec<u32>) -> Result<(),
                 for y in rng(1) {
                     let on_shell_zy = z.abs_diff(g[2]) == r || y.abs_diff(g[1]) == r;
                     for x in rng(0) {
-                        if !on_shell_zy && x.abs_diff(g[0]) != r {
+                        if !whole_block && !on_shell_zy && x.abs_diff(g[0]) != r {
                             continue;
                         }
                         let c = flat([x, y, z]);
@@ -166,6 +169,7 @@ pub fn knn_into(points: &[[f32; 3]], k: usize, out: &mut Vec<u32>) -> Result<(),
             if done || r >= max_ring {
                 break;
             }
+            whole_block = false;
             r += 1;
         }
         debug_assert_eq!(best.len(), k, "query {qi}");
