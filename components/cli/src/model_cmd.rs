@@ -19,14 +19,17 @@ pub enum TrainPreset {
     Tiny,
     /// The shipped weights: the default network, 1148 steps of a 60-epoch schedule (≈ 16–28 min on 2 cores).
     Small,
+    /// Pre-training on a scene-only dataset (`parta collect --preset scenes`): 7000 steps of 8 clouds.
+    Scenes,
 }
 
 /// `parta train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
-    /// Dataset directory written by `parta collect`.
-    #[arg(long)]
-    pub data: PathBuf,
+    /// Dataset directory written by `parta collect`; repeat to train on several (e.g. a
+    /// scene-only dataset for the segmentation and a trial dataset for the affordance).
+    #[arg(long, required = true)]
+    pub data: Vec<PathBuf>,
     /// Output weights (safetensors; the JSON sidecar and checkpoints go beside it).
     #[arg(long)]
     pub out: PathBuf,
@@ -42,6 +45,13 @@ pub struct TrainArgs {
     /// Wall-time budget in seconds, 0 = none (overrides the preset).
     #[arg(long)]
     pub time_budget_s: Option<f64>,
+    /// Start from these weights (e.g. `--preset scenes` output) instead of a fresh
+    /// initialisation.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Optimizer steps to stop after (overrides the preset; 0 = none).
+    #[arg(long)]
+    pub max_steps: Option<usize>,
     /// Continue from the checkpoint beside `--out` (same settings required).
     #[arg(long)]
     pub resume: bool,
@@ -195,7 +205,12 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
     let mut config = match args.preset {
         TrainPreset::Tiny => TrainConfig::tiny(),
         TrainPreset::Small => TrainConfig::small(),
+        TrainPreset::Scenes => TrainConfig::scenes(),
     };
+    config.init = args.init.clone();
+    if let Some(m) = args.max_steps {
+        config.max_steps = m;
+    }
     if let Some(seed) = args.seed {
         config.seed = seed;
     }
@@ -205,11 +220,19 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
     if let Some(t) = args.time_budget_s {
         config.time_budget_s = t;
     }
-    let scenes = load_scenes(&args.data)?;
+    let mut scenes = Vec::new();
+    for (d, dir) in args.data.iter().enumerate() {
+        // Scene indices restart in every dataset; keep them unique (kNN cache, reports).
+        scenes.extend(load_scenes(dir)?.into_iter().map(|mut scene| {
+            scene.index += (d as u64) << 32;
+            scene
+        }));
+    }
+    let names: Vec<String> = args.data.iter().map(|d| d.display().to_string()).collect();
     println!(
         "parta train: {} scenes from {}, preset {:?}, seed {}, {} epochs, budget {} s",
         scenes.len(),
-        args.data.display(),
+        names.join(" + "),
         args.preset,
         config.seed,
         config.epochs,

@@ -42,6 +42,9 @@ pub struct CollectArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Objects of this split (test: held-out shapes and handle styles, for evaluation).
+    #[arg(long, value_enum)]
+    pub split: Option<SplitArg>,
     /// Stop after writing this many shards (resume later with the same command).
     #[arg(long)]
     pub max_shards: Option<usize>,
@@ -72,7 +75,28 @@ impl CollectArgs {
         if let Some(v) = self.tau {
             c.part_score_threshold = v;
         }
+        if let Some(v) = self.split {
+            c.split = v.into();
+        }
         c
+    }
+}
+
+/// A dataset split on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SplitArg {
+    /// Training objects.
+    Train,
+    /// Test objects.
+    Test,
+}
+
+impl From<SplitArg> for parta_world::Split {
+    fn from(s: SplitArg) -> Self {
+        match s {
+            SplitArg::Train => parta_world::Split::Train,
+            SplitArg::Test => parta_world::Split::Test,
+        }
     }
 }
 

@@ -20,7 +20,7 @@ use std::time::Instant;
 
 use parta_sensor::{Sensor, SensorConfig};
 use parta_sim::SimSettings;
-use parta_world::Vector;
+use parta_world::{Split, Vector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -44,12 +44,15 @@ pub const DIRECTION_SCHEME: &str = "fibonacci-hemisphere/1";
 pub enum Preset {
     /// For tests: 2 scenes, 160×120 camera, 3 points, 6 directions.
     Tiny,
-    /// Small training set, ~5 minutes on 2 cores: 56 scenes (8 per category), 12 points, 34
-    /// directions, 256×256 camera.
+    /// Small training set, ~5 minutes on 2 cores: 224 scenes (32 per category), 8 points, 17
+    /// directions, the graph's camera (800×800) and 2048-point clouds.
     Small,
     /// The full recipe: 2100 scenes (300 per category), 32 points, 68 directions, 800×800
     /// camera (the sim's default), 2048-point clouds.
     Full,
+    /// Scene-only perception data: 4200 scenes (600 per category) seen by the graph's camera
+    /// (800×800, 2048-point clouds), no trials.
+    Scenes,
 }
 
 /// Parameters of a dataset; recorded in its manifest. Defaults = [`Preset::Small`].
@@ -62,7 +65,9 @@ pub struct CollectConfig {
     pub scenes: usize,
     /// Scenes per shard.
     pub shard_size: usize,
-    /// Interaction points tried per scene (fewer when the scene shows fewer movable-part points).
+    /// Interaction points tried per scene (fewer when the scene shows fewer movable-part
+    /// points); 0 writes a scene-only dataset (clouds with class, instance, NPCS and pose
+    /// labels, no trials), the cheap supervision of the segmentation heads.
     pub points_per_scene: usize,
     /// Directions per point and primitive (`D`; the paper uses 68).
     pub directions: usize,
@@ -74,6 +79,13 @@ pub struct CollectConfig {
     pub sensor: SensorConfig,
     /// Trial settings.
     pub trial: TrialConfig,
+    /// The split the objects are generated for (test: held-out shapes and handle styles).
+    #[serde(default = "train_split")]
+    pub split: Split,
+}
+
+fn train_split() -> Split {
+    Split::Train
 }
 
 impl Default for CollectConfig {
@@ -97,13 +109,13 @@ impl CollectConfig {
             Preset::Small => {
                 // Many scenes, few directions: the segmentation heads need shapes more than
                 // the affordance heads need direction resolution (17 of the paper's 68).
-                // Clouds have the graph's 2048 points so the network sees the same density.
-                sim.camera.width = 256;
-                sim.camera.height = 256;
+                // The graph's camera (800×800) and 2048 points, so the network learns from
+                // the clouds the segmenter sees; a render costs little next to the trials.
                 sensor.points = 2048;
                 (224, 8, 8, 17)
             }
             Preset::Full => (2100, 8, 32, 68),
+            Preset::Scenes => (4200, 64, 0, 1),
         };
         Self {
             seed: 0,
@@ -115,6 +127,7 @@ impl CollectConfig {
             sim,
             sensor,
             trial: TrialConfig::default(),
+            split: Split::Train,
         }
     }
 
@@ -125,9 +138,6 @@ impl CollectConfig {
         }
         if self.shard_size == 0 {
             return Err(config_err("shard_size", "must be ≥ 1"));
-        }
-        if self.points_per_scene == 0 {
-            return Err(config_err("points_per_scene", "must be ≥ 1"));
         }
         if self.directions == 0 || self.directions > 4096 {
             return Err(config_err("directions", "must be in 1..=4096"));
@@ -154,6 +164,11 @@ impl CollectConfig {
     /// Trials if every scene yields `points_per_scene` points.
     pub fn max_trials(&self) -> u64 {
         (self.scenes * self.points_per_scene * 2 * self.directions) as u64
+    }
+
+    /// The progress bar's units per scene: its trials, or the scene itself when it has none.
+    fn progress_per_scene(&self) -> u64 {
+        ((self.points_per_scene * 2 * self.directions) as u64).max(1)
     }
 }
 
@@ -333,7 +348,7 @@ fn first_diff(
     }
 }
 
-fn progress_bar(total: u64, enabled: bool) -> indicatif::ProgressBar {
+fn progress_bar(total: u64, unit: &str, enabled: bool) -> indicatif::ProgressBar {
     use std::io::IsTerminal;
     if !enabled || !std::io::stderr().is_terminal() {
         return indicatif::ProgressBar::hidden();
@@ -342,9 +357,9 @@ fn progress_bar(total: u64, enabled: bool) -> indicatif::ProgressBar {
         Some(total),
         indicatif::ProgressDrawTarget::stderr(),
     );
-    if let Ok(style) = indicatif::ProgressStyle::with_template(
-        "{elapsed_precise} [{bar:40}] {pos}/{len} trials, {per_sec}, ETA {eta} {msg}",
-    ) {
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {unit}, {{per_sec}}, ETA {{eta}} {{msg}}"
+    )) {
         bar.set_style(style.progress_chars("=> "));
     }
     bar
@@ -368,7 +383,7 @@ pub fn collect(dir: &Path, config: &CollectConfig, options: &RunOptions) -> Resu
     let scenes: Vec<SceneRecord> = pool.install(|| {
         (0..config.scenes)
             .into_par_iter()
-            .map(|i| SceneRecord::new(config.seed, i, &config.sim))
+            .map(|i| SceneRecord::new_in(config.seed, i, config.split, &config.sim))
             .collect::<Result<Vec<_>>>()
     })?;
     let mut manifest = Manifest {
@@ -403,7 +418,16 @@ pub fn collect(dir: &Path, config: &CollectConfig, options: &RunOptions) -> Resu
         }
     }
 
-    let bar = progress_bar(config.max_trials(), options.progress);
+    let unit = if config.points_per_scene == 0 {
+        "scenes"
+    } else {
+        "trials"
+    };
+    let bar = progress_bar(
+        config.scenes as u64 * config.progress_per_scene(),
+        unit,
+        options.progress,
+    );
     let (mut written, mut skipped, mut trials) = (0, 0, 0u64);
     for k in 0..config.shard_count() {
         let file = shard_file(k);
@@ -424,7 +448,7 @@ pub fn collect(dir: &Path, config: &CollectConfig, options: &RunOptions) -> Resu
                 ));
             }
             skipped += 1;
-            bar.inc((records.len() * config.points_per_scene * 2 * config.directions) as u64);
+            bar.inc(records.len() as u64 * config.progress_per_scene());
             shard
         } else {
             if options.max_shards.is_some_and(|m| written >= m) {
@@ -585,8 +609,8 @@ pub fn build_shard(
             o
         })
         .collect::<Result<Vec<_>>>()?;
-    let missing = records.len() * config.points_per_scene * 2 * d - jobs.len();
-    bar.inc(missing as u64);
+    let missing = records.len() as u64 * config.progress_per_scene() - jobs.len() as u64;
+    bar.inc(missing);
     Ok(assemble(&scenes, &outcomes, config))
 }
 

@@ -61,20 +61,38 @@ pub struct SceneRecord {
     pub camera_seed: u64,
     /// The object (its `initial` joint positions are the scene's joint state).
     pub object: ObjectSpec,
+    /// The split its object was generated for (datasets written before it was recorded are
+    /// training data).
+    #[serde(default = "train_split")]
+    pub split: Split,
+}
+
+fn train_split() -> Split {
+    Split::Train
 }
 
 impl SceneRecord {
-    /// Scene `index` of a dataset seeded with `seed`.
+    /// Scene `index` of a training-split dataset seeded with `seed`.
     pub fn new(seed: u64, index: usize, sim: &SimSettings) -> Result<Self> {
+        Self::new_in(seed, index, Split::Train, sim)
+    }
+
+    /// Scene `index` of a dataset seeded with `seed`, on objects of `split`.
+    pub fn new_in(seed: u64, index: usize, split: Split, sim: &SimSettings) -> Result<Self> {
         let category = Category::ALL[index % Category::ALL.len()];
         let object_seed = mix_seed(&[seed, index as u64, tag::OBJECT]);
         let camera_seed = mix_seed(&[seed, index as u64, tag::CAMERA]);
-        let scene =
-            parta_sim::Scene::build(&Self::settings(sim, category, object_seed, camera_seed))
-                .map_err(|source| CollectError::Sim {
-                    scene: index,
-                    source,
-                })?;
+        let scene = parta_sim::Scene::build(&Self::settings(
+            sim,
+            category,
+            split,
+            object_seed,
+            camera_seed,
+        ))
+        .map_err(|source| CollectError::Sim {
+            scene: index,
+            source,
+        })?;
         let object = scene.spec.ok_or_else(|| CollectError::Config {
             field: "sim.object".into(),
             reason: "procedural objects only".into(),
@@ -85,6 +103,7 @@ impl SceneRecord {
             object_seed,
             camera_seed,
             object,
+            split,
         })
     }
 
@@ -92,6 +111,7 @@ impl SceneRecord {
     pub fn settings(
         base: &SimSettings,
         category: Category,
+        split: Split,
         object_seed: u64,
         camera_seed: u64,
     ) -> SimSettings {
@@ -101,7 +121,7 @@ impl SceneRecord {
                 spec_file: None,
                 urdf_file: None,
                 category,
-                split: Split::Train,
+                split,
                 seed: object_seed,
             },
             ..base.clone()
@@ -164,8 +184,13 @@ pub fn build_scene(
     sensor: &mut Sensor,
     points: usize,
 ) -> Result<SceneData> {
-    let settings =
-        SceneRecord::settings(sim, record.category, record.object_seed, record.camera_seed);
+    let settings = SceneRecord::settings(
+        sim,
+        record.category,
+        record.split,
+        record.object_seed,
+        record.camera_seed,
+    );
     let scene = parta_sim::Scene::build(&settings).map_err(|source| CollectError::Sim {
         scene: record.index,
         source,

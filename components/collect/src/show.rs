@@ -72,6 +72,7 @@ pub fn show_scene(dir: &Path, scene: usize, out: &Path) -> Result<Vec<PathBuf>> 
     let settings = SceneRecord::settings(
         &manifest.config.sim,
         record.category,
+        record.split,
         record.object_seed,
         record.camera_seed,
     );

@@ -190,3 +190,55 @@ fn stats_and_show_describe_a_small_dataset() {
     ));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn scene_only_and_test_split_datasets() {
+    let dir = temp_dir("scene-only");
+    let config = CollectConfig {
+        points_per_scene: 0,
+        scenes: 3,
+        split: parta_world::Split::Test,
+        ..tiny()
+    };
+    let summary = collect(&dir, &config, &opts(2, None)).expect("collect");
+    assert!(summary.complete);
+    assert_eq!(summary.trials, 0, "a scene-only dataset runs no trial");
+    let manifest = parta_collect::Manifest::read(&dir.join(MANIFEST_FILE)).expect("manifest");
+    assert!(
+        manifest
+            .scenes
+            .iter()
+            .all(|r| r.split == parta_world::Split::Test)
+    );
+    assert!(
+        manifest
+            .scenes
+            .iter()
+            .all(|r| r.object.split == parta_world::Split::Test)
+    );
+    let shard = parta_collect::Shard::read(&dir.join(shard_file(0))).expect("shard");
+    assert_eq!(shard.sample_count(), 0);
+    assert!(
+        shard.point_count() > 0,
+        "the clouds and their labels are there"
+    );
+    assert!(
+        shard.instance.iter().any(|&i| i >= 0),
+        "instances are labelled"
+    );
+    // The same seed on the training split gives other objects.
+    let train_dir = temp_dir("scene-only-train");
+    collect(
+        &train_dir,
+        &CollectConfig {
+            split: parta_world::Split::Train,
+            ..config.clone()
+        },
+        &opts(2, None),
+    )
+    .expect("collect train");
+    let train = parta_collect::Manifest::read(&train_dir.join(MANIFEST_FILE)).expect("manifest");
+    assert_ne!(train.scenes[0].object, manifest.scenes[0].object);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&train_dir);
+}

@@ -186,6 +186,9 @@ pub struct TrainConfig {
     pub time_budget_s: f64,
     /// Stop after this many optimizer steps (the schedule still spans `epochs`); 0 = no limit.
     pub max_steps: usize,
+    /// Start from these weights (e.g. a backbone pre-trained on scene-only data) instead of
+    /// the seed's initialisation; same network sizes required.
+    pub init: Option<PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -204,6 +207,7 @@ impl Default for TrainConfig {
             weights: LossWeights::default(),
             time_budget_s: 0.0,
             max_steps: 0,
+            init: None,
         }
     }
 }
@@ -229,6 +233,18 @@ impl TrainConfig {
         Self {
             epochs: 60,
             max_steps: 1148,
+            ..Self::default()
+        }
+    }
+
+    /// Pre-training on a scene-only dataset (`parta collect --preset scenes`): the segmentation,
+    /// NPCS and offset heads on many clouds, 8 clouds a step (274 ms a step on 2 idle cores,
+    /// docs/benchmarks.md), a fixed step count so the result does not depend on the machine.
+    pub fn scenes() -> Self {
+        Self {
+            epochs: 16,
+            clouds_per_step: 8,
+            max_steps: 7000,
             ..Self::default()
         }
     }
@@ -404,6 +420,9 @@ pub fn train(
     }
     let dev = Device::Cpu;
     let model = Model::new(config.model.clone(), &dev, config.seed)?;
+    if let Some(init) = &config.init {
+        model.load_weights(init)?;
+    }
     let mut first_epoch = 0;
     if resume {
         let state_path = checkpoint_state_path(out);
@@ -1235,6 +1254,81 @@ pub(crate) mod tests {
         })
         .expect("resume");
         assert!(resumed.is_empty(), "all epochs were done: {resumed:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn train_starts_from_init_weights() {
+        let scenes: Vec<TrainScene> = (0..4).map(toy_scene).collect();
+        let dir = std::env::temp_dir().join(format!("parta-train-init-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let start = Model::new(ModelConfig::tiny(), &Device::Cpu, 99).expect("model");
+        let start_path = dir.join("start.safetensors");
+        start.save(&start_path).expect("save");
+        // No learning (lr 0, no decay): the output is the starting point.
+        let frozen = TrainConfig {
+            learning_rate: 0.0,
+            weight_decay: 0.0,
+            max_steps: 1,
+            ..TrainConfig::tiny()
+        };
+        let weights = |init: Option<PathBuf>, name: &str| {
+            let out = dir.join(name);
+            let config = TrainConfig {
+                init,
+                ..frozen.clone()
+            };
+            train(&scenes, &config, &out, false, &mut |_| {}).expect("train");
+            let model = Model::load(&out, &Device::Cpu).expect("load");
+            model
+                .vars()
+                .iter()
+                .map(|v| {
+                    v.flatten_all()
+                        .and_then(|t| t.to_vec1::<f32>())
+                        .expect("values")
+                })
+                .collect::<Vec<_>>()
+        };
+        let original: Vec<Vec<f32>> = start
+            .vars()
+            .iter()
+            .map(|v| {
+                v.flatten_all()
+                    .and_then(|t| t.to_vec1::<f32>())
+                    .expect("values")
+            })
+            .collect();
+        assert_eq!(
+            weights(Some(start_path.clone()), "from-init.safetensors"),
+            original
+        );
+        assert_ne!(weights(None, "fresh.safetensors"), original);
+        // Weights of another network are refused, naming the tensor.
+        let other = Model::new(
+            ModelConfig {
+                head_hidden: 5,
+                ..ModelConfig::tiny()
+            },
+            &Device::Cpu,
+            1,
+        )
+        .expect("model");
+        let other_path = dir.join("other.safetensors");
+        other.save(&other_path).expect("save");
+        let config = TrainConfig {
+            init: Some(other_path),
+            ..frozen
+        };
+        let err = train(
+            &scenes,
+            &config,
+            &dir.join("x.safetensors"),
+            false,
+            &mut |_| {},
+        )
+        .expect_err("other sizes");
+        assert!(matches!(err, ModelError::TensorMismatch { .. }), "{err}");
         let _ = std::fs::remove_dir_all(&dir);
     }
 
