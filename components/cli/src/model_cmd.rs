@@ -109,7 +109,10 @@ pub struct MetricsArgs {
     pub data: PathBuf,
 }
 
-/// Reads every scene of a dataset as training scenes.
+/// Scenes with fewer points are not used (the kNN graph needs more than `k`).
+const MIN_SCENE_POINTS: usize = 64;
+
+/// Reads every scene of a dataset as training scenes (skipping scenes without a cloud).
 pub fn load_scenes(dir: &Path) -> Result<Vec<TrainScene>> {
     let manifest_path = dir.join("manifest.json");
     let manifest = Manifest::read(&manifest_path)?;
@@ -117,11 +120,25 @@ pub fn load_scenes(dir: &Path) -> Result<Vec<TrainScene>> {
         bail!("{}: the dataset has no shards", manifest_path.display());
     }
     let mut scenes = Vec::new();
+    let mut empty = 0;
     for entry in &manifest.shards {
         let path = dir.join(&entry.file);
         let shard = Shard::read(&path)?;
-        scenes.extend(
-            shard_scenes(&shard).with_context(|| format!("converting {}", path.display()))?,
+        for scene in
+            shard_scenes(&shard).with_context(|| format!("converting {}", path.display()))?
+        {
+            // A viewpoint that saw nothing in the workspace (parta collect keeps its record).
+            if scene.positions.len() < MIN_SCENE_POINTS {
+                empty += 1;
+            } else {
+                scenes.push(scene);
+            }
+        }
+    }
+    if empty > 0 {
+        eprintln!(
+            "{}: skipped {empty} scene(s) with fewer than {MIN_SCENE_POINTS} points",
+            dir.display()
         );
     }
     Ok(scenes)

@@ -217,14 +217,24 @@ pub fn build_scene(
         ..Default::default()
     };
     let mut cloud = Vec::new();
-    sensor
-        .process(
-            &header,
-            &frame.depth,
-            Some(LabelImage::new(&label_header, &frame.labels)),
-            &mut cloud,
-        )
-        .map_err(|e| CollectError::Sensor(format!("scene {}: {e}", record.index)))?;
+    match sensor.process(
+        &header,
+        &frame.depth,
+        Some(LabelImage::new(&label_header, &frame.labels)),
+        &mut cloud,
+    ) {
+        Ok(_) => {}
+        // A viewpoint that shows nothing inside the workspace is a scene without points: kept
+        // (its record stays in the manifest, its cloud is empty), skipped by training.
+        Err(
+            e @ (parta_sensor::FrameError::EmptyWorkspace { .. }
+            | parta_sensor::FrameError::NoDepth { .. }),
+        ) => {
+            tracing::warn!(scene = record.index, "empty cloud: {e}");
+            cloud.clear();
+        }
+        Err(e) => return Err(CollectError::Sensor(format!("scene {}: {e}", record.index))),
+    }
 
     let (instances, class, instance, npcs) = label_cloud(world, &cloud);
     let samples = sample_points(seed, record.index, &instances, &instance, points);

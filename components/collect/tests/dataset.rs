@@ -242,3 +242,26 @@ fn scene_only_and_test_split_datasets() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&train_dir);
 }
+
+#[test]
+fn a_viewpoint_that_sees_nothing_in_the_workspace_is_an_empty_scene_not_an_error() {
+    let dir = temp_dir("empty-workspace");
+    let mut config = CollectConfig {
+        scenes: 2,
+        ..tiny()
+    };
+    // A workspace box far from every object: no pixel lands in it.
+    config.sensor.workspace_min_m = [50.0, 50.0, 50.0];
+    config.sensor.workspace_max_m = [51.0, 51.0, 51.0];
+    let summary = collect(&dir, &config, &opts(2, None)).expect("collect");
+    assert!(summary.complete);
+    assert_eq!(summary.trials, 0);
+    let manifest = parta_collect::Manifest::read(&dir.join(MANIFEST_FILE)).expect("manifest");
+    assert_eq!(manifest.scenes.len(), 2, "the records stay");
+    for entry in &manifest.shards {
+        let shard = parta_collect::Shard::read(&dir.join(&entry.file)).expect("shard");
+        assert_eq!(shard.point_count(), 0);
+        assert_eq!(shard.sample_count(), 0);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
