@@ -715,6 +715,25 @@ mod tests {
     }
 
     #[test]
+    fn recording_gather_max_takes_at_most_2_pow_24_source_rows() {
+        // The winners travel as f32, exact up to 2^24: one row more is refused, not rounded.
+        let idx = Tensor::from_vec(vec![0u32], (1, 1), &Device::Cpu).expect("idx");
+        for (rows, ok) in [
+            (MAX_EXACT_F32_INDEX, true),
+            (MAX_EXACT_F32_INDEX + 1, false),
+        ] {
+            let src = Var::zeros((rows, 1), candle_core::DType::F32, &Device::Cpu).expect("src");
+            let out = gather_max(src.as_tensor(), &idx, true);
+            assert_eq!(out.is_ok(), ok, "{rows} rows");
+            if let Err(e) = out {
+                assert!(e.to_string().contains("at most 16777216"), "{e}");
+            }
+            // Without recording any row count works.
+            assert!(gather_max(src.as_tensor(), &idx, false).is_ok());
+        }
+    }
+
+    #[test]
     fn column_max_matches_max_keepdim_and_breaks_ties_first() {
         let mut rng = SplitMix64::new(3);
         for quantum in [None, Some(0.5)] {
