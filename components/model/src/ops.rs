@@ -618,7 +618,12 @@ mod tests {
     #[test]
     fn gather_max_matches_the_stock_composition_without_ties() {
         let mut rng = SplitMix64::new(1);
-        for &(rows, n, k, c) in &[(50, 50, 8, 16), (300, 200, 16, 64), (7, 3, 1, 5)] {
+        for &(rows, n, k, c) in &[
+            (50, 50, 8, 16),
+            (300, 200, 16, 64),
+            (7, 3, 1, 5),
+            (40, 30, 6, 7),
+        ] {
             let src = Var::from_tensor(&random(&mut rng, rows, c, None)).expect("var");
             let idx = indices(&mut rng, n, k, rows, true);
             let w = random(&mut rng, n, c, None); // a loss Σ w·out gives a random upstream grad
@@ -661,7 +666,7 @@ mod tests {
     #[test]
     fn gather_max_with_ties_gives_the_gradient_to_the_first_maximum() {
         let mut rng = SplitMix64::new(2);
-        let (rows, n, k, c) = (40, 60, 12, 8);
+        let (rows, n, k, c) = (40, 60, 12, 10); // 10: two SIMD blocks and a scalar tail
         // Values on a 0.5 grid and repeated indices: most maxima are tied.
         let src_t = random(&mut rng, rows, c, Some(0.5));
         let src = Var::from_tensor(&src_t).expect("var");
@@ -730,6 +735,22 @@ mod tests {
             }
             // Without recording any row count works.
             assert!(gather_max(src.as_tensor(), &idx, false).is_ok());
+        }
+    }
+
+    #[test]
+    fn column_max_grad_rejects_mis_shaped_max_or_gradient() {
+        let dev = Device::Cpu;
+        let x = Tensor::zeros((4, 3), candle_core::DType::F32, &dev).expect("x");
+        let good = Tensor::zeros((1, 3), candle_core::DType::F32, &dev).expect("good");
+        let bad = Tensor::zeros((1, 2), candle_core::DType::F32, &dev).expect("bad");
+        assert!(x.apply_op3_no_bwd(&good, &good, &ColumnMaxGrad).is_ok());
+        for (max, grad) in [(&bad, &good), (&good, &bad)] {
+            let err = x
+                .apply_op3_no_bwd(max, grad, &ColumnMaxGrad)
+                .expect_err("shape")
+                .to_string();
+            assert!(err.contains("max and grad must be [1, 3]"), "{err}");
         }
     }
 
