@@ -1,6 +1,7 @@
 //! parta's model library: pose fitting from NPCS ([`pose`]), neighbour indices in plain Rust
-//! ([`knn`]), the candle networks ([`net`]) and their custom CPU ops ([`ops`]) of the part-aware affordance method
-//! (`seed/paper.md` §3.1).
+//! ([`knn`]), the candle networks ([`net`]) of the part-aware affordance method
+//! (`seed/paper.md` §3.1), their custom CPU ops ([`ops`]) and the process settings they run
+//! best with ([`tuning`]).
 #![warn(missing_docs)]
 
 pub mod infer;
