@@ -201,20 +201,28 @@ pub fn shard_scenes(shard: &Shard) -> Result<Vec<TrainScene>> {
 fn print_metrics(m: &Metrics) {
     println!(
         "  segmentation mIoU {:.3} | instance acc {:.3} | NPCS err {:.4} | rot err {:.1}° | \
-         trans err {:.3} m\n  affordance L2 {:.4} | corr {:.3} | part ranking acc {:.3} ({} of {} pairs \
-         found) | scenes {}",
+         trans err {:.3} m",
         m.segmentation_miou,
         m.instance_accuracy,
         m.npcs_error,
         m.rotation_error_deg,
         m.translation_error_m,
-        m.affordance_l2,
-        m.affordance_correlation,
-        m.part_ranking_accuracy,
-        m.part_ranking_pairs[1],
-        m.part_ranking_pairs[0],
-        m.scenes
     );
+    if m.affordance_l2.is_nan() {
+        // A scene-only dataset (`parta collect --points 0`) has no interaction labels.
+        println!("  affordance: no labelled points | scenes {}", m.scenes);
+    } else {
+        println!(
+            "  affordance L2 {:.4} | corr {:.3} | part ranking acc {:.3} ({} of {} pairs found) \
+             | scenes {}",
+            m.affordance_l2,
+            m.affordance_correlation,
+            m.part_ranking_accuracy,
+            m.part_ranking_pairs[1],
+            m.part_ranking_pairs[0],
+            m.scenes
+        );
+    }
 }
 
 /// `parta train`.
