@@ -298,11 +298,8 @@ impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
     pub fn create(self) -> Result<Subscriber<T>, RuntimeError> {
         let (data, event) = open_services::<T>(self.rt)?;
         let name = self.rt.service_name(T::NAME);
-        let inner = data
-            .subscriber_builder()
-            .buffer_size(self.queue_depth)
-            .create()
-            .map_err(|e| RuntimeError::ipc("subscriber", &name, e))?;
+        // The listener first: a publisher that sees this subscriber may send at once, and its
+        // notification must find a listener, or the sample sits unnoticed until the next one.
         let listener = if self.polling {
             None
         } else {
@@ -313,6 +310,11 @@ impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
                     .map_err(|e| RuntimeError::ipc("listener", &name, e))?,
             )
         };
+        let inner = data
+            .subscriber_builder()
+            .buffer_size(self.queue_depth)
+            .create()
+            .map_err(|e| RuntimeError::ipc("subscriber", &name, e))?;
         Ok(Subscriber {
             inner,
             listener,

@@ -513,9 +513,6 @@ pub fn run(
         "affordance: waiting for {}",
         rt.service_name(PartsTopic::NAME)
     );
-    // Samples published after this node subscribed but before its listeners were attached
-    // woke nobody: handle what is already queued once, then on events.
-    core.on_parts(&parts, &clouds);
     let result = waitset
         .wait_and_process(|id| {
             if id.has_event_from(&cloud_guard) {

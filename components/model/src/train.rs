@@ -1257,6 +1257,19 @@ pub(crate) mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
+    /// Every variable's values, in [`Model::vars`] order.
+    fn values(model: &Model) -> Vec<Vec<f32>> {
+        model
+            .vars()
+            .iter()
+            .map(|v| {
+                v.flatten_all()
+                    .and_then(|t| t.to_vec1::<f32>())
+                    .expect("values")
+            })
+            .collect()
+    }
+
     #[test]
     fn train_starts_from_init_weights() {
         let scenes: Vec<TrainScene> = (0..4).map(toy_scene).collect();
@@ -1279,26 +1292,9 @@ pub(crate) mod tests {
                 ..frozen.clone()
             };
             train(&scenes, &config, &out, false, &mut |_| {}).expect("train");
-            let model = Model::load(&out, &Device::Cpu).expect("load");
-            model
-                .vars()
-                .iter()
-                .map(|v| {
-                    v.flatten_all()
-                        .and_then(|t| t.to_vec1::<f32>())
-                        .expect("values")
-                })
-                .collect::<Vec<_>>()
+            values(&Model::load(&out, &Device::Cpu).expect("load"))
         };
-        let original: Vec<Vec<f32>> = start
-            .vars()
-            .iter()
-            .map(|v| {
-                v.flatten_all()
-                    .and_then(|t| t.to_vec1::<f32>())
-                    .expect("values")
-            })
-            .collect();
+        let original = values(&start);
         assert_eq!(
             weights(Some(start_path.clone()), "from-init.safetensors"),
             original

@@ -393,9 +393,6 @@ pub fn run(
         "segmenter: waiting for {}",
         rt.service_name(CloudTopic::NAME)
     );
-    // A cloud published after this node subscribed but before its listener was attached woke
-    // nobody: handle what is already queued once, then on events.
-    core.on_cloud(&clouds);
     let result = waitset
         .wait_and_process(|id| {
             if id.has_event_from(&cloud_guard) {
