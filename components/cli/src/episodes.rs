@@ -134,6 +134,55 @@ pub struct EpisodesArgs {
     /// in the system's temporary directory).
     #[arg(long)]
     pub work_dir: Option<PathBuf>,
+    /// Set one node setting for every episode, `NODE.KEY=VALUE` with the node's name in the
+    /// launch file and a TOML value (repeatable), e.g. `--set policy.informed_actions=true`
+    /// or `--set segmenter.weights='"w.safetensors"'`.
+    #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// Applies one `--set NODE.KEY=VALUE` to the launch document; the error names what is wrong.
+fn apply_setting(doc: &mut toml::Table, assignment: &str) -> Result<()> {
+    let (path, value) = assignment
+        .split_once('=')
+        .ok_or_else(|| anyhow!("--set {assignment:?}: expected NODE.KEY=VALUE"))?;
+    let (node_name, key) = path
+        .trim()
+        .split_once('.')
+        .filter(|(n, k)| !n.is_empty() && !k.is_empty())
+        .ok_or_else(|| anyhow!("--set {assignment:?}: expected NODE.KEY before '='"))?;
+    let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {}", value.trim()))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .ok_or_else(|| {
+            anyhow!(
+                "--set {assignment:?}: {:?} is not a TOML value",
+                value.trim()
+            )
+        })?;
+    let node = doc
+        .get_mut("node")
+        .and_then(toml::Value::as_array_mut)
+        .into_iter()
+        .flatten()
+        .filter_map(toml::Value::as_table_mut)
+        .find(|n| n.get("name").and_then(toml::Value::as_str) == Some(node_name))
+        .ok_or_else(|| anyhow!("--set {assignment:?}: no node named {node_name:?}"))?;
+    // Dotted keys reach into nested tables (`sim.object.category=...`).
+    let mut table = node;
+    let mut walked = format!("{node_name}.settings");
+    let mut parts: Vec<&str> = std::iter::once("settings").chain(key.split('.')).collect();
+    let last = parts.pop().expect("at least the key");
+    for part in parts {
+        table = table
+            .entry(part)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| anyhow!("--set {assignment:?}: {walked} is not a table"))?;
+        walked = format!("{walked}.{part}");
+    }
+    table.insert(last.trim().to_owned(), value);
+    Ok(())
 }
 
 /// One articulated part as the sim reported it during an episode.
@@ -168,9 +217,24 @@ pub struct Truth {
     pub messages: u64,
     /// Messages lost to queue overflow (the maximum may then be slightly under the truth).
     pub lost: u64,
+    /// The furthest opening fraction over all parts through the episode, as
+    /// `(sim time ns, fraction)`: the first message and every change of at least
+    /// [`SERIES_STEP`] (not written out; [`Truth::at`] reads it).
+    #[serde(skip)]
+    pub series: Vec<(u64, f64)>,
 }
 
+/// Resolution of [`Truth::series`] (fraction of the range).
+pub const SERIES_STEP: f64 = 0.01;
+
 impl Truth {
+    /// The furthest opening fraction over all parts at sim time `t_ns` (the last recorded
+    /// change at or before it), within [`SERIES_STEP`].
+    pub fn at(&self, t_ns: u64) -> Option<f64> {
+        let i = self.series.partition_point(|&(t, _)| t <= t_ns);
+        (i > 0).then(|| self.series[i - 1].1)
+    }
+
     /// The part that opened furthest.
     pub fn best(&self) -> Option<&PartTruth> {
         self.parts
@@ -243,12 +307,14 @@ fn record(
     let mut by_id: BTreeMap<u16, PartTruth> = BTreeMap::new();
     let mut order: Vec<u16> = Vec::new();
     let mut messages = 0u64;
+    let mut series = Vec::new();
     loop {
         let stopping = stop.load(Ordering::Acquire);
         loop {
             match sub.receive() {
                 Ok(Some(sample)) => {
                     messages += 1;
+                    let sim_time_ns = sample.header().sim_time_ns;
                     for s in sample.payload() {
                         let range = s.upper - s.lower;
                         let fraction = if range > 0.0 {
@@ -281,6 +347,16 @@ fn record(
                         entry.final_fraction = fraction;
                         entry.final_position = s.position;
                     }
+                    let furthest = by_id
+                        .values()
+                        .map(|p| p.final_fraction)
+                        .fold(f64::NEG_INFINITY, f64::max);
+                    if series
+                        .last()
+                        .is_none_or(|&(_, f): &(u64, f64)| (furthest - f).abs() >= SERIES_STEP)
+                    {
+                        series.push((sim_time_ns, furthest));
+                    }
                 }
                 Ok(None) => break,
                 Err(ReceiveError::Invalid(_)) => continue,
@@ -298,6 +374,7 @@ fn record(
         parts: order.iter().map(|id| by_id[id].clone()).collect(),
         messages,
         lost: sub.stats().lost,
+        series,
     })
 }
 
@@ -438,6 +515,10 @@ pub struct EpisodeRow {
     pub steps: Option<u64>,
     /// Last perceived progress.
     pub perceived_progress: Option<f64>,
+    /// Per step: the furthest true opening fraction when the step's observation was captured,
+    /// then the step's perceived progress after it (`[true before, perceived after]`), so a
+    /// step's perceived progress compares with the next step's true value.
+    pub step_truth: Vec<[Option<f64>; 2]>,
     /// The launcher's exit code (None: killed).
     pub launcher_exit: Option<i32>,
     /// The episode ran into `--timeout-s`.
@@ -721,8 +802,11 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
         .with_context(|| format!("reading {}", args.launch.display()))?;
     // Validate as `parta launch` would before rewriting anything.
     parta_runtime::launch::LaunchFile::parse(&text, &args.launch)?;
-    let base: toml::Table =
+    let mut base: toml::Table =
         toml::from_str(&text).with_context(|| format!("parsing {}", args.launch.display()))?;
+    for assignment in &args.set {
+        apply_setting(&mut base, assignment)?;
+    }
     check_weights(&base)?;
     let base_dir = std::path::absolute(&args.launch)?
         .parent()
@@ -782,6 +866,19 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
             .and_then(|t| serde_json::from_str(&t).ok());
         let field = |k: &str| summary.as_ref().and_then(|s| s.get(k));
         let best_part = truth.best().cloned();
+        let step_truth: Vec<[Option<f64>; 2]> = field("step_records")
+            .and_then(Value::as_array)
+            .into_iter()
+            .flatten()
+            .map(|r| {
+                [
+                    r["observation_driver_time_ns"]
+                        .as_u64()
+                        .and_then(|t| truth.at(t)),
+                    r["progress_after"].as_f64(),
+                ]
+            })
+            .collect();
         let row = EpisodeRow {
             index,
             category: category.name(),
@@ -797,6 +894,7 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
             reason: field("reason").and_then(Value::as_str).map(str::to_owned),
             steps: field("steps").and_then(Value::as_u64),
             perceived_progress: field("progress").and_then(Value::as_f64),
+            step_truth,
             launcher_exit,
             timed_out,
             wall_time_s,
@@ -882,6 +980,44 @@ executable = "parta-policy"
             json: None,
             timeout_s: 1.0,
             work_dir: None,
+            set: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn truth_at_a_time_is_the_last_change_before_it() {
+        let truth = Truth {
+            series: vec![(100, 0.1), (200, 0.4), (300, 0.35)],
+            ..Truth::default()
+        };
+        assert_eq!(truth.at(99), None);
+        assert_eq!(truth.at(100), Some(0.1));
+        assert_eq!(truth.at(250), Some(0.4));
+        assert_eq!(truth.at(300), Some(0.35));
+        assert_eq!(truth.at(u64::MAX), Some(0.35));
+        assert_eq!(Truth::default().at(5), None);
+    }
+
+    #[test]
+    fn set_overrides_one_setting_of_a_named_node_and_names_what_is_wrong() {
+        let mut doc: toml::Table = toml::from_str(BASE).unwrap();
+        apply_setting(&mut doc, "sim.physics_hz = 960").unwrap();
+        apply_setting(&mut doc, "sim.object.category=\"safe\"").unwrap();
+        apply_setting(&mut doc, r#"sim.note="a b""#).unwrap();
+        let sim = settings_of(&mut doc, "parta-sim").unwrap();
+        assert_eq!(sim["physics_hz"].as_integer(), Some(960));
+        assert_eq!(sim["note"].as_str(), Some("a b"));
+        assert_eq!(sim["clock"].as_str(), Some("lockstep"), "the rest stays");
+        assert_eq!(sim["object"]["category"].as_str(), Some("safe"));
+        for (bad, says) in [
+            ("sim.physics_hz", "NODE.KEY=VALUE"),
+            ("physics_hz=1", "NODE.KEY before"),
+            ("nosuch.key=1", "no node named \"nosuch\""),
+            ("sim.clock=lock step", "not a TOML value"),
+            ("sim.clock.x=1", "not a table"),
+        ] {
+            let e = apply_setting(&mut doc, bad).unwrap_err().to_string();
+            assert!(e.contains(says) && e.contains("--set"), "{bad}: {e}");
         }
     }
 
@@ -941,6 +1077,7 @@ executable = "parta-policy"
             reason: None,
             steps: perceived.map(|_| 2),
             perceived_progress: None,
+            step_truth: Vec::new(),
             launcher_exit: Some(0),
             timed_out: false,
             wall_time_s: 1.0,
