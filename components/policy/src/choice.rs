@@ -2,7 +2,12 @@
 
 use parta_schemas::{AffordanceHeader, PartClass, PartScore, PointAffordance, Primitive};
 
-use crate::geometry::{Action, Vec3, rotation};
+use tracing::info;
+
+use crate::geometry::{self, Action, PullPath, Vec3, rotation};
+use crate::opening::{bar_direction, bar_frame, estimate};
+use crate::progress::{Articulation, target_instance};
+use crate::settings::PolicySettings;
 
 /// The part, point and primitive chosen for one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,6 +46,9 @@ fn unit(v: [f32; 3]) -> Option<Vec3> {
 
 /// Most candidate points per part in [`rank`]: the part's best point and the next best ones.
 pub const MAX_POINTS_PER_PART: usize = 4;
+/// Most candidate points per part when [`informed`] filters them: a refused candidate costs
+/// no step, so more of each part is looked at before the part is given up.
+pub const INFORMED_POINTS_PER_PART: usize = 16;
 /// Candidate points of one part lie at least this far apart (m): a neighbour of a point whose
 /// approach failed would fail the same way.
 pub const MIN_CANDIDATE_SPACING_M: f64 = 0.02;
@@ -69,6 +77,17 @@ pub fn rank(
     points: &[PointAffordance],
     min_score: f32,
 ) -> Result<Vec<Choice>, NothingActionable> {
+    rank_up_to(header, points, min_score, MAX_POINTS_PER_PART)
+}
+
+/// [`rank`] with up to `per_part` candidates per part (at least 1).
+pub fn rank_up_to(
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    min_score: f32,
+    per_part: usize,
+) -> Result<Vec<Choice>, NothingActionable> {
+    let per_part = per_part.max(1);
     let count = (header.part_count as usize).min(header.parts.len());
     let mut parts: Vec<_> = header.parts[..count]
         .iter()
@@ -96,7 +115,7 @@ pub fn rank(
         });
         let first = ranked.len();
         for index in std::iter::once(part.best_point).chain(order) {
-            if ranked.len() - first >= MAX_POINTS_PER_PART {
+            if ranked.len() - first >= per_part {
                 break;
             }
             let Some(choice) = candidate(part, class, points, index) else {
@@ -144,9 +163,212 @@ fn candidate(
             direction,
             primitive,
             part_rotation: rotation(&part.world_from_part),
+            pull_path: None,
         },
     })
 }
+
+/// A push presses the surface along `−n`, so it can open a part only where the surface faces
+/// against the opening motion `t` of the point: `n · t` at most this (the back of an ajar
+/// door's free edge, the inside of a drawer front). A push on a door's or drawer's front face
+/// (`n · t ≈ 1`) can only close it.
+pub const PUSH_MAX_NORMAL_ALONG_OPENING: f64 = -0.2;
+/// An allowed push moves along its proposed direction if that keeps at least this component
+/// along the opening motion, else along the opening motion itself.
+pub const PUSH_MIN_DIRECTION_ALONG_OPENING: f64 = 0.3;
+
+/// Why [`informed`] passes a candidate over.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    /// A push on a surface that faces the way the part opens.
+    #[error(
+        "a push there can only close the part: normal · opening direction {normal_along:.2} \
+         > {PUSH_MAX_NORMAL_ALONG_OPENING}"
+    )]
+    PushCloses {
+        /// `n · t` at the point.
+        normal_along: f64,
+    },
+}
+
+/// Bounds a candidate of [`rank`] by how its part opens, as the observation tells
+/// ([`crate::opening`]): the articulated part is the acted one or, for a handle, the door or
+/// drawer it sits on ([`target_instance`]).
+///
+/// - A fixed handle is pulled (a push on it presses the part's front), with the fingers
+///   closing across the bar's observed length.
+/// - A pull moves along the opening motion: a drawer straight out along its front normal by
+///   [`PolicySettings::drawer_pull_distance_m`], a door on an arc of
+///   [`PolicySettings::door_pull_arc_rad`] about its likely hinge.
+/// - A push is refused where it can only close the part ([`PUSH_MAX_NORMAL_ALONG_OPENING`]);
+///   an allowed one never moves against the opening ([`PUSH_MIN_DIRECTION_ALONG_OPENING`]).
+///
+/// A candidate whose part's opening cannot be told (no articulated part near, too few points)
+/// is returned unchanged.
+pub fn informed(
+    choice: Choice,
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    s: &PolicySettings,
+) -> Result<Choice, Refusal> {
+    let mut out = choice;
+    let a = &mut out.action;
+    let Some(opening) = target_instance(header, points, choice.instance)
+        .and_then(|target| estimate(header, points, target, &a.point))
+    else {
+        return Ok(out);
+    };
+    let handle = matches!(
+        choice.class,
+        PartClass::LineFixedHandle | PartClass::RoundFixedHandle
+    );
+    if handle {
+        a.primitive = Primitive::Pull;
+        if let Some(bar) = bar_direction(points, choice.instance, &opening.outward) {
+            a.part_rotation = bar_frame(&opening.outward, &bar);
+        }
+    }
+    let t = opening.direction_at(&a.point);
+    match a.primitive {
+        Primitive::Pull => {
+            a.direction = t;
+            a.pull_path = Some(match (opening.articulation, opening.hinge) {
+                (Articulation::Revolute, Some(hinge)) => PullPath::Arc {
+                    hinge,
+                    angle: s.door_pull_arc_rad,
+                },
+                _ => PullPath::Straight {
+                    distance: s.drawer_pull_distance_m,
+                },
+            });
+        }
+        Primitive::Push => {
+            let normal_along = a.normal.dot(&t);
+            if normal_along > PUSH_MAX_NORMAL_ALONG_OPENING {
+                return Err(Refusal::PushCloses { normal_along });
+            }
+            if a.direction.dot(&t) < PUSH_MIN_DIRECTION_ALONG_OPENING {
+                a.direction = t;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The best candidate of one message ([`rank`]) not in `tried` whose first goal can be
+/// planned; every candidate acted on or found unplannable joins `tried`. Unplannable ones
+/// (e.g. an approach that leaves the workspace) are passed over without spending a step.
+/// With [`PolicySettings::informed_actions`] each is bounded by [`informed`] first, parts
+/// below `min_part_score` follow the others, and after every proposal each refused push is
+/// offered once more as a pull at its point, and candidates within
+/// [`MIN_CANDIDATE_SPACING_M`] of a point in `avoid` (acted on before without progress) are
+/// passed over. The error says why none is left.
+pub fn next_candidate(
+    s: &PolicySettings,
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    tried: &mut Vec<u32>,
+    avoid: &[Vec3],
+) -> Result<Choice, String> {
+    // Informed, parts below `min_part_score` come after every part above it (the ranking is
+    // by score) instead of not at all: a candidate refused there costs no step, and a part the
+    // network scored low may still be one a pull can open.
+    let (min_score, per_part) = if s.informed_actions {
+        (0.0, INFORMED_POINTS_PER_PART)
+    } else {
+        (s.min_part_score, MAX_POINTS_PER_PART)
+    };
+    let ranked = rank_up_to(header, points, min_score, per_part).map_err(|e| e.to_string())?;
+    let tried_before = ranked
+        .iter()
+        .filter(|c| tried.contains(&c.point_index))
+        .count();
+    let (h, p) = (header, points);
+    // First every candidate as proposed (informed: bounded, refused ones passed over), then,
+    // informed, each refused push again as a pull at its point (keyed apart in `tried`): the
+    // network chose the place, only the primitive could not open the part there.
+    let proposed = ranked.iter().map(|c| (c.point_index, *c, false));
+    let fallback = ranked
+        .iter()
+        .filter(|_| s.informed_actions)
+        .map(|c| (c.point_index | PULL_FALLBACK_KEY, *c, true));
+    let mut unplannable = 0;
+    for (key, choice, as_pull) in proposed.chain(fallback) {
+        if tried.contains(&key) {
+            continue;
+        }
+        if s.informed_actions
+            && avoid
+                .iter()
+                .any(|p| (p - choice.action.point).norm() < MIN_CANDIDATE_SPACING_M)
+        {
+            continue;
+        }
+        let choice = if !s.informed_actions {
+            tried.push(key);
+            choice
+        } else {
+            let refused = informed(choice, h, p, s).err();
+            if as_pull != refused.is_some() {
+                // The proposal pass does not act on refused ones, the fallback only on them.
+                if let (false, Some(e)) = (as_pull, refused) {
+                    unplannable += 1;
+                    info!(
+                        instance = choice.instance,
+                        point = choice.point_index,
+                        "passing over a candidate: {e}"
+                    );
+                }
+                continue;
+            }
+            tried.push(key);
+            let mut choice = choice;
+            if as_pull {
+                choice.action.primitive = Primitive::Pull;
+            }
+            match informed(choice, h, p, s) {
+                Ok(choice) => choice,
+                Err(e) => {
+                    unplannable += 1;
+                    info!(point = choice.point_index, "passing over a candidate: {e}");
+                    continue;
+                }
+            }
+        };
+        match geometry::first_goal(&choice.action, s) {
+            Ok(_) => {
+                let a = &choice.action;
+                info!(
+                    instance = choice.instance,
+                    primitive = a.primitive.name(),
+                    point = ?a.point.as_slice(),
+                    normal = ?a.normal.as_slice(),
+                    direction = ?a.direction.as_slice(),
+                    pull_path = ?a.pull_path,
+                    fallback = as_pull,
+                    "candidate"
+                );
+                return Ok(choice);
+            }
+            Err(e) => {
+                unplannable += 1;
+                info!(
+                    instance = choice.instance,
+                    point = choice.point_index,
+                    "passing over an unplannable candidate: {e}"
+                );
+            }
+        }
+    }
+    Err(format!(
+        "no candidate left: {} ranked, {tried_before} tried before, {unplannable} refused or \
+         unplannable",
+        ranked.len()
+    ))
+}
+
+/// Marks a refused push tried again as a pull in `tried` (payload indices stay far below).
+pub const PULL_FALLBACK_KEY: u32 = 1 << 31;
 
 #[cfg(test)]
 mod tests {
@@ -266,5 +488,214 @@ mod tests {
         assert_eq!(order, vec![(1, 7), (1, 6), (0, 1), (0, 3), (0, 4)]);
         assert_eq!(choose(&h, &points, 0.05).unwrap(), ranked[0]);
         assert!(ranked.iter().all(|c| c.score >= 0.6));
+    }
+
+    fn informed_settings() -> PolicySettings {
+        PolicySettings {
+            informed_actions: true,
+            ..PolicySettings::default()
+        }
+    }
+
+    /// A closed side-hinged door at x = 0.5 (y in [0, 0.4], z in [0.2, 1.0], front +x) with a
+    /// vertical bar handle near its free edge y = 0.37, and the message that perceives them.
+    fn door_with_handle() -> (AffordanceHeader, Vec<PointAffordance>) {
+        let mut points = Vec::new();
+        for a in 0..=20 {
+            for b in 0..=20 {
+                points.push(PointAffordance {
+                    position: [0.5, 0.4 * a as f32 / 20.0, 0.2 + 0.8 * b as f32 / 20.0],
+                    normal: [1.0, 0.0, 0.0],
+                    direction: [-1.0, 0.0, 0.0],
+                    instance: 0,
+                    primitive: Primitive::Push as u8,
+                    ..Default::default()
+                });
+            }
+        }
+        for b in 0..=20 {
+            for a in 0..3 {
+                points.push(PointAffordance {
+                    position: [0.53, 0.365 + 0.005 * a as f32, 0.5 + 0.2 * b as f32 / 20.0],
+                    normal: [1.0, 0.0, 0.0],
+                    direction: [-1.0, 0.0, 0.0],
+                    instance: 1,
+                    primitive: Primitive::Push as u8,
+                    ..Default::default()
+                });
+            }
+        }
+        let h = header(&[
+            part(0, PartClass::HingeDoor, 0.3, 0),
+            part(1, PartClass::LineFixedHandle, 0.7, points.len() as u32 - 30),
+        ]);
+        (h, points)
+    }
+
+    #[test]
+    fn a_handle_is_pulled_on_an_arc_about_the_far_edge_fingers_across_the_bar() {
+        let (h, points) = door_with_handle();
+        let s = PolicySettings::default();
+        let ranked = rank(&h, &points, 0.05).unwrap();
+        let handle = ranked[0];
+        assert_eq!(handle.class, PartClass::LineFixedHandle);
+        assert_eq!(handle.action.primitive, Primitive::Push, "as proposed");
+        let c = informed(handle, &h, &points, &s).unwrap();
+        assert_eq!(c.action.primitive, Primitive::Pull);
+        assert!(
+            c.action.direction.x > 0.99,
+            "outward: {:?}",
+            c.action.direction
+        );
+        let Some(PullPath::Arc { hinge, angle }) = c.action.pull_path else {
+            panic!("an arc: {:?}", c.action.pull_path);
+        };
+        assert_eq!(angle, s.door_pull_arc_rad);
+        assert!(
+            hinge.point.y.abs() < 0.03,
+            "hinge on the far edge: {hinge:?}"
+        );
+        // The fingers close across the vertical bar: along world y.
+        let y = c.action.orientation() * Vec3::y();
+        assert!(y.y.abs() > 0.99, "{y:?}");
+        // Everything else of the candidate stays.
+        assert_eq!(
+            (c.instance, c.point_index, c.action.point, c.action.normal),
+            (
+                handle.instance,
+                handle.point_index,
+                handle.action.point,
+                handle.action.normal
+            )
+        );
+    }
+
+    #[test]
+    fn a_push_on_the_front_of_a_door_is_refused_and_left_alone_when_not_informed() {
+        let (h, points) = door_with_handle();
+        let s = PolicySettings::default();
+        let ranked = rank(&h, &points, 0.05).unwrap();
+        let door = *ranked
+            .iter()
+            .find(|c| c.class == PartClass::HingeDoor)
+            .unwrap();
+        assert!(matches!(
+            informed(door, &h, &points, &s),
+            Err(Refusal::PushCloses { normal_along }) if normal_along > 0.99
+        ));
+    }
+
+    #[test]
+    fn drawers_are_pulled_straight_out_and_pushed_only_from_behind() {
+        let mut points: Vec<PointAffordance> = (0..=20)
+            .flat_map(|a| {
+                (0..=10).map(move |b| PointAffordance {
+                    position: [0.4, 0.5 * a as f32 / 20.0, 0.3 + 0.2 * b as f32 / 10.0],
+                    normal: [1.0, 0.0, 0.0],
+                    direction: [0.0, 1.0, 0.0],
+                    instance: 0,
+                    primitive: Primitive::Pull as u8,
+                    ..Default::default()
+                })
+            })
+            .collect();
+        let h = header(&[part(0, PartClass::SliderDrawer, 0.5, 0)]);
+        let s = PolicySettings::default();
+        let c = informed(rank(&h, &points, 0.05).unwrap()[0], &h, &points, &s).unwrap();
+        assert!((c.action.direction - Vec3::x()).norm() < 1e-9);
+        assert_eq!(
+            c.action.pull_path,
+            Some(PullPath::Straight {
+                distance: s.drawer_pull_distance_m
+            })
+        );
+        // A push at a point whose surface faces into the drawer (the back of its front) opens
+        // it; a sideways proposal is turned outward, one already outward is kept.
+        points[0].primitive = Primitive::Push as u8;
+        points[0].normal = [-1.0, 0.0, 0.0];
+        let push = rank(&h, &points, 0.05).unwrap()[0];
+        assert_eq!(push.action.primitive, Primitive::Push);
+        let c = informed(push, &h, &points, &s).unwrap();
+        assert!((c.action.direction - Vec3::x()).norm() < 1e-9);
+        assert_eq!(c.action.pull_path, None);
+        points[0].direction = [0.8, 0.6, 0.0];
+        let push = rank(&h, &points, 0.05).unwrap()[0];
+        let c = informed(push, &h, &points, &s).unwrap();
+        assert!((c.action.direction - Vec3::new(0.8, 0.6, 0.0)).norm() < 1e-6);
+        // The same push with the surface facing out (the drawer's front) is refused.
+        points[0].normal = [1.0, 0.0, 0.0];
+        let push = rank(&h, &points, 0.05).unwrap()[0];
+        assert!(informed(push, &h, &points, &s).is_err());
+    }
+
+    #[test]
+    fn a_part_without_a_joint_nearby_is_left_as_proposed() {
+        let points = [point(0.1, Primitive::Push), point(0.2, Primitive::Push)];
+        let h = header(&[part(0, PartClass::SliderButton, 0.5, 0)]);
+        let c = rank(&h, &points, 0.05).unwrap()[0];
+        assert_eq!(informed(c, &h, &points, &PolicySettings::default()), Ok(c));
+    }
+
+    #[test]
+    fn next_candidate_goes_handle_first_then_refused_pushes_as_pulls_then_gives_up() {
+        let (h, points) = door_with_handle();
+        let s = informed_settings();
+        let mut tried = Vec::new();
+        let mut seen = Vec::new();
+        while let Ok(c) = next_candidate(&s, &h, &points, &mut tried, &[]) {
+            assert_eq!(
+                c.action.primitive,
+                Primitive::Pull,
+                "every push here closes"
+            );
+            seen.push((c.class, c.point_index));
+            assert!(seen.len() < 100, "ends");
+        }
+        let handles = seen
+            .iter()
+            .take_while(|(class, _)| *class == PartClass::LineFixedHandle)
+            .count();
+        assert!(handles >= 2, "the handle's points first: {seen:?}");
+        let doors = &seen[handles..];
+        assert!(
+            !doors.is_empty() && doors.iter().all(|(c, _)| *c == PartClass::HingeDoor),
+            "then the door's refused pushes as pulls: {seen:?}"
+        );
+        // Each is offered once: asking again gives nothing new.
+        let err = next_candidate(&s, &h, &points, &mut tried, &[]).unwrap_err();
+        assert!(err.contains("no candidate left"), "{err}");
+
+        // As proposed: pushes, the part threshold applies, at most four points a part.
+        let raw = PolicySettings {
+            informed_actions: false,
+            min_part_score: 0.5,
+            ..PolicySettings::default()
+        };
+        let mut tried = Vec::new();
+        let mut n = 0;
+        while let Ok(c) = next_candidate(&raw, &h, &points, &mut tried, &[]) {
+            assert_eq!(c.action.primitive, Primitive::Push);
+            assert_eq!(c.class, PartClass::LineFixedHandle);
+            n += 1;
+        }
+        assert_eq!(n, MAX_POINTS_PER_PART);
+    }
+
+    #[test]
+    fn points_acted_on_without_progress_are_avoided_when_informed() {
+        let (h, points) = door_with_handle();
+        let s = informed_settings();
+        let first = next_candidate(&s, &h, &points, &mut Vec::new(), &[]).unwrap();
+        let avoid = [first.action.point + Vec3::new(0.0, 0.0, 0.01)];
+        let next = next_candidate(&s, &h, &points, &mut Vec::new(), &avoid).unwrap();
+        assert_ne!(next.point_index, first.point_index);
+        assert!((next.action.point - first.action.point).norm() >= MIN_CANDIDATE_SPACING_M);
+        let raw = PolicySettings {
+            informed_actions: false,
+            ..PolicySettings::default()
+        };
+        let a = next_candidate(&raw, &h, &points, &mut Vec::new(), &[]).unwrap();
+        let b = next_candidate(&raw, &h, &points, &mut Vec::new(), &[a.action.point]).unwrap();
+        assert_eq!(a, b, "the paper's policy as written has no such memory");
     }
 }

@@ -20,8 +20,9 @@
 //!   `contact + d L_push` closed (i) → retreat `+ n r` closed (t) → release there, open (i).
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
-use parta_schemas::{Pose, Primitive, Waypoint, segment_flags};
+use parta_schemas::{MAX_WAYPOINTS, Pose, Primitive, Waypoint, segment_flags};
 
+use crate::opening::Hinge;
 use crate::settings::PolicySettings;
 
 /// A world-frame vector, m or unitless.
@@ -59,6 +60,23 @@ pub fn gripper_orientation(n: &Vec3, part: &Rotation) -> Rotation {
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
 }
 
+/// How a pull moves once the fingers have closed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PullPath {
+    /// Along the action's direction by this distance (m).
+    Straight {
+        /// Travel (m).
+        distance: f64,
+    },
+    /// About a hinge by this angle (rad), the gripper turning with the part.
+    Arc {
+        /// The line to turn about (a positive angle opens).
+        hinge: Hinge,
+        /// The angle (rad).
+        angle: f64,
+    },
+}
+
 /// One chosen action, world frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Action {
@@ -72,6 +90,9 @@ pub struct Action {
     pub primitive: Primitive,
     /// Rotation of the acted part's canonical frame.
     pub part_rotation: Rotation,
+    /// A pull's motion after the grasp; `None`: along `direction` by
+    /// [`PolicySettings::pull_distance_m`] (the trials' motion).
+    pub pull_path: Option<PullPath>,
 }
 
 impl Action {
@@ -93,6 +114,8 @@ pub enum GoalKind {
     Release,
     /// Stop where the gripper is (on abort).
     Hold,
+    /// Back to where the episode started, out of the camera's way, before looking again.
+    Park,
 }
 
 impl GoalKind {
@@ -103,6 +126,7 @@ impl GoalKind {
             GoalKind::Interact => "interact",
             GoalKind::Release => "release",
             GoalKind::Hold => "hold",
+            GoalKind::Park => "park",
         }
     }
 }
@@ -186,28 +210,67 @@ pub fn pull_approach(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanErr
     checked(GoalKind::Approach, waypoints, s)
 }
 
-/// Pull, goal 2: close where the approach ended (`here`, measured), pull, release, retreat.
+/// Largest angle between two waypoints of an arc (rad): a chord of a 0.1 rad step is within
+/// 0.13 % of the arc, so the grasped handle follows the door's swing.
+pub const ARC_STEP_RAD: f64 = 0.1;
+
+/// Pull, goal 2: close where the approach ended (`here`, measured), pull along the action's
+/// path, release, retreat. An arc is cut short before its first waypoint whose own retreat
+/// would leave the workspace (the part opens less, the step is not lost); the goal is refused
+/// only when not even its first arc step fits.
 pub fn pull_interaction(
     a: &Action,
     here: &Vec3,
     s: &PolicySettings,
 ) -> Result<GoalPlan, PlanError> {
-    let (n, d, q) = (a.normal, a.direction, a.orientation());
+    let q = a.orientation();
     let (open, closed) = (s.finger_open_m, s.finger_closed_m);
-    let end = here + d * s.pull_distance_m;
     let speed = s.interaction_speed_scale;
-    let waypoints = vec![
-        waypoint(*here, &q, closed, speed, 0),
-        waypoint(end, &q, closed, speed, 0),
-        waypoint(end, &q, open, speed, 0),
-        waypoint(
-            end + n * s.retreat_distance_m,
-            &q,
-            open,
-            s.transit_speed_scale,
-            0,
-        ),
-    ];
+    let mut waypoints = vec![waypoint(*here, &q, closed, speed, 0)];
+    let (end, end_q) = match a.pull_path {
+        None | Some(PullPath::Straight { .. }) => {
+            let distance = match a.pull_path {
+                Some(PullPath::Straight { distance }) => distance,
+                _ => s.pull_distance_m,
+            };
+            let end = here + a.direction * distance;
+            waypoints.push(waypoint(end, &q, closed, speed, 0));
+            (end, q)
+        }
+        Some(PullPath::Arc { hinge, angle }) => {
+            // The close, release and retreat take three of the goal's waypoints.
+            let steps = ((angle.abs() / ARC_STEP_RAD).ceil() as usize).clamp(1, MAX_WAYPOINTS - 3);
+            let inside = |p: &Vec3| s.in_workspace(&[p.x, p.y, p.z]);
+            let mut last = None;
+            for k in 1..=steps {
+                let (r, t) = hinge.motion(angle * k as f64 / steps as f64);
+                let p = r * here + t;
+                // The arc may end here only if the retreat from here stays inside too.
+                if !(inside(&p) && inside(&(p + r * a.normal * s.retreat_distance_m))) {
+                    break;
+                }
+                waypoints.push(waypoint(p, &(r * q), closed, speed, 0));
+                last = Some((p, r * q));
+            }
+            last.ok_or_else(|| {
+                let (r, t) = hinge.motion(angle / steps as f64);
+                let p = r * here + t;
+                PlanError::OutsideWorkspace {
+                    index: 1,
+                    position: [p.x, p.y, p.z],
+                }
+            })?
+        }
+    };
+    let normal = end_q * a.orientation().inverse() * a.normal;
+    waypoints.push(waypoint(end, &end_q, open, speed, 0));
+    waypoints.push(waypoint(
+        end + normal * s.retreat_distance_m,
+        &end_q,
+        open,
+        s.transit_speed_scale,
+        0,
+    ));
     checked(GoalKind::Interact, waypoints, s)
 }
 
@@ -251,6 +314,29 @@ pub fn release(a: &Action, here: &Vec3, s: &PolicySettings) -> Result<GoalPlan, 
         ),
     ];
     checked(GoalKind::Release, waypoints, s)
+}
+
+/// After a step: back off along the action's normal, then to `home` (the pose the episode
+/// started at) with open fingers, so the next observation sees the part, not the gripper.
+pub fn park(
+    a: &Action,
+    here: &Vec3,
+    home: &Pose,
+    s: &PolicySettings,
+) -> Result<GoalPlan, PlanError> {
+    let q = rotation(home);
+    let open = s.finger_open_m;
+    let waypoints = vec![
+        waypoint(
+            here + a.normal * s.retreat_distance_m,
+            &a.orientation(),
+            open,
+            s.transit_speed_scale,
+            0,
+        ),
+        waypoint(position(home), &q, open, s.transit_speed_scale, 0),
+    ];
+    checked(GoalKind::Park, waypoints, s)
 }
 
 /// The first goal of a step: pull's approach, or the whole push.
@@ -299,6 +385,7 @@ mod tests {
             direction: Vec3::new(0.6, -0.8, 0.0),
             primitive,
             part_rotation: Rotation::identity(),
+            pull_path: None,
         }
     }
 
@@ -408,5 +495,90 @@ mod tests {
             pull_approach(&a, &s),
             Err(PlanError::OutsideWorkspace { index: 0, .. })
         ));
+    }
+
+    #[test]
+    fn an_arc_pull_turns_the_grasp_about_the_hinge_and_stops_at_the_workspace() {
+        let s = PolicySettings::default();
+        let hinge = Hinge {
+            point: Vec3::new(0.6, 0.5, 0.8),
+            axis: Vec3::z(),
+        };
+        let mut a = door_action(Primitive::Pull);
+        a.pull_path = Some(PullPath::Arc { hinge, angle: 1.0 });
+        let here = Vec3::new(0.595, 0.1, 0.8);
+        let g = pull_interaction(&a, &here, &s).unwrap();
+        // Close, ten arc steps of 0.1 rad, release, retreat.
+        assert_eq!(g.waypoints.len(), 13);
+        let radius = (here - hinge.point).norm();
+        let q0 = a.orientation();
+        for (k, w) in g.waypoints[1..11].iter().enumerate() {
+            let p = pos(w);
+            assert!(
+                ((p - hinge.point).norm() - radius).abs() < 1e-9,
+                "on the circle"
+            );
+            assert!(
+                (p.z - here.z).abs() < 1e-12,
+                "in the plane normal to the axis"
+            );
+            let angle = 0.1 * (k + 1) as f64;
+            let turned = Rotation::from_axis_angle(&Vector3::z_axis(), angle) * q0;
+            assert!(
+                rot(w).angle_to(&turned) < 1e-9,
+                "the gripper turns with the door"
+            );
+            assert_eq!(w.finger_targets, [s.finger_closed_m; 2]);
+        }
+        let end = pos(&g.waypoints[10]);
+        assert!(end.x > here.x + 0.3, "swung out: {end:?}");
+        assert!((pos(&g.waypoints[11]) - end).norm() < 1e-12);
+        assert_eq!(g.waypoints[11].finger_targets, [s.finger_open_m; 2]);
+        let turned_normal = Rotation::from_axis_angle(&Vector3::z_axis(), 1.0) * a.normal;
+        let back = pos(&g.waypoints[12]) - end;
+        assert!((back - turned_normal * s.retreat_distance_m).norm() < 1e-9);
+
+        // A workspace ending at x = 0.75 cuts the arc where it would leave it.
+        let s = PolicySettings {
+            workspace_max_m: [0.75, 2.0, 2.0],
+            ..PolicySettings::default()
+        };
+        let g = pull_interaction(&a, &here, &s).unwrap();
+        assert!(
+            g.waypoints.len() > 3 && g.waypoints.len() < 13,
+            "{}",
+            g.waypoints.len()
+        );
+        assert!(g.waypoints.iter().all(|w| s.in_workspace(&w.pose.position)));
+        // Nothing of it inside: refused.
+        let s = PolicySettings {
+            workspace_max_m: [0.6, 2.0, 2.0],
+            ..PolicySettings::default()
+        };
+        assert!(matches!(
+            pull_interaction(&a, &here, &s),
+            Err(PlanError::OutsideWorkspace { index: 1, .. })
+        ));
+    }
+
+    #[test]
+    fn arcs_past_the_goal_capacity_take_larger_steps() {
+        let s = PolicySettings::default();
+        let mut a = door_action(Primitive::Pull);
+        a.pull_path = Some(PullPath::Arc {
+            hinge: Hinge {
+                point: Vec3::new(0.6, 0.5, 0.8),
+                axis: Vec3::z(),
+            },
+            angle: 3.0,
+        });
+        let g = pull_interaction(&a, &Vec3::new(0.6, 0.1, 0.8), &s).unwrap();
+        assert_eq!(g.waypoints.len(), MAX_WAYPOINTS);
+        let straight = PullPath::Straight { distance: 0.3 };
+        a.pull_path = Some(straight);
+        let here = Vec3::new(0.6, 0.1, 0.8);
+        let g = pull_interaction(&a, &here, &s).unwrap();
+        assert_eq!(g.waypoints.len(), 4);
+        assert!((pos(&g.waypoints[1]) - (here + a.direction * 0.3)).norm() < 1e-12);
     }
 }

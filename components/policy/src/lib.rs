@@ -9,6 +9,8 @@
 //! - [`choice`]: which part, point, primitive and direction;
 //! - [`geometry`]: gripper frames (the conventions data collection recorded with) and the
 //!   waypoints of each primitive;
+//! - [`opening`]: how the acted part opens (articulation, front, likely hinge), from one
+//!   observation;
 //! - [`progress`]: tracking and re-identifying the acted door or drawer, progress from poses;
 //! - [`deadline`]: stage deadlines with an injectable clock and the retry/abort reaction;
 //! - [`summary`]: the episode summary (text block, JSON);
@@ -21,6 +23,7 @@ pub mod choice;
 pub mod deadline;
 pub mod geometry;
 pub mod node;
+pub mod opening;
 pub mod progress;
 pub mod settings;
 pub mod summary;

@@ -15,9 +15,10 @@
 //!    frame of the frozen scene. Messages captured before `T_end` are skipped and counted,
 //!    never copied; of several fresh ones the newest is used;
 //! 3. progress of the tracked part ([`crate::progress`]) → success, or budget spent → failure;
-//! 4. choice: the first candidate of [`crate::choice::rank`] not yet tried on this observation
-//!    whose first goal can be planned (unplannable ones are passed over without spending a
-//!    step); nothing left → a failed step, back to 2 (lockstep: the episode ends, since a
+//! 4. choice: the first candidate of [`crate::choice::rank`] not yet tried on this observation,
+//!    bounded by its part's perceived articulation ([`crate::choice::informed`], unless
+//!    `informed_actions = false`), whose first goal can be planned (refused and unplannable ones
+//!    are passed over without spending a step); nothing left → a failed step, back to 2 (lockstep: the episode ends, since a
 //!    scene nobody moves never changes);
 //! 5. **motion**: the step's goals ([`crate::geometry`]), each with a fresh id and
 //!    `start_deadline_ns = now + goal_start_deadline_s`, each awaited until its terminal status;
@@ -61,9 +62,10 @@ use parta_schemas::{
 };
 use tracing::{debug, error, info, warn};
 
-use crate::choice::{Choice, rank};
+use crate::choice::next_candidate;
 use crate::deadline::{Clock, Deadline, Decision, MonotonicClock, Reactor, Stage};
 use crate::geometry::{self, Action, GoalKind, GoalPlan, Vec3};
+use crate::opening;
 use crate::progress::{Tracker, target_instance};
 use crate::settings::{PolicySettings, SettingsError};
 use crate::summary::{
@@ -163,6 +165,8 @@ struct Episode<'a> {
     next_heartbeat_ns: u64,
 
     robot: Option<RobotState>,
+    /// The gripper's pose at the first `robot/state` (where [`geometry::park`] goes).
+    home: Option<parta_schemas::Pose>,
     robot_sequence: u64,
     first_driver_ns: Option<u64>,
     statuses: VecDeque<MotionStatus>,
@@ -175,7 +179,8 @@ struct Episode<'a> {
     last_used_driver_ns: Option<u64>,
     next_goal_id: u64,
 
-    tracker: Option<Tracker>,
+    /// The acted doors and drawers (informed: each acted one; else the first only).
+    trackers: Vec<Tracker>,
     progress: Option<f64>,
     records: Vec<StepRecord>,
     misses: DeadlineMisses,
@@ -322,6 +327,7 @@ impl<'a> Episode<'a> {
         while self.robot.is_none() {
             self.pump(Duration::from_secs(1))?;
         }
+        self.home = self.robot.map(|r| r.pose);
         // The episode starts at the driver's time 0, not at the first state this node saw: a
         // lockstep trajectory freezes the sim `settle` after time 0, so a policy that started
         // a few steps late would otherwise wait for a frame that never comes.
@@ -616,6 +622,46 @@ impl<'a> Episode<'a> {
         Ok(StepEnd::Failed("pull refused while braking".into()))
     }
 
+    /// Parks the gripper (best effort; [`geometry::park`]) after a step that moved it.
+    fn park(
+        &mut self,
+        action: &Action,
+        origin_ns: u64,
+        goals: &mut Vec<u64>,
+    ) -> Result<(), Interrupt> {
+        let Some(home) = self.home else {
+            return Ok(());
+        };
+        self.wait_rest()?;
+        let Some(here) = self.here() else {
+            return Ok(());
+        };
+        match geometry::park(action, &here, &home, self.s) {
+            Ok(plan) => self.run_best_effort(&plan, origin_ns, goals),
+            Err(e) => {
+                warn!("not parking: {e}");
+                Ok(())
+            }
+        }
+    }
+
+    /// Runs a goal whose failure is only logged (release, park).
+    fn run_best_effort(
+        &mut self,
+        plan: &GoalPlan,
+        origin_ns: u64,
+        goals: &mut Vec<u64>,
+    ) -> Result<(), Interrupt> {
+        let end = self.run_goal(plan, origin_ns)?;
+        goals.push(self.next_goal_id);
+        if let GoalEnd::Status(status) = end
+            && status.state != MotionState::Done as u8
+        {
+            warn!("{} failed: {}", plan.kind.name(), Self::describe(&status));
+        }
+        Ok(())
+    }
+
     /// Opens the fingers and backs off (best effort) after a failed interaction.
     fn recover(
         &mut self,
@@ -628,16 +674,10 @@ impl<'a> Episode<'a> {
         let Some(here) = self.here() else {
             return Ok(());
         };
-        if let Ok(plan) = geometry::release(action, &here, self.s) {
-            let end = self.run_goal(&plan, origin_ns)?;
-            goals.push(self.next_goal_id);
-            if let GoalEnd::Status(status) = end
-                && status.state != MotionState::Done as u8
-            {
-                warn!("release failed: {}", Self::describe(&status));
-            }
+        match geometry::release(action, &here, self.s) {
+            Ok(plan) => self.run_best_effort(&plan, origin_ns, goals),
+            Err(_) => Ok(()),
         }
-        Ok(())
     }
 
     /// Sends a goal that holds the measured pose and waits briefly for it to end.
@@ -694,44 +734,11 @@ impl<'a> Episode<'a> {
     }
 }
 
-/// The best candidate of `observation` ([`rank`]) not in `tried` whose first goal can be
-/// planned; every candidate looked at joins `tried`. Unplannable ones (e.g. an approach that
-/// leaves the workspace) are passed over without spending a step. The error says why none is
-/// left.
-fn next_candidate(
-    s: &PolicySettings,
-    observation: &Observation,
-    tried: &mut Vec<u32>,
-) -> Result<Choice, String> {
-    let ranked = rank(&observation.header, &observation.points, s.min_part_score)
-        .map_err(|e| e.to_string())?;
-    let tried_before = ranked
-        .iter()
-        .filter(|c| tried.contains(&c.point_index))
-        .count();
-    let mut unplannable = 0;
-    for choice in &ranked {
-        if tried.contains(&choice.point_index) {
-            continue;
-        }
-        tried.push(choice.point_index);
-        match geometry::first_goal(&choice.action, s) {
-            Ok(_) => return Ok(*choice),
-            Err(e) => {
-                unplannable += 1;
-                info!(
-                    instance = choice.instance,
-                    point = choice.point_index,
-                    "passing over an unplannable candidate: {e}"
-                );
-            }
-        }
-    }
-    Err(format!(
-        "no candidate left: {} ranked, {tried_before} tried before, {unplannable} unplannable",
-        ranked.len()
-    ))
-}
+/// Perceived progress a step must add for its point not to be avoided afterwards.
+const MIN_PROGRESS_GAIN: f64 = 0.02;
+
+/// Most doors and drawers tracked at once in one episode.
+const MAX_TRACKED_PARTS: usize = 8;
 
 /// One episode's result and counters, turned into the summary.
 struct Ending {
@@ -763,6 +770,10 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
     // The observation the last step acted on, and the points of it already tried.
     let mut current: Option<Observation> = None;
     let mut tried: Vec<u32> = Vec::new();
+    // Where steps acted without the perceived progress growing (informed: not acted on again).
+    let mut no_progress_points: Vec<Vec3> = Vec::new();
+    let mut progress_before_step: Option<f64> = None;
+    let mut last_acted: Option<Vec3> = None;
     loop {
         // Lockstep: a step that moved nothing (its goals rejected, or none sent) leaves the
         // scene frozen as the observation saw it and no new frame will come, so the same
@@ -798,16 +809,30 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
                 // Lockstep only ever uses the frame of a frozen scene.
                 ep.frozen_at_ns = ep.frozen_at_ns.max(Some(observation.driver_time_ns()));
             }
-            if let Some(tracker) = &mut ep.tracker {
-                match tracker.update(&observation.header, &observation.points) {
-                    Some(progress) => {
-                        ep.progress = Some(progress);
-                        if let Some(last) = ep.records.last_mut() {
-                            last.progress_after = Some(progress);
-                        }
-                        info!(progress, "perceived progress");
+            if !ep.trackers.is_empty() {
+                for (k, tracker) in ep.trackers.iter_mut().enumerate() {
+                    if tracker
+                        .update(&observation.header, &observation.points)
+                        .is_none()
+                    {
+                        warn!(
+                            tracker = k,
+                            "tracked part not re-identified in this observation"
+                        );
                     }
-                    None => warn!("tracked part not re-identified in this observation"),
+                }
+                // The furthest-open tracked part; one not seen this time keeps its last reading.
+                if let Some(progress) = ep
+                    .trackers
+                    .iter()
+                    .filter_map(|t| t.last_progress)
+                    .reduce(f64::max)
+                {
+                    ep.progress = Some(progress);
+                    if let Some(last) = ep.records.last_mut() {
+                        last.progress_after = Some(progress);
+                    }
+                    info!(progress, "perceived progress");
                 }
             }
             if ep.progress.is_some_and(|p| p >= ep.s.target_open_fraction) {
@@ -819,6 +844,12 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
                         ep.s.target_open_fraction
                     ),
                 };
+            }
+            if let Some(point) = last_acted.take() {
+                let gained = ep.progress.unwrap_or(0.0) - progress_before_step.unwrap_or(0.0);
+                if gained < MIN_PROGRESS_GAIN {
+                    no_progress_points.push(point);
+                }
             }
             current = Some(observation);
             tried.clear();
@@ -852,7 +883,13 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
             motion_ms: 0.0,
             goals: Vec::new(),
         };
-        let choice = match next_candidate(ep.s, observation, &mut tried) {
+        let choice = match next_candidate(
+            ep.s,
+            &observation.header,
+            &observation.points,
+            &mut tried,
+            &no_progress_points,
+        ) {
             Ok(choice) => choice,
             Err(reason) => {
                 ep.perception.nothing_actionable += 1;
@@ -872,23 +909,37 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
                 continue;
             }
         };
-        if ep.tracker.is_none()
-            && let Some(target) =
-                target_instance(&observation.header, &observation.points, choice.instance)
+        let (h, p) = (&observation.header, &observation.points);
+        if (ep.trackers.is_empty() || ep.s.informed_actions)
+            && ep.trackers.len() < MAX_TRACKED_PARTS
+            && let Some(target) = target_instance(h, p, choice.instance)
+            && !ep
+                .trackers
+                .iter()
+                .any(|t| t.reidentify(h, p) == Some(target))
         {
-            ep.tracker = Tracker::start(
-                &observation.header,
-                &observation.points,
+            let hinge =
+                ep.s.informed_actions
+                    .then(|| opening::estimate(h, p, target, &choice.action.point))
+                    .flatten()
+                    .and_then(|o| o.hinge);
+            let tracker = Tracker::start(
+                h,
+                p,
                 target,
                 ep.s.hinge_range_rad,
                 ep.s.slider_range_m,
                 ep.s.reid_gate_m,
+                hinge,
             );
-            if ep.tracker.is_some() {
-                ep.progress = Some(0.0);
+            if let Some(tracker) = tracker {
+                ep.trackers.push(tracker);
+                ep.progress.get_or_insert(0.0);
             }
         }
         let a = choice.action;
+        last_acted = Some(a.point);
+        progress_before_step = ep.progress;
         record.instance = Some(choice.instance);
         record.class = Some(choice.class);
         record.primitive = Some(a.primitive);
@@ -906,7 +957,15 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
         );
         let motion_start = ep.now();
         let mut goals = Vec::new();
-        let end = ep.execute(&a, observation.header.message.origin_stamp_ns, &mut goals);
+        let origin_ns = observation.header.message.origin_stamp_ns;
+        let mut end = ep.execute(&a, origin_ns, &mut goals);
+        if ep.s.park_between_steps
+            && !goals.is_empty()
+            && matches!(end, Ok(StepEnd::Done | StepEnd::Failed(_)))
+            && let Err(i) = ep.park(&a, origin_ns, &mut goals)
+        {
+            end = Err(i);
+        }
         record.goals = goals;
         record.motion_ms = ep.now().saturating_sub(motion_start) as f64 * 1e-6;
         let end = match end {
@@ -1001,6 +1060,7 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         episode_deadline_reported: false,
         next_heartbeat_ns: started_ns,
         robot: None,
+        home: None,
         robot_sequence: 0,
         first_driver_ns: None,
         statuses: VecDeque::new(),
@@ -1009,7 +1069,7 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         t_end_ns: 0,
         last_used_driver_ns: None,
         next_goal_id: started_ns,
-        tracker: None,
+        trackers: Vec::new(),
         progress: None,
         records: Vec::new(),
         misses: DeadlineMisses::default(),
@@ -1048,10 +1108,18 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         reason: ending.reason,
         progress: ep.progress,
         target_open_fraction: settings.target_open_fraction,
-        tracked: ep.tracker.as_ref().map(|t| TrackedPart {
-            class: t.class,
-            articulation: t.articulation,
-        }),
+        tracked: ep
+            .trackers
+            .iter()
+            .max_by(|a, b| {
+                a.last_progress
+                    .unwrap_or(0.0)
+                    .total_cmp(&b.last_progress.unwrap_or(0.0))
+            })
+            .map(|t| TrackedPart {
+                class: t.class,
+                articulation: t.articulation,
+            }),
         steps: ep.records.len() as u32,
         failed_steps,
         step_records: std::mem::take(&mut ep.records),

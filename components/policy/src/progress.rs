@@ -20,6 +20,7 @@ use parta_schemas::{AffordanceHeader, MAX_PARTS, PartClass, PointAffordance};
 use serde::Serialize;
 
 use crate::geometry::{Vec3, position};
+use crate::opening::Hinge;
 
 /// How a tracked part moves.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -99,12 +100,68 @@ pub struct Tracker {
     last_centroid: Vec3,
     range: f64,
     gate: f64,
+    swing: Option<Swing>,
+    /// The last progress read.
+    pub last_progress: Option<f64>,
 }
+
+/// A tracked door's swing about its estimated hinge: where its centroid must stay (same
+/// distance from the hinge line, same height along it) whatever the angle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Swing {
+    hinge: Hinge,
+    radius: f64,
+    height: f64,
+}
+
+impl Swing {
+    fn new(hinge: Hinge, centroid: &Vec3) -> Self {
+        let (radius, height) = Self::coordinates(&hinge, centroid);
+        Self {
+            hinge,
+            radius,
+            height,
+        }
+    }
+
+    fn coordinates(hinge: &Hinge, p: &Vec3) -> (f64, f64) {
+        let d = p - hinge.point;
+        let height = d.dot(&hinge.axis);
+        ((d - hinge.axis * height).norm(), height)
+    }
+
+    /// How far `p` lies from the circle the first centroid swings on.
+    fn off_circle(&self, p: &Vec3) -> f64 {
+        let (radius, height) = Self::coordinates(&self.hinge, p);
+        (radius - self.radius).hypot(height - self.height)
+    }
+
+    /// The signed angle (rad, opening positive) that turns `from` into `to` about the hinge
+    /// line, both projected onto its normal plane. A door seen from behind (its inside face
+    /// toward the camera) shows normals turned by the opening angle minus π; angles below
+    /// −π/2 are read that way, so a door seen from either side reads its opening.
+    fn angle(&self, from: &Vec3, to: &Vec3) -> f64 {
+        let a = self.hinge.axis;
+        let project = |v: &Vec3| v - a * v.dot(&a);
+        let (f, t) = (project(from), project(to));
+        let phi = f.cross(&t).dot(&a).atan2(f.dot(&t));
+        if phi < -std::f64::consts::FRAC_PI_2 {
+            phi + std::f64::consts::PI
+        } else {
+            phi
+        }
+    }
+}
+
+/// Most distance (m) of a re-identified door's centroid from its swing circle: a few
+/// centimetres of segmentation noise, far less than a neighbouring door is off it.
+pub const SWING_TOLERANCE_M: f64 = 0.08;
 
 impl Tracker {
     /// Starts tracking `instance` of this observation; `None` if it does not open.
     /// `hinge_range_rad` / `slider_range_m` are the nominal ranges, `gate` the
-    /// re-identification distance.
+    /// re-identification distance. A door's estimated `hinge` ([`crate::opening`]), if known,
+    /// makes re-identification follow the door's swing and progress the signed angle about it.
     pub fn start(
         header: &AffordanceHeader,
         points: &[PointAffordance],
@@ -112,35 +169,61 @@ impl Tracker {
         hinge_range_rad: f64,
         slider_range_m: f64,
         gate: f64,
+        hinge: Option<Hinge>,
     ) -> Option<Self> {
         let i = instance as usize;
         let class = class_of(header, i)?;
         let articulation = articulation(class)?;
         let first_normal = mean_normal(points, i)?;
+        let centroid = centre(header, &centroids(points), i);
         Some(Self {
             class,
             articulation,
             first_front: front(points, i, &first_normal)?,
             first_normal,
-            last_centroid: centre(header, &centroids(points), i),
+            last_centroid: centroid,
             range: match articulation {
                 Articulation::Revolute => hinge_range_rad,
                 Articulation::Prismatic => slider_range_m,
             },
             gate,
+            swing: hinge
+                .filter(|_| articulation == Articulation::Revolute)
+                .map(|h| Swing::new(h, &centroid)),
+            last_progress: None,
         })
     }
 
-    /// The instance in a new observation that is the tracked part: the same class, the
-    /// centroid nearest to the last one seen, within the gate.
+    /// The instance in a new observation that is the tracked part: an articulated class, the
+    /// centroid nearest to the last one seen, within the gate. A door with a known swing is
+    /// first looked for on it: the articulated instance whose centroid lies nearest its swing
+    /// circle, within [`SWING_TOLERANCE_M`] (a door that swung far moves its centroid past
+    /// the gate, while a neighbour near the last centroid is off the circle).
     pub fn reidentify(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<u16> {
         let c = centroids(points);
-        (0..(header.part_count as usize).min(MAX_PARTS))
-            .filter(|&i| class_of(header, i).and_then(articulation).is_some())
-            .map(|i| (i, (centre(header, &c, i) - self.last_centroid).norm()))
-            .filter(|&(_, d)| d <= self.gate)
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(i, _)| i as u16)
+        let articulated = || {
+            (0..(header.part_count as usize).min(MAX_PARTS))
+                .filter(|&i| class_of(header, i).and_then(articulation).is_some())
+                .map(|i| (i, centre(header, &c, i)))
+        };
+        let nearest = |scored: &mut dyn Iterator<Item = (usize, f64)>, limit: f64| {
+            scored
+                .filter(|&(_, d)| d <= limit)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(i, _)| i as u16)
+        };
+        if let Some(swing) = &self.swing
+            && let Some(i) = nearest(
+                &mut articulated().map(|(i, p)| (i, swing.off_circle(&p))),
+                SWING_TOLERANCE_M,
+            )
+        {
+            return Some(i);
+        }
+        nearest(
+            &mut articulated().map(|(i, p)| (i, (p - self.last_centroid).norm())),
+            self.gate,
+        )
     }
 
     /// Re-identifies the part in a new observation and returns its progress (fraction of the
@@ -148,21 +231,27 @@ impl Tracker {
     pub fn update(&mut self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<f64> {
         let i = self.reidentify(header, points)? as usize;
         self.last_centroid = centre(header, &centroids(points), i);
-        let moved = match self.articulation {
-            Articulation::Revolute => {
+        let moved = match (self.articulation, &self.swing) {
+            (Articulation::Revolute, Some(swing)) => {
+                let n = mean_normal(points, i)?;
+                swing.angle(&self.first_normal, &n).max(0.0)
+            }
+            (Articulation::Revolute, None) => {
                 let n = mean_normal(points, i)?;
                 n.dot(&self.first_normal).clamp(-1.0, 1.0).acos()
             }
-            Articulation::Prismatic => {
+            (Articulation::Prismatic, _) => {
                 (front(points, i, &self.first_normal)? - self.first_front).max(0.0)
             }
         };
-        Some(moved / self.range)
+        let progress = moved / self.range;
+        self.last_progress = Some(progress);
+        Some(progress)
     }
 }
 
 /// Unit mean of the normals of instance `i`'s points (`None`: no points or no net normal).
-fn mean_normal(points: &[PointAffordance], i: usize) -> Option<Vec3> {
+pub(crate) fn mean_normal(points: &[PointAffordance], i: usize) -> Option<Vec3> {
     let sum: Vec3 = points
         .iter()
         .filter(|p| p.instance == i as i16)
@@ -258,7 +347,7 @@ mod tests {
     fn a_door_rotated_about_its_hinge_progresses_by_angle_over_range() {
         let hinge = Vec3::new(0.5, 0.3, 0.8);
         let (h0, p0) = scene(0.0, hinge);
-        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25).unwrap();
+        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25, None).unwrap();
         assert_eq!(t.articulation, Articulation::Revolute);
         // Re-identified step by step as the door swings (its centroid moves ~0.07 m per step).
         let mut last = 0.0;
@@ -272,7 +361,7 @@ mod tests {
     #[test]
     fn a_drawer_moved_15_cm_progresses_by_travel_over_range() {
         let (h0, p0) = scene(0.0, Vec3::zeros());
-        let mut t = Tracker::start(&h0, &p0, 2, 1.2, 0.2, 0.25).unwrap();
+        let mut t = Tracker::start(&h0, &p0, 2, 1.2, 0.2, 0.25, None).unwrap();
         assert_eq!(t.articulation, Articulation::Prismatic);
         let (mut h, mut p) = (h0, p0.clone());
         h.parts[2].world_from_part.position[0] += 0.15;
@@ -291,7 +380,7 @@ mod tests {
     fn body_points_in_the_door_segment_make_progress_read_low_not_high() {
         let hinge = Vec3::new(0.5, 0.3, 0.8);
         let (h0, p0) = scene(0.0, hinge);
-        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25).unwrap();
+        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25, None).unwrap();
         let (h, mut p) = scene(0.6, hinge);
         // As many unmoved body points (front normal +x) as door points, mislabelled as door.
         let door: Vec<PointAffordance> = p.iter().filter(|q| q.instance == 0).copied().collect();
@@ -328,7 +417,7 @@ mod tests {
     fn reidentification_needs_the_class_and_the_gate() {
         let hinge = Vec3::new(0.5, 0.3, 0.8);
         let (h0, p0) = scene(0.0, hinge);
-        let t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.1).unwrap();
+        let t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.1, None).unwrap();
         // Instances renumbered: the door now comes second.
         let (mut h, mut p) = scene(0.1, hinge);
         h.parts.swap(0, 1);
@@ -349,5 +438,59 @@ mod tests {
         assert_eq!(t.reidentify(&h, &p), Some(0));
         h.parts[0].class = PartClass::LineFixedHandle as u8;
         assert_ne!(t.reidentify(&h, &p), Some(0));
+    }
+
+    /// Trackers of the closed door of [`scene`] with `gate`: with its true hinge, without.
+    fn door_trackers(hinge: Vec3, gate: f64) -> [Tracker; 2] {
+        let swing = Hinge {
+            point: hinge,
+            axis: Vec3::z(),
+        };
+        let (h0, p0) = scene(0.0, hinge);
+        [Some(swing), None].map(|s| Tracker::start(&h0, &p0, 0, 1.2, 0.2, gate, s).unwrap())
+    }
+
+    #[test]
+    fn a_door_with_a_known_hinge_is_found_on_its_swing_and_read_from_either_side() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let [mut with, mut without] = door_trackers(hinge, 0.1);
+        // One pull swings the door by 1 rad: its centroid moves 0.19 m, past the 0.1 m gate.
+        let (h, p) = scene(1.0, hinge);
+        assert_eq!(without.update(&h, &p), None);
+        let got = with.update(&h, &p).unwrap();
+        assert!((got - 1.0 / 1.2).abs() < 1e-6, "{got}");
+        assert_eq!(with.last_progress, Some(got));
+        // Seen from behind (the inside face toward the camera, normals reversed).
+        let (h, mut p) = scene(1.3, hinge);
+        for q in p.iter_mut().filter(|q| q.instance == 0) {
+            q.normal = q.normal.map(|v| -v);
+        }
+        let got = with.update(&h, &p).unwrap();
+        assert!((got - 1.3 / 1.2).abs() < 1e-6, "{got}");
+        // Pushed past closed: no progress, never negative.
+        let (h, p) = scene(-0.2, hinge);
+        assert_eq!(with.update(&h, &p), Some(0.0));
+    }
+
+    #[test]
+    fn the_swing_beats_a_nearer_neighbour_and_the_gate_serves_when_nothing_is_on_it() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let [mut t, mut plain] = door_trackers(hinge, 0.5);
+        // The door swung 1 rad (centroid 0.19 m away); a "door" 0.15 m below the last centroid
+        // (off the swing circle by as much) is nearer.
+        let (mut h, mut p) = scene(1.0, hinge);
+        for q in p.iter_mut().filter(|q| q.instance == 2) {
+            q.position = [0.5, 0.5, 0.65];
+        }
+        h.parts[2].class = PartClass::HingeDoor as u8;
+        assert_eq!(plain.reidentify(&h, &p), Some(2), "nearest centroid");
+        assert_eq!(t.reidentify(&h, &p), Some(0), "on the swing");
+        let got = t.update(&h, &p).unwrap();
+        assert!((got - 1.0 / 1.2).abs() < 1e-6, "{got}");
+        assert!(plain.update(&h, &p).is_some());
+        // Nothing articulated on the swing (the door taken for the body this time): the
+        // gate's nearest is taken.
+        h.parts[0].class = PartClass::Other as u8;
+        assert_eq!(t.reidentify(&h, &p), Some(2));
     }
 }

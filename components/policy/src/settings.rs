@@ -19,7 +19,8 @@ pub enum DeadlineReaction {
 #[serde(deny_unknown_fields, default)]
 pub struct PolicySettings {
     // --- choice -------------------------------------------------------------------------
-    /// Parts scoring below this are not acted on. Default 0.05.
+    /// Parts scoring below this are not acted on; with `informed_actions` they are tried
+    /// only after every candidate of the parts above it was refused. Default 0.05.
     pub min_part_score: f32,
     /// Most steps (actions) per episode. Default 8.
     pub step_budget: u32,
@@ -37,6 +38,23 @@ pub struct PolicySettings {
     /// centroid, if within this distance. Default 0.35 (a 0.4 m door's centroid moves ~0.2 m
     /// in a step that opens it by 60°).
     pub reid_gate_m: f64,
+    /// Bound the network's proposal by the part's perceived articulation
+    /// ([`crate::choice::informed`]): handles are pulled, a push that can only close its part
+    /// is passed over, and pulls follow the opening motion (doors: an arc about the likely
+    /// hinge), points acted on without progress are not acted on again, and each acted door
+    /// or drawer is tracked. `false` acts on the network's primitive and direction as they are
+    /// (the paper's policy as written). Default false: see docs/benchmarks.md for both.
+    pub informed_actions: bool,
+    /// After each step, move the gripper back to where the episode started (out of the
+    /// camera's view) before the next observation: the networks never saw a gripper, and a
+    /// gripper in the cloud is segmented as a part. Default false.
+    pub park_between_steps: bool,
+    /// Informed pulls on doors and lids: angle of the arc about the likely hinge (rad).
+    /// Default 1.0 (past 0.5 of the widest hinge range the generator draws, 1.9 rad).
+    pub door_pull_arc_rad: f64,
+    /// Informed pulls on drawers and slider lids: travel along the front normal (m).
+    /// Default 0.25.
+    pub drawer_pull_distance_m: f64,
     /// Perception must be this much newer (driver time) than the end of the last motion, so
     /// the scene has come to rest. Default 0.3.
     pub settle_s: f64,
@@ -126,6 +144,10 @@ impl Default for PolicySettings {
             hinge_range_rad: 1.2,
             slider_range_m: 0.2,
             reid_gate_m: 0.35,
+            informed_actions: false,
+            park_between_steps: false,
+            door_pull_arc_rad: 1.0,
+            drawer_pull_distance_m: 0.25,
             settle_s: 0.3,
             pre_grasp_distance_m: 0.035,
             grasp_depth_m: 0.008,
@@ -215,6 +237,8 @@ impl PolicySettings {
             ("hinge_range_rad", self.hinge_range_rad),
             ("slider_range_m", self.slider_range_m),
             ("reid_gate_m", self.reid_gate_m),
+            ("door_pull_arc_rad", self.door_pull_arc_rad),
+            ("drawer_pull_distance_m", self.drawer_pull_distance_m),
             ("pull_distance_m", self.pull_distance_m),
             ("push_distance_m", self.push_distance_m),
             ("rest_speed", self.rest_speed),

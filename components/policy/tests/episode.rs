@@ -497,9 +497,10 @@ fn pulls_the_door_open_on_fresh_perception_only() {
     let ns = namespace("success");
     let summary_path = temp_file("success");
     let (mut world, taps) = World::new(&ns);
+    // Informed: the pulls follow the door's swing (checked below).
     let settings = format!(
         "settle_s = {SETTLE_S}\nperception_deadline_s = 3.0\nmotion_deadline_s = 3.0\n\
-         episode_deadline_s = 20.0\nsummary_file = {:?}\n",
+         episode_deadline_s = 20.0\nsummary_file = {:?}\ninformed_actions = true\n",
         summary_path.display().to_string()
     );
     let started = Instant::now();
@@ -582,11 +583,29 @@ fn pulls_the_door_open_on_fresh_perception_only() {
                 .iter()
                 .all(|w| w.finger_targets == [0.04; 2])
         );
-        // The pull closes where the approach stopped and moves along the direction (= n).
+        // The pull closes where the approach stopped and swings the handle out about the
+        // door's hinge, which the policy found from the door's points (the edge away from
+        // the handle): every closed-finger waypoint stays at the grasp's distance from the
+        // hinge line, and the first one moves along n.
         assert!((v(&pull.waypoints[0]) - v(grasp)).norm() < 1e-9);
         assert_eq!(pull.waypoints[0].finger_targets, [0.0; 2]);
-        let moved = v(&pull.waypoints[1]) - v(&pull.waypoints[0]);
-        assert!((moved - n * 0.12).norm() < 1e-4, "{moved:?}");
+        let hinge = Vec3::from(HINGE);
+        let radius = |p: Vec3| (p - hinge).xy().norm();
+        let closed: Vec<Vec3> = pull
+            .waypoints
+            .iter()
+            .filter(|w| w.finger_targets == [0.0; 2])
+            .map(v)
+            .collect();
+        assert!(closed.len() > 5, "an arc: {closed:?}");
+        for p in &closed {
+            assert!(
+                (radius(*p) - radius(closed[0])).abs() < 0.01,
+                "{p:?} off the swing"
+            );
+        }
+        let first = (closed[1] - closed[0]).normalize();
+        assert!(first.dot(&n) > 0.95, "{first:?}");
     }
 
     // Each step acted on an observation captured after the previous motion ended + settle.
