@@ -501,6 +501,9 @@ pub struct EpisodeRow {
     pub seed: u64,
     /// Some movable part reached the target fraction of its range (sim truth).
     pub true_success: bool,
+    /// Some movable part is open by the target fraction at the end of the episode (sim
+    /// truth; a part opened and pushed back shut is not).
+    pub open_at_end: bool,
     /// The part that opened furthest.
     pub best_part: Option<PartTruth>,
     /// Every articulated part.
@@ -540,6 +543,8 @@ pub struct Totals {
     pub true_successes: u32,
     /// Fraction.
     pub true_success_rate: f64,
+    /// Episodes with a part open by the target at their end.
+    pub open_at_end: u32,
     /// Perceived successes.
     pub perceived_successes: u32,
     /// Fraction (of all episodes; a missing summary counts as not perceived).
@@ -624,6 +629,7 @@ fn totals(rows: &[EpisodeRow], wall_time_s: f64) -> Totals {
         episodes: n,
         true_successes,
         true_success_rate: rate(true_successes),
+        open_at_end: count(&|r| r.open_at_end),
         perceived_successes,
         perceived_success_rate: rate(perceived_successes),
         agreements,
@@ -687,12 +693,13 @@ fn markdown(report: &Report) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "true success {}/{} ({:.0} %), perceived success {}/{} ({:.0} %), agreement {}/{} \
-         ({:.0} %): false positives {}, false negatives {}; missing summaries {}, timeouts {}; \
-         mean steps {:.2}; wall {:.1} s",
+        "true success {}/{} ({:.0} %; open at the end {}), perceived success {}/{} ({:.0} %), \
+         agreement {}/{} ({:.0} %): false positives {}, false negatives {}; missing summaries \
+         {}, timeouts {}; mean steps {:.2}; wall {:.1} s",
         t.true_successes,
         t.episodes,
         100.0 * t.true_success_rate,
+        t.open_at_end,
         t.perceived_successes,
         t.episodes,
         100.0 * t.perceived_success_rate,
@@ -887,6 +894,10 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
             true_success: best_part
                 .as_ref()
                 .is_some_and(|p| p.max_fraction >= target_open_fraction),
+            open_at_end: truth
+                .parts
+                .iter()
+                .any(|p| p.final_fraction >= target_open_fraction),
             best_part,
             truth,
             perceived_success: field("success").and_then(Value::as_bool),
@@ -1070,6 +1081,7 @@ executable = "parta-policy"
             split: "test",
             seed: 0,
             true_success: truth,
+            open_at_end: truth,
             best_part: None,
             truth: Truth::default(),
             perceived_success: perceived,
@@ -1084,15 +1096,18 @@ executable = "parta-policy"
             log: PathBuf::new(),
             summary: None,
         };
-        let rows = [
+        let mut rows = [
             row(true, Some(true)),
             row(false, Some(true)),
             row(true, Some(false)),
             row(true, None),
             row(false, Some(false)),
         ];
+        // Opened, then pushed back shut.
+        rows[2].open_at_end = false;
         let t = totals(&rows, 1.0);
         assert_eq!(t.true_successes, 3);
+        assert_eq!(t.open_at_end, 2);
         assert_eq!(t.perceived_successes, 2);
         assert_eq!(t.agreements, 2);
         assert_eq!(t.false_positives, 1);

@@ -101,6 +101,8 @@ pub struct Tracker {
     range: f64,
     gate: f64,
     swing: Option<Swing>,
+    /// Points the part had when tracking began.
+    first_points: usize,
     /// The last progress read.
     pub last_progress: Option<f64>,
 }
@@ -190,21 +192,31 @@ impl Tracker {
             swing: hinge
                 .filter(|_| articulation == Articulation::Revolute)
                 .map(|h| Swing::new(h, &centroid)),
+            first_points: points
+                .iter()
+                .filter(|p| p.instance == instance as i16)
+                .count(),
             last_progress: None,
         })
     }
 
     /// The instance in a new observation that is the tracked part: an articulated class, the
     /// centroid nearest to the last one seen, within the gate. A door with a known swing is
-    /// first looked for on it: the articulated instance whose centroid lies nearest its swing
-    /// circle, within [`SWING_TOLERANCE_M`] (a door that swung far moves its centroid past
-    /// the gate, while a neighbour near the last centroid is off the circle).
+    /// first looked for on it: the instance whose centroid lies nearest its swing circle,
+    /// within [`SWING_TOLERANCE_M`], of any actionable class (an open door seen from behind is
+    /// easily taken for a large handle) and with at least a quarter of the points it had when
+    /// tracking began (a door that swung far moves its centroid past the gate, while a
+    /// neighbour near the last centroid is off the circle).
     pub fn reidentify(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<u16> {
+        self.find(header, points).map(|(i, _)| i)
+    }
+
+    /// [`Self::reidentify`], and whether the instance was found on the swing.
+    fn find(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<(u16, bool)> {
         let c = centroids(points);
-        let articulated = || {
+        let parts = || {
             (0..(header.part_count as usize).min(MAX_PARTS))
-                .filter(|&i| class_of(header, i).and_then(articulation).is_some())
-                .map(|i| (i, centre(header, &c, i)))
+                .filter_map(|i| Some((i, class_of(header, i)?, centre(header, &c, i))))
         };
         let nearest = |scored: &mut dyn Iterator<Item = (usize, f64)>, limit: f64| {
             scored
@@ -212,31 +224,50 @@ impl Tracker {
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .map(|(i, _)| i as u16)
         };
-        if let Some(swing) = &self.swing
-            && let Some(i) = nearest(
-                &mut articulated().map(|(i, p)| (i, swing.off_circle(&p))),
+        if let Some(swing) = &self.swing {
+            let mut counts = [0usize; MAX_PARTS];
+            for p in points {
+                if let Ok(i) = usize::try_from(p.instance)
+                    && i < MAX_PARTS
+                {
+                    counts[i] += 1;
+                }
+            }
+            let on_swing = nearest(
+                &mut parts()
+                    .filter(|&(i, class, _)| {
+                        class.is_actionable() && 4 * counts[i] >= self.first_points
+                    })
+                    .map(|(i, _, p)| (i, swing.off_circle(&p))),
                 SWING_TOLERANCE_M,
-            )
-        {
-            return Some(i);
+            );
+            if let Some(i) = on_swing {
+                return Some((i, true));
+            }
         }
         nearest(
-            &mut articulated().map(|(i, p)| (i, (p - self.last_centroid).norm())),
+            &mut parts()
+                .filter(|&(_, class, _)| articulation(class).is_some())
+                .map(|(i, _, p)| (i, (p - self.last_centroid).norm())),
             self.gate,
         )
+        .map(|i| (i, false))
     }
 
     /// Re-identifies the part in a new observation and returns its progress (fraction of the
-    /// nominal range), or `None` when it is not found (the last centroid is kept).
+    /// nominal range), or `None` when it is not found (the last centroid is kept). A door
+    /// found on its swing reads the signed angle about its hinge (closing reads 0); one found
+    /// by the gate alone, the unsigned angle between its mean normals.
     pub fn update(&mut self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<f64> {
-        let i = self.reidentify(header, points)? as usize;
+        let (i, on_swing) = self.find(header, points)?;
+        let i = i as usize;
         self.last_centroid = centre(header, &centroids(points), i);
         let moved = match (self.articulation, &self.swing) {
-            (Articulation::Revolute, Some(swing)) => {
+            (Articulation::Revolute, Some(swing)) if on_swing => {
                 let n = mean_normal(points, i)?;
                 swing.angle(&self.first_normal, &n).max(0.0)
             }
-            (Articulation::Revolute, None) => {
+            (Articulation::Revolute, _) => {
                 let n = mean_normal(points, i)?;
                 n.dot(&self.first_normal).clamp(-1.0, 1.0).acos()
             }
@@ -460,11 +491,13 @@ mod tests {
         let got = with.update(&h, &p).unwrap();
         assert!((got - 1.0 / 1.2).abs() < 1e-6, "{got}");
         assert_eq!(with.last_progress, Some(got));
-        // Seen from behind (the inside face toward the camera, normals reversed).
-        let (h, mut p) = scene(1.3, hinge);
+        // Seen from behind (the inside face toward the camera, normals reversed), and taken
+        // for a large handle there.
+        let (mut h, mut p) = scene(1.3, hinge);
         for q in p.iter_mut().filter(|q| q.instance == 0) {
             q.normal = q.normal.map(|v| -v);
         }
+        h.parts[0].class = PartClass::LineFixedHandle as u8;
         let got = with.update(&h, &p).unwrap();
         assert!((got - 1.3 / 1.2).abs() < 1e-6, "{got}");
         // Pushed past closed: no progress, never negative.
