@@ -154,13 +154,42 @@ mod tests {
 
     #[test]
     fn expires_on_schedule_and_counts_missed_periods() {
-        let start = now_ns() + 2_000_000;
-        let ticker = Ticker::starting_at(start, Duration::from_millis(1)).unwrap();
-        assert_eq!(ticker.take_expirations(), 0, "nothing before the start");
-        std::thread::sleep(Duration::from_millis(12));
+        let period = 1_000_000;
+        let start = now_ns() + 20 * period;
+        let ticker = Ticker::starting_at(start, Duration::from_nanos(period)).unwrap();
+        // Expirations due by time t: one at the start, one per whole period after it. The
+        // bounds come from clock readings around the read, not from how long a sleep took,
+        // so a loaded machine that oversleeps only moves both bounds.
+        let due = |t: u64| {
+            if t < start {
+                0
+            } else {
+                (t - start) / period + 1
+            }
+        };
+        let before = now_ns();
         let n = ticker.take_expirations();
-        assert!((8..=11).contains(&n), "{n} expirations in ~10 periods");
-        assert_eq!(ticker.take_expirations(), 0, "reading clears them");
+        let after = now_ns();
+        assert!(
+            (due(before)..=due(after)).contains(&n),
+            "{n} before the start"
+        );
+        std::thread::sleep(Duration::from_nanos(30 * period));
+        let read_from = now_ns();
+        let n = ticker.take_expirations();
+        let after = now_ns();
+        assert!(due(read_from) >= 10, "slept past ten periods");
+        assert!(
+            (due(read_from)..=due(after)).contains(&n),
+            "{n} expirations, {} to {} due",
+            due(read_from),
+            due(after)
+        );
+        // Reading clears them: only what fell due after that read is counted (at least ten
+        // fewer than all of them).
+        let n = ticker.take_expirations();
+        let after = now_ns();
+        assert!(n <= due(after) - due(read_from), "{n} after clearing");
     }
 
     #[test]

@@ -275,7 +275,10 @@ mod tests {
         // leans toward the hinge side; one on the hinge line does not move, and reads outward.
         let proud = Vec3::new(0.54, 0.37, 0.6);
         let t = o.direction_at(&proud);
-        assert!(t.y < -0.05 && t.x > 0.99 && (t.norm() - 1.0).abs() < 1e-9, "{t:?}");
+        assert!(
+            t.y < -0.05 && t.x > 0.99 && (t.norm() - 1.0).abs() < 1e-9,
+            "{t:?}"
+        );
         assert_eq!(o.direction_at(&hinge.point), o.outward);
         // Rotating the handle about the hinge by a small angle moves it outward.
         let (r, tr) = hinge.motion(0.1);
