@@ -258,11 +258,11 @@ pub fn informed(
 /// The best candidate of one message ([`rank`]) not in `tried` whose first goal can be
 /// planned; every candidate acted on or found unplannable joins `tried`. Unplannable ones
 /// (e.g. an approach that leaves the workspace) are passed over without spending a step.
-/// With [`PolicySettings::informed_actions`] each is bounded by [`informed`] first, parts
-/// below `min_part_score` follow the others, and after every proposal each refused push is
-/// offered once more as a pull at its point, and candidates within
-/// [`MIN_CANDIDATE_SPACING_M`] of a point in `avoid` (acted on before without progress) are
-/// passed over. The error says why none is left.
+/// With [`PolicySettings::informed_actions`]: each is bounded by [`informed`] first; parts
+/// below `min_part_score` follow the others; after every proposal, each refused push is offered
+/// once more as a pull at its point; candidates within [`MIN_CANDIDATE_SPACING_M`] of a point
+/// in `avoid` (acted on before without progress) are passed over. The error says why none is
+/// left.
 pub fn next_candidate(
     s: &PolicySettings,
     header: &AffordanceHeader,
@@ -300,7 +300,7 @@ pub fn next_candidate(
         if s.informed_actions
             && avoid
                 .iter()
-                .any(|p| (p - choice.action.point).norm() < MIN_CANDIDATE_SPACING_M)
+                .any(|q| (q - choice.action.point).norm() < MIN_CANDIDATE_SPACING_M)
         {
             continue;
         }

@@ -15,10 +15,11 @@
 //!    frame of the frozen scene. Messages captured before `T_end` are skipped and counted,
 //!    never copied; of several fresh ones the newest is used;
 //! 3. progress of the tracked part ([`crate::progress`]) → success, or budget spent → failure;
-//! 4. choice: the first candidate of [`crate::choice::rank`] not yet tried on this observation,
-//!    bounded by its part's perceived articulation ([`crate::choice::informed`], unless
-//!    `informed_actions = false`), whose first goal can be planned (refused and unplannable ones
-//!    are passed over without spending a step); nothing left → a failed step, back to 2 (lockstep: the episode ends, since a
+//! 4. choice ([`crate::choice::next_candidate`]): the first candidate of
+//!    [`crate::choice::rank`] not yet tried on this observation (with `informed_actions`
+//!    bounded by its part's perceived articulation, [`crate::choice::informed`]) whose first
+//!    goal can be planned (refused and unplannable ones are passed over without spending a
+//!    step); nothing left → a failed step, back to 2 (lockstep: the episode ends, since a
 //!    scene nobody moves never changes);
 //! 5. **motion**: the step's goals ([`crate::geometry`]), each with a fresh id and
 //!    `start_deadline_ns = now + goal_start_deadline_s`, each awaited until its terminal status;
@@ -809,18 +810,21 @@ fn run_episode(ep: &mut Episode<'_>) -> Ending {
                 // Lockstep only ever uses the frame of a frozen scene.
                 ep.frozen_at_ns = ep.frozen_at_ns.max(Some(observation.driver_time_ns()));
             }
-            if !ep.trackers.is_empty() {
-                for (k, tracker) in ep.trackers.iter_mut().enumerate() {
-                    if tracker
-                        .update(&observation.header, &observation.points)
-                        .is_none()
-                    {
-                        warn!(
-                            tracker = k,
-                            "tracked part not re-identified in this observation"
-                        );
-                    }
+            let mut seen = false;
+            for (k, tracker) in ep.trackers.iter_mut().enumerate() {
+                if tracker
+                    .update(&observation.header, &observation.points)
+                    .is_some()
+                {
+                    seen = true;
+                } else {
+                    warn!(
+                        tracker = k,
+                        "tracked part not re-identified in this observation"
+                    );
                 }
+            }
+            if seen {
                 // The furthest-open tracked part; one not seen this time keeps its last reading.
                 if let Some(progress) = ep
                     .trackers
