@@ -451,14 +451,7 @@ mod tests {
         let t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.1, None).unwrap();
         // Instances renumbered: the door now comes second.
         let (mut h, mut p) = scene(0.1, hinge);
-        h.parts.swap(0, 1);
-        for q in &mut p {
-            q.instance = match q.instance {
-                0 => 1,
-                1 => 0,
-                other => other,
-            };
-        }
+        swap_instances(&mut h, &mut p, 0, 1);
         assert_eq!(t.reidentify(&h, &p), Some(1));
         // A door that jumped beyond the gate is not ours.
         let (h, p) = scene(0.0, hinge + Vec3::new(0.0, 0.5, 0.0));
@@ -469,6 +462,18 @@ mod tests {
         assert_eq!(t.reidentify(&h, &p), Some(0));
         h.parts[0].class = PartClass::LineFixedHandle as u8;
         assert_ne!(t.reidentify(&h, &p), Some(0));
+    }
+
+    /// Swaps instances `a` and `b` of a message (header entries and point labels).
+    fn swap_instances(h: &mut AffordanceHeader, p: &mut [PointAffordance], a: i16, b: i16) {
+        h.parts.swap(a as usize, b as usize);
+        for q in p {
+            if q.instance == a {
+                q.instance = b;
+            } else if q.instance == b {
+                q.instance = a;
+            }
+        }
     }
 
     /// Trackers of the closed door of [`scene`] with `gate`: with its true hinge, without.
@@ -515,9 +520,16 @@ mod tests {
         for q in p.iter_mut().filter(|q| q.instance == 2) {
             q.position = [0.5, 0.5, 0.65];
         }
+        // As many points as the door, so only its place tells them apart.
+        let neighbour = *p.iter().find(|q| q.instance == 2).unwrap();
+        p.extend(std::iter::repeat_n(neighbour, 27));
         h.parts[2].class = PartClass::HingeDoor as u8;
         assert_eq!(plain.reidentify(&h, &p), Some(2), "nearest centroid");
         assert_eq!(t.reidentify(&h, &p), Some(0), "on the swing");
+        // The same with the neighbour listed first.
+        let (mut h2, mut p2) = (h, p.clone());
+        swap_instances(&mut h2, &mut p2, 0, 2);
+        assert_eq!(t.reidentify(&h2, &p2), Some(2), "on the swing, listed last");
         let got = t.update(&h, &p).unwrap();
         assert!((got - 1.0 / 1.2).abs() < 1e-6, "{got}");
         assert!(plain.update(&h, &p).is_some());
