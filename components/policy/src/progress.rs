@@ -538,4 +538,28 @@ mod tests {
         h.parts[0].class = PartClass::Other as u8;
         assert_eq!(t.reidentify(&h, &p), Some(2));
     }
+
+    #[test]
+    fn a_swing_reads_the_same_wherever_its_point_sits_on_the_hinge_line() {
+        let centroid = Vec3::new(0.5, 0.5, 0.8);
+        let moved = Vec3::new(0.5, 0.3, 0.8)
+            + Rotation::from_axis_angle(&Vec3::z_axis(), 1.0) * Vec3::new(0.0, 0.2, 0.0);
+        for dz in [0.0, -0.6, 0.45] {
+            let swing = Swing::new(
+                Hinge {
+                    point: Vec3::new(0.5, 0.3, 0.8 + dz),
+                    axis: Vec3::z(),
+                },
+                &centroid,
+            );
+            assert!(swing.off_circle(&moved) < 1e-9, "dz {dz}");
+            let below = moved - Vec3::new(0.0, 0.0, 0.1);
+            assert!((swing.off_circle(&below) - 0.1).abs() < 1e-9, "dz {dz}");
+            // Normals with a component along the hinge (noise, a tilted face) read the angle of
+            // their projections.
+            let from = Vec3::new(1.0, 0.0, 0.5);
+            let to = Rotation::from_axis_angle(&Vec3::z_axis(), 0.7) * from;
+            assert!((swing.angle(&from, &to) - 0.7).abs() < 1e-9, "dz {dz}");
+        }
+    }
 }
