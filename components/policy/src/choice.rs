@@ -283,7 +283,6 @@ pub fn next_candidate(
         .iter()
         .filter(|c| tried.contains(&c.point_index))
         .count();
-    let (h, p) = (header, points);
     // First every candidate as proposed (informed: bounded, refused ones passed over), then,
     // informed, each refused push again as a pull at its point (keyed apart in `tried`): the
     // network chose the place, only the primitive could not open the part there.
@@ -308,7 +307,7 @@ pub fn next_candidate(
             tried.push(key);
             choice
         } else {
-            let refused = informed(choice, h, p, s).err();
+            let refused = informed(choice, header, points, s).err();
             if as_pull != refused.is_some() {
                 // The proposal pass does not act on refused ones, the fallback only on them.
                 if let (false, Some(e)) = (as_pull, refused) {
@@ -326,7 +325,7 @@ pub fn next_candidate(
             if as_pull {
                 choice.action.primitive = Primitive::Pull;
             }
-            match informed(choice, h, p, s) {
+            match informed(choice, header, points, s) {
                 Ok(choice) => choice,
                 Err(e) => {
                     unplannable += 1;

@@ -100,6 +100,13 @@ impl Action {
     pub fn orientation(&self) -> Rotation {
         gripper_orientation(&self.normal, &self.part_rotation)
     }
+
+    /// The pull's motion after the grasp, the trials' straight one when none was chosen.
+    pub fn pull_path(&self, s: &PolicySettings) -> PullPath {
+        self.pull_path.unwrap_or(PullPath::Straight {
+            distance: s.pull_distance_m,
+        })
+    }
 }
 
 /// What a goal is for; decides how its terminal status is judged.
@@ -227,17 +234,14 @@ pub fn pull_interaction(
     let (open, closed) = (s.finger_open_m, s.finger_closed_m);
     let speed = s.interaction_speed_scale;
     let mut waypoints = vec![waypoint(*here, &q, closed, speed, 0)];
-    let (end, end_q) = match a.pull_path {
-        None | Some(PullPath::Straight { .. }) => {
-            let distance = match a.pull_path {
-                Some(PullPath::Straight { distance }) => distance,
-                _ => s.pull_distance_m,
-            };
+    // Where the pull ends and how the gripper (with the part) turned on the way.
+    let (end, turned) = match a.pull_path(s) {
+        PullPath::Straight { distance } => {
             let end = here + a.direction * distance;
             waypoints.push(waypoint(end, &q, closed, speed, 0));
-            (end, q)
+            (end, Rotation::identity())
         }
-        Some(PullPath::Arc { hinge, angle }) => {
+        PullPath::Arc { hinge, angle } => {
             // The close, release and retreat take three of the goal's waypoints.
             let steps = ((angle.abs() / ARC_STEP_RAD).ceil() as usize).clamp(1, MAX_WAYPOINTS - 3);
             let inside = |p: &Vec3| s.in_workspace(&[p.x, p.y, p.z]);
@@ -250,7 +254,7 @@ pub fn pull_interaction(
                     break;
                 }
                 waypoints.push(waypoint(p, &(r * q), closed, speed, 0));
-                last = Some((p, r * q));
+                last = Some((p, r));
             }
             last.ok_or_else(|| {
                 let (r, t) = hinge.motion(angle / steps as f64);
@@ -262,10 +266,10 @@ pub fn pull_interaction(
             })?
         }
     };
-    let normal = end_q * a.orientation().inverse() * a.normal;
+    let end_q = turned * q;
     waypoints.push(waypoint(end, &end_q, open, speed, 0));
     waypoints.push(waypoint(
-        end + normal * s.retreat_distance_m,
+        end + turned * a.normal * s.retreat_distance_m,
         &end_q,
         open,
         s.transit_speed_scale,
@@ -580,5 +584,37 @@ mod tests {
         let g = pull_interaction(&a, &here, &s).unwrap();
         assert_eq!(g.waypoints.len(), 4);
         assert!((pos(&g.waypoints[1]) - (here + a.direction * 0.3)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn park_backs_off_along_the_normal_then_goes_home_with_open_fingers() {
+        let s = PolicySettings::default();
+        let a = door_action(Primitive::Pull);
+        let home = Pose {
+            position: [1.5, 0.0, 1.2],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+        };
+        let here = Vec3::new(0.7, 0.1, 0.8);
+        let g = park(&a, &here, &home, &s).unwrap();
+        assert_eq!(g.kind, GoalKind::Park);
+        assert_eq!(g.waypoints.len(), 2);
+        let back = here + a.normal * s.retreat_distance_m;
+        assert!((pos(&g.waypoints[0]) - back).norm() < 1e-12);
+        assert!(rot(&g.waypoints[0]).angle_to(&a.orientation()) < 1e-9);
+        assert_eq!(g.waypoints[1].pose, home);
+        assert!(
+            g.waypoints
+                .iter()
+                .all(|w| w.finger_targets == [s.finger_open_m; 2])
+        );
+        // A home outside the workspace is refused, not driven to.
+        let far = Pose {
+            position: [3.0, 0.0, 1.2],
+            ..home
+        };
+        assert!(matches!(
+            park(&a, &here, &far, &s),
+            Err(PlanError::OutsideWorkspace { index: 1, .. })
+        ));
     }
 }

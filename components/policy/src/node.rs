@@ -633,34 +633,12 @@ impl<'a> Episode<'a> {
         let Some(home) = self.home else {
             return Ok(());
         };
-        self.wait_rest()?;
-        let Some(here) = self.here() else {
-            return Ok(());
-        };
-        match geometry::park(action, &here, &home, self.s) {
-            Ok(plan) => self.run_best_effort(&plan, origin_ns, goals),
-            Err(e) => {
-                warn!("not parking: {e}");
-                Ok(())
-            }
-        }
-    }
-
-    /// Runs a goal whose failure is only logged (release, park).
-    fn run_best_effort(
-        &mut self,
-        plan: &GoalPlan,
-        origin_ns: u64,
-        goals: &mut Vec<u64>,
-    ) -> Result<(), Interrupt> {
-        let end = self.run_goal(plan, origin_ns)?;
-        goals.push(self.next_goal_id);
-        if let GoalEnd::Status(status) = end
-            && status.state != MotionState::Done as u8
-        {
-            warn!("{} failed: {}", plan.kind.name(), Self::describe(&status));
-        }
-        Ok(())
+        let s = self.s;
+        self.run_from_rest(
+            |here| geometry::park(action, here, &home, s),
+            origin_ns,
+            goals,
+        )
     }
 
     /// Opens the fingers and backs off (best effort) after a failed interaction.
@@ -670,15 +648,37 @@ impl<'a> Episode<'a> {
         origin_ns: u64,
         goals: &mut Vec<u64>,
     ) -> Result<(), Interrupt> {
-        // Planned from the pose at rest (see `execute`).
+        let s = self.s;
+        self.run_from_rest(|here| geometry::release(action, here, s), origin_ns, goals)
+    }
+
+    /// Plans a goal from the gripper's position at rest (see `execute`) and runs it; a goal
+    /// that cannot be planned or does not finish is only logged (release, park).
+    fn run_from_rest(
+        &mut self,
+        plan: impl FnOnce(&Vec3) -> Result<GoalPlan, geometry::PlanError>,
+        origin_ns: u64,
+        goals: &mut Vec<u64>,
+    ) -> Result<(), Interrupt> {
         self.wait_rest()?;
         let Some(here) = self.here() else {
             return Ok(());
         };
-        match geometry::release(action, &here, self.s) {
-            Ok(plan) => self.run_best_effort(&plan, origin_ns, goals),
-            Err(_) => Ok(()),
+        let plan = match plan(&here) {
+            Ok(plan) => plan,
+            Err(e) => {
+                warn!("best-effort goal not sent: {e}");
+                return Ok(());
+            }
+        };
+        let end = self.run_goal(&plan, origin_ns)?;
+        goals.push(self.next_goal_id);
+        if let GoalEnd::Status(status) = end
+            && status.state != MotionState::Done as u8
+        {
+            warn!("{} failed: {}", plan.kind.name(), Self::describe(&status));
         }
+        Ok(())
     }
 
     /// Sends a goal that holds the measured pose and waits briefly for it to end.
