@@ -37,7 +37,7 @@ use parta_runtime::{
     Runtime, RuntimeError, Subscriber,
 };
 use parta_schemas::topics::{AffordanceTopic, CloudTopic, PartsTopic};
-use parta_schemas::{AffordanceHeader, MAX_PARTS, PartScore, PartsHeader, PointAffordance, Topic};
+use parta_schemas::{PartsHeader, Topic};
 use parta_segmenter::{SetupError, guarded, histogram, percentile_ms, positive_duration, wire};
 use serde::{Deserialize, Serialize};
 use tracing::{debug, error, info, warn};
@@ -333,29 +333,7 @@ impl Core {
     }
 
     fn publish(&mut self, parts: &PartsHeader, map: &AffordanceMap, origin: u64) {
-        let mut header = AffordanceHeader {
-            cloud_sequence: parts.cloud_sequence,
-            part_count: parts.part_count.min(MAX_PARTS as u32),
-            oracle: parts.oracle,
-            driver_time_ns: parts.driver_time_ns,
-            // The current schema version up front, so the check before sending can pass.
-            message: parta_schemas::MessageHeader::new(0, 0, 0),
-            ..AffordanceHeader::default()
-        };
-        for (i, (slot, ranking)) in header.parts.iter_mut().zip(&map.parts).enumerate() {
-            let part = &parts.parts[i];
-            let best = ranking.best_primitive() as usize;
-            *slot = PartScore {
-                instance: part.instance,
-                class: part.class,
-                primitive: best as u8,
-                score: ranking.score[best],
-                best_point: ranking.best_point[best],
-                world_from_part: part.world_from_part,
-                scale: part.scale,
-                ..PartScore::default()
-            };
-        }
+        let header = crate::affordance_header(parts, map);
         let cloud = &self.cloud;
         let instances = &self.instances;
         let out = &mut self.out;
@@ -364,18 +342,7 @@ impl Core {
             .and_then(|mut sample| {
                 *sample.user_header_mut() = header;
                 let sample = sample.write_from_fn(|i| {
-                    let s = &map.points[i];
-                    let best = s.best_primitive() as usize;
-                    PointAffordance {
-                        position: cloud.positions[i],
-                        normal: cloud.normals[i],
-                        direction: s.direction[best],
-                        score: s.score[best],
-                        score_pre: s.score_pre[best],
-                        instance: instances[i],
-                        primitive: best as u8,
-                        reserved: 0,
-                    }
+                    crate::point_affordance(map, &cloud.positions, &cloud.normals, instances, i)
                 });
                 // Subscribers would drop an invalid message anyway; catching it here names
                 // the producer (a model returning NaN scores, say) instead of the wire.

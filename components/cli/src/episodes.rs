@@ -142,7 +142,7 @@ pub struct EpisodesArgs {
 }
 
 /// Applies one `--set NODE.KEY=VALUE` to the launch document; the error names what is wrong.
-fn apply_setting(doc: &mut toml::Table, assignment: &str) -> Result<()> {
+pub(crate) fn apply_setting(doc: &mut toml::Table, assignment: &str) -> Result<()> {
     let (path, value) = assignment
         .split_once('=')
         .ok_or_else(|| anyhow!("--set {assignment:?}: expected NODE.KEY=VALUE"))?;

@@ -22,6 +22,26 @@ pub enum Method {
     /// Grasps the true handle (or hooks the free edge of an ajar part) and moves it along the
     /// true joint: the upper bound of the gripper, the motion and the physics.
     ScriptedExpert,
+    /// The paper's policy: part score → best point → primitive and direction (the launch
+    /// file's policy settings).
+    Ours,
+    /// The ablation without part score: the best point over the whole cloud.
+    OursNoPartScore,
+    /// A random point of a perceived actionable part, random primitive and direction.
+    Random,
+    /// `ours` with the sim's segmentation (instances from the label image): an upper bound
+    /// for the learned part segmentation.
+    OracleParts,
+}
+
+impl Method {
+    /// The name on the command line and in reports.
+    pub fn name(self) -> String {
+        serde_json::to_value(self)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_owned))
+            .unwrap_or_default()
+    }
 }
 
 /// Splits evaluated.
@@ -62,6 +82,14 @@ pub struct EvalArgs {
     /// Write the table as Markdown here.
     #[arg(long)]
     pub markdown: Option<PathBuf>,
+    /// Learned methods: the launch file whose node settings the in-process graph runs with
+    /// (run from the repository root: its weights paths are relative).
+    #[arg(long, default_value = "launch/sim.toml")]
+    pub launch: PathBuf,
+    /// Learned methods: override a node's setting, `NODE.KEY=VALUE` (repeatable; as
+    /// `parta eval episodes --set`).
+    #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// Successes, tasks and the Wilson 95 % interval of one table row.
@@ -135,14 +163,14 @@ fn row(category: String, split: String, results: &[&ExpertResult]) -> Row {
     }
 }
 
-fn split_name(s: Split) -> &'static str {
+pub(crate) fn split_name(s: Split) -> &'static str {
     match s {
         Split::Train => "train",
         Split::Test => "test",
     }
 }
 
-fn category_name(c: Category) -> String {
+pub(crate) fn category_name(c: Category) -> String {
     serde_json::to_value(c)
         .ok()
         .and_then(|v| v.as_str().map(str::to_owned))
@@ -215,15 +243,10 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
              see parta eval --help"
         );
     };
-    let splits: Vec<Split> = match args.split {
-        SplitChoice::Train => vec![Split::Train],
-        SplitChoice::Test => vec![Split::Test],
-        SplitChoice::Both => vec![Split::Train, Split::Test],
-    };
-    let categories: Vec<Category> = match args.category {
-        Some(c) => vec![c.category()],
-        None => Category::ALL.to_vec(),
-    };
+    if method != Method::ScriptedExpert {
+        return run_method(&args, method);
+    }
+    let (splits, categories) = splits_and_categories(&args);
     let jobs: Vec<ExpertJob> = splits
         .iter()
         .flat_map(|&split| {
@@ -275,6 +298,86 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
             "wall_s": wall,
             "rows": rows,
             "episodes": results,
+        });
+        std::fs::write(path, serde_json::to_string_pretty(&doc)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn splits_and_categories(args: &EvalArgs) -> (Vec<Split>, Vec<Category>) {
+    let splits = match args.split {
+        SplitChoice::Train => vec![Split::Train],
+        SplitChoice::Test => vec![Split::Test],
+        SplitChoice::Both => vec![Split::Train, Split::Test],
+    };
+    let categories = match args.category {
+        Some(c) => vec![c.category()],
+        None => Category::ALL.to_vec(),
+    };
+    (splits, categories)
+}
+
+/// A learned method (or the random baseline) in process.
+fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
+    use crate::methods;
+    let mut base = methods::graph_settings(&args.launch, &args.set)?;
+    methods::apply_method(&mut base, method);
+    base.check_lockstep()
+        .with_context(|| format!("{}: in-process episodes", args.launch.display()))?;
+    let (splits, categories) = splits_and_categories(args);
+    let jobs: Vec<methods::Job> = splits
+        .iter()
+        .flat_map(|&split| {
+            categories.iter().flat_map(move |&category| {
+                (args.seed..args.seed + args.objects).map(move |seed| methods::Job {
+                    category,
+                    split,
+                    seed,
+                })
+            })
+        })
+        .collect();
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta}) {msg}",
+        )
+        .context("progress bar template")?,
+    );
+    let opened = AtomicUsize::new(0);
+    let started = Instant::now();
+    let episodes = methods::run_batch(&base, &jobs, threads, |e| {
+        let ok =
+            opened.fetch_add(usize::from(e.success), Ordering::Relaxed) + usize::from(e.success);
+        bar.set_message(format!("{ok} opened"));
+        bar.inc(1);
+    })?;
+    bar.finish();
+    let wall = started.elapsed().as_secs_f64();
+    let rows = methods::method_table(&episodes, &splits, &categories);
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let text = methods::method_markdown(&rows, &method.name(), &command);
+    println!("{text}");
+    println!(
+        "{} episodes in {wall:.1} s wall ({:.2} s each on {threads} workers)",
+        episodes.len(),
+        wall / episodes.len().max(1) as f64,
+    );
+    if let Some(path) = &args.markdown {
+        std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.json {
+        let doc = serde_json::json!({
+            "command": command,
+            "method": method,
+            "wall_s": wall,
+            "workers": threads,
+            "rows": rows,
+            "episodes": episodes,
         });
         std::fs::write(path, serde_json::to_string_pretty(&doc)?)
             .with_context(|| format!("writing {}", path.display()))?;

@@ -5,7 +5,9 @@ mod bench_model;
 mod bench_trajectory;
 mod episodes;
 mod evaluate;
+pub mod inprocess;
 mod launch_cmd;
+mod methods;
 mod model_cmd;
 pub mod probe;
 mod render;
@@ -94,6 +96,15 @@ pub fn main() -> ExitCode {
         | Command::Bench {
             which: BenchCommand::Perception(_) | BenchCommand::Train(_),
         } => parta_model::tuning::Workload::Networks,
+        // In-process episodes run the networks as the perception processes do (one candle
+        // thread, so their outputs are those of the launched graph); each worker renders on a
+        // pool of its own.
+        Command::Eval {
+            which: None,
+            run: evaluate::EvalArgs {
+                method: Some(m), ..
+            },
+        } if *m != evaluate::Method::ScriptedExpert => parta_model::tuning::Workload::Networks,
         _ => parta_model::tuning::Workload::General,
     };
     // Not for `eval episodes` and `launch`: their child processes inherit the environment, and

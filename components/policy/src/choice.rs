@@ -7,7 +7,7 @@ use tracing::info;
 use crate::geometry::{self, Action, PullPath, Vec3, rotation};
 use crate::opening::{bar_direction, bar_frame, estimate};
 use crate::progress::{Articulation, target_instance};
-use crate::settings::PolicySettings;
+use crate::settings::{CandidateOrder, PolicySettings};
 
 /// The part, point and primitive chosen for one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,6 +137,144 @@ pub fn rank_up_to(
         });
     }
     Ok(ranked)
+}
+
+/// The actionable parts of a message with their classes, in message order.
+fn actionable_parts(header: &AffordanceHeader) -> Vec<(&PartScore, PartClass)> {
+    let count = (header.part_count as usize).min(header.parts.len());
+    header.parts[..count]
+        .iter()
+        .filter_map(|p| Some((p, PartClass::try_from(p.class).ok()?)))
+        .filter(|(_, class)| class.is_actionable())
+        .collect()
+}
+
+/// The ablation without part score ([`CandidateOrder::PointScore`]): the points of every
+/// actionable part by their own score over the whole cloud (ties by index), at most
+/// `per_part` per part, each at least [`MIN_CANDIDATE_SPACING_M`] from the part's earlier
+/// candidates. A choice's `score` is its point's.
+pub fn rank_by_point_score(
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    per_part: usize,
+) -> Result<Vec<Choice>, NothingActionable> {
+    let parts = actionable_parts(header);
+    let part_of = |i: usize| {
+        parts
+            .iter()
+            .position(|(p, _)| points[i].instance == p.instance as i16)
+    };
+    let mut order: Vec<(usize, usize)> = (0..points.len())
+        .filter_map(|i| Some((i, part_of(i)?)))
+        .collect();
+    order.sort_by(|&(a, _), &(b, _)| points[b].score.total_cmp(&points[a].score).then(a.cmp(&b)));
+    let mut ranked: Vec<(usize, Choice)> = Vec::new();
+    for (i, k) in order {
+        let (part, class) = parts[k];
+        if ranked.iter().filter(|(pk, _)| *pk == k).count() >= per_part.max(1) {
+            continue;
+        }
+        let Some(mut choice) = candidate(part, class, points, i as u32) else {
+            continue;
+        };
+        let spaced = ranked
+            .iter()
+            .filter(|(pk, _)| *pk == k)
+            .all(|(_, c)| (c.action.point - choice.action.point).norm() >= MIN_CANDIDATE_SPACING_M);
+        if spaced {
+            choice.score = points[i].score;
+            ranked.push((k, choice));
+        }
+    }
+    if ranked.is_empty() {
+        return Err(NothingActionable {
+            parts: header.part_count,
+            best_score: None,
+            min_score: 0.0,
+        });
+    }
+    Ok(ranked.into_iter().map(|(_, c)| c).collect())
+}
+
+/// SplitMix64's output function: a well-mixed hash of `x`, so a random choice is a pure
+/// function of the seed, the observation and the candidate.
+fn mix(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Directions the data collection tries per point and primitive (its Fibonacci hemisphere).
+pub const RANDOM_DIRECTIONS: usize = 68;
+
+/// Direction `i` of `count` in the data collection's scheme (`parta_collect::directions`):
+/// the pull hemisphere around `n` (away from the surface), reflected for a push.
+pub fn scheme_direction(n: &Vec3, i: usize, count: usize, primitive: Primitive) -> Vec3 {
+    let (t, b) = geometry::tangent_frame(n);
+    let c = 1.0 - (i as f64 + 0.5) / count.max(1) as f64;
+    let s = (1.0 - c * c).max(0.0).sqrt();
+    let phi = i as f64 * std::f64::consts::PI * (3.0 - 5.0f64.sqrt());
+    let d = (s * (phi.cos() * t + phi.sin() * b) + c * n).normalize();
+    match primitive {
+        Primitive::Pull => d,
+        Primitive::Push => -d,
+    }
+}
+
+/// The random baseline ([`CandidateOrder::Random`]): the points of the actionable parts in an
+/// order drawn from `seed` (at most `per_part` per part, as many as [`rank`] would try), each
+/// with a random primitive and a random direction of the scheme. A choice's `score` is 0.
+pub fn rank_random(
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    per_part: usize,
+    seed: u64,
+) -> Result<Vec<Choice>, NothingActionable> {
+    let parts = actionable_parts(header);
+    let mut keyed: Vec<(u64, usize, usize)> = (0..points.len())
+        .filter_map(|i| {
+            let k = parts
+                .iter()
+                .position(|(p, _)| points[i].instance == p.instance as i16)?;
+            Some((mix(seed ^ mix(i as u64)), i, k))
+        })
+        .collect();
+    keyed.sort_unstable();
+    let mut ranked: Vec<(usize, Choice)> = Vec::new();
+    for (key, i, k) in keyed {
+        if ranked.iter().filter(|(pk, _)| *pk == k).count() >= per_part.max(1) {
+            continue;
+        }
+        let (part, class) = parts[k];
+        let Some(mut choice) = candidate(part, class, points, i as u32) else {
+            continue;
+        };
+        let draw = mix(key);
+        let primitive = if draw & 1 == 0 {
+            Primitive::Pull
+        } else {
+            Primitive::Push
+        };
+        let a = &mut choice.action;
+        a.primitive = primitive;
+        a.direction = scheme_direction(
+            &a.normal,
+            ((draw >> 1) % RANDOM_DIRECTIONS as u64) as usize,
+            RANDOM_DIRECTIONS,
+            primitive,
+        );
+        choice.score = 0.0;
+        ranked.push((k, choice));
+    }
+    if ranked.is_empty() {
+        return Err(NothingActionable {
+            parts: header.part_count,
+            best_score: None,
+            min_score: 0.0,
+        });
+    }
+    Ok(ranked.into_iter().map(|(_, c)| c).collect())
 }
 
 /// Acting at point `index` of `part`, if the point exists and has a usable normal and direction.
@@ -278,7 +416,17 @@ pub fn next_candidate(
     } else {
         (s.min_part_score, MAX_POINTS_PER_PART)
     };
-    let ranked = rank_up_to(header, points, min_score, per_part).map_err(|e| e.to_string())?;
+    let ranked = match s.candidate_order {
+        CandidateOrder::PartScore => rank_up_to(header, points, min_score, per_part),
+        CandidateOrder::PointScore => rank_by_point_score(header, points, per_part),
+        CandidateOrder::Random => rank_random(
+            header,
+            points,
+            per_part,
+            s.seed ^ mix(header.driver_time_ns),
+        ),
+    }
+    .map_err(|e| e.to_string())?;
     let tried_before = ranked
         .iter()
         .filter(|c| tried.contains(&c.point_index))

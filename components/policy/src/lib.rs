@@ -14,13 +14,16 @@
 //! - [`progress`]: tracking and re-identifying the acted door or drawer, progress from poses;
 //! - [`deadline`]: stage deadlines with an injectable clock and the retry/abort reaction;
 //! - [`summary`]: the episode summary (text block, JSON);
-//! - [`node`]: the process loop over the runtime.
+//! - [`episode`]: the step loop of one episode over a [`episode::Link`] (the process's, or
+//!   `parta eval`'s in-process one);
+//! - [`node`]: the process's link over the runtime.
 //!
 //! The process exits 0 when the episode succeeds and 3 when it failed or was aborted
 //! ([`summary::Outcome::exit_code`]).
 
 pub mod choice;
 pub mod deadline;
+pub mod episode;
 pub mod geometry;
 pub mod node;
 pub mod opening;
@@ -28,5 +31,5 @@ pub mod progress;
 pub mod settings;
 pub mod summary;
 
-pub use settings::{DeadlineReaction, PolicySettings, SettingsError};
+pub use settings::{CandidateOrder, DeadlineReaction, PolicySettings, SettingsError};
 pub use summary::{EpisodeSummary, Outcome};

@@ -1,5 +1,7 @@
 //! The `parta-policy` process: `perception/affordance`, `motion/status` and `robot/state` in,
-//! `motion/goal` and `health` out; one episode, then exit.
+//! `motion/goal` and `health` out; one episode, then exit. The step loop itself is
+//! [`crate::episode::run`]; this module is its [`crate::episode::Link`] over iceoryx2 (the
+//! waits, the freshness rules and the deadlines below).
 //!
 //! ## Loop
 //! One thread, one WaitSet with the three subscribers' listeners. Every wake drains all three
@@ -57,21 +59,15 @@ use parta_runtime::{
     Runtime, RuntimeError, Subscriber, WaitSet, WaitSetRunResult,
 };
 use parta_schemas::topics::{AffordanceTopic, MotionGoalTopic, MotionStatusTopic, RobotStateTopic};
-use parta_schemas::{
-    AffordanceHeader, MotionGoalHeader, MotionReason, MotionState, MotionStatus, PointAffordance,
-    Primitive, RobotState, Topic,
-};
+use parta_schemas::{MotionGoalHeader, MotionState, MotionStatus, RobotState, Topic};
 use tracing::{debug, error, info, warn};
 
-use crate::choice::next_candidate;
-use crate::deadline::{Clock, Deadline, Decision, MonotonicClock, Reactor, Stage};
-use crate::geometry::{self, Action, GoalKind, GoalPlan, Vec3};
-use crate::opening;
-use crate::progress::{Tracker, target_instance};
+use crate::deadline::{Clock, Deadline, MonotonicClock, Stage};
+use crate::episode::{self, GoalEnd, Interrupt, Link, Observation};
+use crate::geometry::{self, GoalKind, GoalPlan};
 use crate::settings::{PolicySettings, SettingsError};
 use crate::summary::{
-    DeadlineMisses, EpisodeSummary, GoalCounts, Latencies, Outcome, PerceptionCounts, StepRecord,
-    TrackedPart,
+    DeadlineMisses, EpisodeSummary, GoalCounts, Latencies, Outcome, PerceptionCounts,
 };
 
 /// Why the node could not run an episode.
@@ -86,57 +82,6 @@ pub enum NodeError {
     /// The WaitSet could not attach or wait.
     #[error("waitset: {0}")]
     WaitSet(String),
-}
-
-/// A usable perception result, copied out of shared memory.
-#[derive(Debug, Clone)]
-struct Observation {
-    header: AffordanceHeader,
-    points: Vec<PointAffordance>,
-    received_ns: u64,
-    /// How long the stage waited for it, ns (set when it is taken).
-    waited_ns: u64,
-}
-
-impl Observation {
-    fn driver_time_ns(&self) -> u64 {
-        self.header.driver_time_ns
-    }
-
-    fn age_ns(&self) -> u64 {
-        self.received_ns
-            .saturating_sub(self.header.message.origin_stamp_ns)
-    }
-}
-
-/// What ends an episode early.
-#[derive(Debug)]
-enum Interrupt {
-    /// The episode deadline passed.
-    EpisodeDeadline,
-    /// SIGINT/SIGTERM.
-    Terminated,
-    /// A deadline reaction said abort.
-    Abort(String),
-    /// The WaitSet failed.
-    Fatal(NodeError),
-}
-
-/// How one goal ended.
-#[derive(Debug, Clone, Copy)]
-enum GoalEnd {
-    /// A terminal status arrived.
-    Status(MotionStatus),
-    /// The motion deadline passed first.
-    DeadlineMissed,
-}
-
-/// How a step's motion ended.
-enum StepEnd {
-    Done,
-    Failed(String),
-    /// A goal missed its deadline (the reaction is the caller's).
-    MotionDeadline,
 }
 
 fn histogram() -> Histogram<u64> {
@@ -156,11 +101,12 @@ struct Ports<'a> {
     monitor: DeadlineMonitor,
 }
 
+/// The episode's [`Link`] over iceoryx2: the ports, what arrived on them, the deadlines and
+/// the counters that go into the summary.
 struct Episode<'a> {
     s: &'a PolicySettings,
     io: Ports<'a>,
     clock: MonotonicClock,
-    reactor: Reactor,
     episode_deadline: Deadline,
     episode_deadline_reported: bool,
     next_heartbeat_ns: u64,
@@ -180,12 +126,7 @@ struct Episode<'a> {
     last_used_driver_ns: Option<u64>,
     next_goal_id: u64,
 
-    /// The acted doors and drawers (informed: each acted one; else the first only).
-    trackers: Vec<Tracker>,
-    progress: Option<f64>,
-    records: Vec<StepRecord>,
     misses: DeadlineMisses,
-    retries: u32,
     perception: PerceptionCounts,
     goals: GoalCounts,
     age: Histogram<u64>,
@@ -210,7 +151,7 @@ impl<'a> Episode<'a> {
             .io
             .waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            .map_err(|e| Interrupt::Fatal(NodeError::WaitSet(format!("{e:?}"))))?;
+            .map_err(|e| Interrupt::Fatal(format!("waitset: {e:?}")))?;
         if matches!(
             result,
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
@@ -480,13 +421,9 @@ impl<'a> Episode<'a> {
     }
 
     fn count(&mut self, status: &MotionStatus, kind: GoalKind) {
-        let state = MotionState::try_from(status.state);
-        let reason = MotionReason::try_from(status.reason);
-        match state {
+        match MotionState::try_from(status.state) {
             Ok(MotionState::Done) => self.goals.done += 1,
-            Ok(MotionState::Aborted)
-                if kind == GoalKind::Approach && reason == Ok(MotionReason::Contact) =>
-            {
+            Ok(MotionState::Aborted) if episode::contact_stop(status, kind) => {
                 self.goals.contact_stops += 1
             }
             Ok(MotionState::Aborted) => self.goals.aborted += 1,
@@ -523,165 +460,6 @@ impl<'a> Episode<'a> {
         }
     }
 
-    fn here(&self) -> Option<Vec3> {
-        self.robot.map(|r| geometry::position(&r.pose))
-    }
-
-    fn describe(status: &MotionStatus) -> String {
-        let state = MotionState::try_from(status.state)
-            .map_or(format!("state {}", status.state), |s| format!("{s:?}"));
-        let reason = MotionReason::try_from(status.reason)
-            .map_or(format!("reason {}", status.reason), |r| format!("{r:?}"));
-        format!("{state}/{reason}")
-    }
-
-    /// Runs the step's goals (see the module docs).
-    fn execute(
-        &mut self,
-        action: &Action,
-        origin_ns: u64,
-        goals: &mut Vec<u64>,
-    ) -> Result<StepEnd, Interrupt> {
-        let first = match geometry::first_goal(action, self.s) {
-            Ok(plan) => plan,
-            Err(e) => return Ok(StepEnd::Failed(format!("unplannable: {e}"))),
-        };
-        let end = self.run_goal(&first, origin_ns)?;
-        goals.push(self.next_goal_id);
-        let status = match end {
-            GoalEnd::DeadlineMissed => return Ok(StepEnd::MotionDeadline),
-            GoalEnd::Status(status) => status,
-        };
-        let state = MotionState::try_from(status.state);
-        let reason = MotionReason::try_from(status.reason);
-        if action.primitive == Primitive::Push {
-            return Ok(match state {
-                Ok(MotionState::Done) => StepEnd::Done,
-                _ => {
-                    warn!(
-                        goal = status.goal_id,
-                        "push failed: {}",
-                        Self::describe(&status)
-                    );
-                    self.recover(action, origin_ns, goals)?;
-                    StepEnd::Failed(format!("push {}", Self::describe(&status)))
-                }
-            });
-        }
-        let contact = state == Ok(MotionState::Aborted) && reason == Ok(MotionReason::Contact);
-        if !(state == Ok(MotionState::Done) || contact) {
-            warn!(
-                goal = status.goal_id,
-                "approach failed: {}",
-                Self::describe(&status)
-            );
-            return Ok(StepEnd::Failed(format!(
-                "approach {}",
-                Self::describe(&status)
-            )));
-        }
-        // The interaction starts from the measured position: read it at rest. In lockstep
-        // also after a `Done`, since the state a wall-clock moment happens to show while the
-        // trajectory settles is not a function of the goal sequence.
-        if (contact || self.s.lockstep) && !self.wait_rest()? {
-            return Ok(StepEnd::Failed(
-                "gripper not at rest after the approach".into(),
-            ));
-        }
-        // The trajectory may still be braking from the contact: one more try after rest.
-        for attempt in 0..2 {
-            let Some(here) = self.here() else {
-                return Ok(StepEnd::Failed("no robot/state".into()));
-            };
-            let plan = match geometry::pull_interaction(action, &here, self.s) {
-                Ok(plan) => plan,
-                Err(e) => return Ok(StepEnd::Failed(format!("unplannable: {e}"))),
-            };
-            let end = self.run_goal(&plan, origin_ns)?;
-            goals.push(self.next_goal_id);
-            let status = match end {
-                GoalEnd::DeadlineMissed => return Ok(StepEnd::MotionDeadline),
-                GoalEnd::Status(status) => status,
-            };
-            let state = MotionState::try_from(status.state);
-            let braking = state == Ok(MotionState::Rejected)
-                && MotionReason::try_from(status.reason) == Ok(MotionReason::Contact);
-            if state == Ok(MotionState::Done) {
-                return Ok(StepEnd::Done);
-            }
-            if braking && attempt == 0 && self.wait_rest()? {
-                continue;
-            }
-            warn!(
-                goal = status.goal_id,
-                "pull failed: {}",
-                Self::describe(&status)
-            );
-            self.recover(action, origin_ns, goals)?;
-            return Ok(StepEnd::Failed(format!("pull {}", Self::describe(&status))));
-        }
-        Ok(StepEnd::Failed("pull refused while braking".into()))
-    }
-
-    /// Parks the gripper (best effort; [`geometry::park`]) after a step that moved it.
-    fn park(
-        &mut self,
-        action: &Action,
-        origin_ns: u64,
-        goals: &mut Vec<u64>,
-    ) -> Result<(), Interrupt> {
-        let Some(home) = self.home else {
-            return Ok(());
-        };
-        let s = self.s;
-        self.run_from_rest(
-            |here| geometry::park(action, here, &home, s),
-            origin_ns,
-            goals,
-        )
-    }
-
-    /// Opens the fingers and backs off (best effort) after a failed interaction.
-    fn recover(
-        &mut self,
-        action: &Action,
-        origin_ns: u64,
-        goals: &mut Vec<u64>,
-    ) -> Result<(), Interrupt> {
-        let s = self.s;
-        self.run_from_rest(|here| geometry::release(action, here, s), origin_ns, goals)
-    }
-
-    /// Plans a goal from the gripper's position at rest (see `execute`) and runs it; a goal
-    /// that cannot be planned or does not finish is only logged (release, park).
-    fn run_from_rest(
-        &mut self,
-        plan: impl FnOnce(&Vec3) -> Result<GoalPlan, geometry::PlanError>,
-        origin_ns: u64,
-        goals: &mut Vec<u64>,
-    ) -> Result<(), Interrupt> {
-        self.wait_rest()?;
-        let Some(here) = self.here() else {
-            return Ok(());
-        };
-        let plan = match plan(&here) {
-            Ok(plan) => plan,
-            Err(e) => {
-                warn!("best-effort goal not sent: {e}");
-                return Ok(());
-            }
-        };
-        let end = self.run_goal(&plan, origin_ns)?;
-        goals.push(self.next_goal_id);
-        if let GoalEnd::Status(status) = end
-            && status.state != MotionState::Done as u8
-        {
-            warn!("{} failed: {}", plan.kind.name(), Self::describe(&status));
-        }
-        Ok(())
-    }
-
-    /// Sends a goal that holds the measured pose and waits briefly for it to end.
     fn hold(&mut self) {
         let Some(robot) = self.robot else {
             warn!("no robot/state: nothing to hold");
@@ -713,7 +491,7 @@ impl<'a> Episode<'a> {
             while let Some(status) = self.statuses.pop_front() {
                 if status.goal_id == goal_id && status.state != MotionState::Running as u8 {
                     self.count(&status, GoalKind::Hold);
-                    info!("hold goal ended: {}", Self::describe(&status));
+                    info!("hold goal ended: {}", episode::describe(&status));
                     return;
                 }
             }
@@ -735,284 +513,49 @@ impl<'a> Episode<'a> {
     }
 }
 
-/// Perceived progress a step must add for its point not to be avoided afterwards.
-const MIN_PROGRESS_GAIN: f64 = 0.02;
-
-/// Most doors and drawers tracked at once in one episode.
-const MAX_TRACKED_PARTS: usize = 8;
-
-/// One episode's result and counters, turned into the summary.
-struct Ending {
-    outcome: Outcome,
-    reason: String,
-}
-
-fn run_episode(ep: &mut Episode<'_>) -> Ending {
-    let interrupted = |ep: &mut Episode<'_>, i: Interrupt| -> Ending {
-        let reason = match i {
-            Interrupt::EpisodeDeadline => {
-                format!("episode deadline of {} s missed", ep.s.episode_deadline_s)
-            }
-            Interrupt::Terminated => "termination requested".to_owned(),
-            Interrupt::Abort(reason) => reason,
-            Interrupt::Fatal(e) => format!("fatal: {e}"),
-        };
-        warn!("aborting the episode: {reason}");
-        ep.hold();
-        Ending {
-            outcome: Outcome::Aborted,
-            reason,
-        }
-    };
-    if let Err(i) = ep.wait_first_robot_state() {
-        return interrupted(ep, i);
+impl Link for Episode<'_> {
+    fn start(&mut self) -> Result<(), Interrupt> {
+        self.wait_first_robot_state()
     }
-    let mut steps_spent = 0u32;
-    // The observation the last step acted on, and the points of it already tried.
-    let mut current: Option<Observation> = None;
-    let mut tried: Vec<u32> = Vec::new();
-    // Where steps acted without the perceived progress growing (informed: not acted on again).
-    let mut no_progress_points: Vec<Vec3> = Vec::new();
-    let mut progress_before_step: Option<f64> = None;
-    let mut last_acted: Option<Vec3> = None;
-    loop {
-        // Lockstep: a step that moved nothing (its goals rejected, or none sent) leaves the
-        // scene frozen as the observation saw it and no new frame will come, so the same
-        // observation is acted on again at its next untried candidate.
-        let unchanged = ep.s.lockstep
-            && current
-                .as_ref()
-                .is_some_and(|o| ep.t_end_ns <= o.driver_time_ns());
-        if !unchanged {
-            let observation = match ep.wait_perception() {
-                Err(i) => return interrupted(ep, i),
-                Ok(Some(observation)) => {
-                    ep.reactor.completed();
-                    observation
-                }
-                Ok(None) => match ep.reactor.missed(Stage::Perception) {
-                    Decision::Retry(n) => {
-                        ep.retries += 1;
-                        warn!(retry = n, "no usable perception in time: waiting again");
-                        continue;
-                    }
-                    Decision::Abort => {
-                        let reason = format!(
-                            "perception deadline ({} s) missed {} times in a row",
-                            ep.s.perception_deadline_s,
-                            ep.reactor.retries_in_a_row() + 1
-                        );
-                        return interrupted(ep, Interrupt::Abort(reason));
-                    }
-                },
-            };
-            if ep.s.lockstep {
-                // Lockstep only ever uses the frame of a frozen scene.
-                ep.frozen_at_ns = ep.frozen_at_ns.max(Some(observation.driver_time_ns()));
-            }
-            let mut seen = false;
-            for (k, tracker) in ep.trackers.iter_mut().enumerate() {
-                if tracker
-                    .update(&observation.header, &observation.points)
-                    .is_some()
-                {
-                    seen = true;
-                } else {
-                    warn!(
-                        tracker = k,
-                        "tracked part not re-identified in this observation"
-                    );
-                }
-            }
-            if seen {
-                // The furthest-open tracked part; one not seen this time keeps its last reading.
-                if let Some(progress) = ep
-                    .trackers
-                    .iter()
-                    .filter_map(|t| t.last_progress)
-                    .reduce(f64::max)
-                {
-                    ep.progress = Some(progress);
-                    if let Some(last) = ep.records.last_mut() {
-                        last.progress_after = Some(progress);
-                    }
-                    info!(progress, "perceived progress");
-                }
-            }
-            if ep.progress.is_some_and(|p| p >= ep.s.target_open_fraction) {
-                return Ending {
-                    outcome: Outcome::Success,
-                    reason: format!(
-                        "perceived progress {:.3} reached {:.3}",
-                        ep.progress.unwrap_or_default(),
-                        ep.s.target_open_fraction
-                    ),
-                };
-            }
-            if let Some(point) = last_acted.take() {
-                let gained = ep.progress.unwrap_or(0.0) - progress_before_step.unwrap_or(0.0);
-                if gained < MIN_PROGRESS_GAIN {
-                    no_progress_points.push(point);
-                }
-            }
-            current = Some(observation);
-            tried.clear();
-        }
-        let Some(observation) = current.as_ref() else {
-            continue;
-        };
-        if steps_spent >= ep.s.step_budget {
-            return Ending {
-                outcome: Outcome::Failed,
-                reason: format!(
-                    "step budget of {} spent at progress {:?}",
-                    ep.s.step_budget, ep.progress
-                ),
-            };
-        }
-        steps_spent += 1;
-        let mut record = StepRecord {
-            index: steps_spent,
-            instance: None,
-            class: None,
-            primitive: None,
-            point_index: None,
-            point: None,
-            score: None,
-            result: String::new(),
-            progress_after: None,
-            observation_driver_time_ns: observation.driver_time_ns(),
-            perception_age_ms: observation.age_ns() as f64 * 1e-6,
-            perception_wait_ms: observation.waited_ns as f64 * 1e-6,
-            motion_ms: 0.0,
-            goals: Vec::new(),
-        };
-        let choice = match next_candidate(
-            ep.s,
-            &observation.header,
-            &observation.points,
-            &mut tried,
-            &no_progress_points,
-        ) {
-            Ok(choice) => choice,
-            Err(reason) => {
-                ep.perception.nothing_actionable += 1;
-                warn!(step = steps_spent, "failed step: {reason}");
-                record.result = reason.clone();
-                ep.records.push(record);
-                if ep.s.lockstep {
-                    // Nothing moved, so nothing will change: waiting would only end in a
-                    // perception deadline.
-                    return Ending {
-                        outcome: Outcome::Failed,
-                        reason: format!(
-                            "{reason}; the lockstep scene stands still, nothing is left to try"
-                        ),
-                    };
-                }
-                continue;
-            }
-        };
-        let (h, p) = (&observation.header, &observation.points);
-        if (ep.trackers.is_empty() || ep.s.informed_actions)
-            && ep.trackers.len() < MAX_TRACKED_PARTS
-            && let Some(target) = target_instance(h, p, choice.instance)
-            && !ep
-                .trackers
-                .iter()
-                .any(|t| t.reidentify(h, p) == Some(target))
+
+    fn observe(&mut self) -> Result<Option<Observation>, Interrupt> {
+        let observation = self.wait_perception()?;
+        if self.s.lockstep
+            && let Some(o) = &observation
         {
-            let hinge =
-                ep.s.informed_actions
-                    .then(|| opening::estimate(h, p, target, &choice.action.point))
-                    .flatten()
-                    .and_then(|o| o.hinge);
-            let tracker = Tracker::start(
-                h,
-                p,
-                target,
-                ep.s.hinge_range_rad,
-                ep.s.slider_range_m,
-                ep.s.reid_gate_m,
-                hinge,
-            );
-            if let Some(tracker) = tracker {
-                ep.trackers.push(tracker);
-                ep.progress.get_or_insert(0.0);
-            }
+            // Lockstep only ever uses the frame of a frozen scene.
+            self.frozen_at_ns = self.frozen_at_ns.max(Some(o.driver_time_ns()));
         }
-        let a = choice.action;
-        last_acted = Some(a.point);
-        progress_before_step = ep.progress;
-        record.instance = Some(choice.instance);
-        record.class = Some(choice.class);
-        record.primitive = Some(a.primitive);
-        record.point_index = Some(choice.point_index);
-        record.point = Some([a.point.x, a.point.y, a.point.z]);
-        record.score = Some(choice.score);
-        info!(
-            step = steps_spent,
-            instance = choice.instance,
-            class = choice.class.gapartnet_name(),
-            primitive = a.primitive.name(),
-            point = choice.point_index,
-            score = choice.score,
-            "acting"
-        );
-        let motion_start = ep.now();
-        let mut goals = Vec::new();
-        let origin_ns = observation.header.message.origin_stamp_ns;
-        let mut end = ep.execute(&a, origin_ns, &mut goals);
-        if ep.s.park_between_steps
-            && !goals.is_empty()
-            && matches!(end, Ok(StepEnd::Done | StepEnd::Failed(_)))
-            && let Err(i) = ep.park(&a, origin_ns, &mut goals)
-        {
-            end = Err(i);
-        }
-        record.goals = goals;
-        record.motion_ms = ep.now().saturating_sub(motion_start) as f64 * 1e-6;
-        let end = match end {
-            Ok(end) => end,
-            Err(i) => {
-                record.result = "interrupted".into();
-                ep.records.push(record);
-                return interrupted(ep, i);
-            }
-        };
-        match end {
-            StepEnd::Done => {
-                ep.reactor.completed();
-                record.result = "done".into();
-                ep.records.push(record);
-            }
-            StepEnd::Failed(reason) => {
-                warn!(step = steps_spent, "failed step: {reason}");
-                record.result = reason;
-                ep.records.push(record);
-            }
-            StepEnd::MotionDeadline => {
-                record.result = "motion deadline missed".into();
-                ep.records.push(record);
-                match ep.reactor.missed(Stage::Motion) {
-                    Decision::Retry(n) => {
-                        ep.retries += 1;
-                        warn!(
-                            retry = n,
-                            "motion deadline missed: holding, redoing the step"
-                        );
-                        ep.hold();
-                        // A redone step does not spend the budget again.
-                        steps_spent -= 1;
-                    }
-                    Decision::Abort => {
-                        let reason =
-                            format!("motion deadline ({} s) missed", ep.s.motion_deadline_s);
-                        return interrupted(ep, Interrupt::Abort(reason));
-                    }
-                }
-            }
-        }
+        Ok(observation)
+    }
+
+    fn run_goal(&mut self, plan: &GoalPlan, origin_ns: u64) -> Result<(u64, GoalEnd), Interrupt> {
+        let end = Episode::run_goal(self, plan, origin_ns)?;
+        Ok((self.next_goal_id, end))
+    }
+
+    fn wait_rest(&mut self) -> Result<bool, Interrupt> {
+        Episode::wait_rest(self)
+    }
+
+    fn robot(&self) -> Option<RobotState> {
+        self.robot
+    }
+
+    fn home(&self) -> Option<parta_schemas::Pose> {
+        self.home
+    }
+
+    fn motion_end_ns(&self) -> u64 {
+        self.t_end_ns
+    }
+
+    fn hold(&mut self) {
+        Episode::hold(self)
+    }
+
+    fn now_ns(&self) -> u64 {
+        self.now()
     }
 }
 
@@ -1051,11 +594,6 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
             monitor,
         },
         clock,
-        reactor: Reactor::new(
-            settings.perception_deadline_reaction,
-            settings.motion_deadline_reaction,
-            settings.max_retries,
-        ),
         episode_deadline: Deadline::start(
             Stage::Episode,
             Duration::from_secs_f64(settings.episode_deadline_s),
@@ -1073,11 +611,7 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         t_end_ns: 0,
         last_used_driver_ns: None,
         next_goal_id: started_ns,
-        trackers: Vec::new(),
-        progress: None,
-        records: Vec::new(),
         misses: DeadlineMisses::default(),
-        retries: 0,
         perception: PerceptionCounts::default(),
         goals: GoalCounts::default(),
         age: histogram(),
@@ -1090,7 +624,8 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         target = settings.target_open_fraction,
         "policy: episode starts, waiting for robot/state"
     );
-    let ending = run_episode(&mut ep);
+    let mut ending = episode::run(&mut ep, settings);
+    ep.perception.nothing_actionable += ending.nothing_actionable;
     let (aff, st, rs) = (affordance.stats(), status.stats(), state.stats());
     ep.perception.invalid = ep.perception.invalid.max(aff.invalid);
     // Lockstep episodes start at driver time 0 (the trajectory steps the sim from there), not
@@ -1104,33 +639,22 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         (Some(first), Some(last)) => last.driver_time_ns.saturating_sub(first) as f64 * 1e-9,
         _ => 0.0,
     };
-    let failed_steps = ep.records.iter().filter(|r| r.result != "done").count() as u32;
+    let failed_steps = ending.records.iter().filter(|r| r.result != "done").count() as u32;
     let summary = EpisodeSummary {
         outcome: ending.outcome,
         success: ending.outcome == Outcome::Success,
         aborted: ending.outcome == Outcome::Aborted,
         reason: ending.reason,
-        progress: ep.progress,
+        progress: ending.progress,
         target_open_fraction: settings.target_open_fraction,
-        tracked: ep
-            .trackers
-            .iter()
-            .max_by(|a, b| {
-                a.last_progress
-                    .unwrap_or(0.0)
-                    .total_cmp(&b.last_progress.unwrap_or(0.0))
-            })
-            .map(|t| TrackedPart {
-                class: t.class,
-                articulation: t.articulation,
-            }),
-        steps: ep.records.len() as u32,
+        tracked: ending.tracked,
+        steps: ending.records.len() as u32,
         failed_steps,
-        step_records: std::mem::take(&mut ep.records),
+        step_records: std::mem::take(&mut ending.records),
         wall_time_s: clock.now_ns().saturating_sub(started_ns) as f64 * 1e-9,
         driver_time_s,
         deadline_misses: ep.misses,
-        retries: ep.retries,
+        retries: ending.retries,
         perception: ep.perception,
         goals: ep.goals,
         latency: Latencies {

@@ -13,6 +13,21 @@ pub enum DeadlineReaction {
     Abort,
 }
 
+/// How the candidates of one observation are ordered ([`crate::choice::next_candidate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CandidateOrder {
+    /// The paper's policy: parts by their part score, then each part's best points.
+    PartScore,
+    /// The ablation without part score (the paper's Table 2): the points of every actionable
+    /// part by their own score, over the whole cloud.
+    PointScore,
+    /// The random baseline: points of perceived actionable parts in a random order, each
+    /// with a random primitive and one of the data collection's directions, drawn from
+    /// `seed` and the observation's driver time.
+    Random,
+}
+
 /// Settings of the `parta-policy` node. Every key is optional; unknown keys are errors.
 /// Distances are metres in the world frame, durations seconds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -22,6 +37,10 @@ pub struct PolicySettings {
     /// Parts scoring below this are not acted on; with `informed_actions` they are tried
     /// only after every candidate of the parts above it was refused. Default 0.05.
     pub min_part_score: f32,
+    /// How candidates are ordered. Default `part-score` (the paper's policy).
+    pub candidate_order: CandidateOrder,
+    /// Seeds the `random` candidate order. Default 0.
+    pub seed: u64,
     /// Most steps (actions) per episode. Default 8.
     pub step_budget: u32,
     /// Perceived progress (fraction of the nominal range) that ends the episode with success.
@@ -139,6 +158,8 @@ impl Default for PolicySettings {
     fn default() -> Self {
         Self {
             min_part_score: 0.05,
+            candidate_order: CandidateOrder::PartScore,
+            seed: 0,
             step_budget: 8,
             target_open_fraction: 0.5,
             hinge_range_rad: 1.2,

@@ -28,8 +28,8 @@ use parta_runtime::{
     CallbackProgression, DeadlineMonitor, HealthReporter, LatencySummary, Publisher, ReceiveError,
     Runtime, RuntimeError, Subscriber,
 };
+use parta_schemas::Topic;
 use parta_schemas::topics::{CloudTopic, PartsTopic};
-use parta_schemas::{PartsHeader, Topic};
 use serde::{Deserialize, Serialize};
 use tracing::{debug, error, info, warn};
 
@@ -250,16 +250,12 @@ impl Core {
     }
 
     fn publish(&mut self, seg: &Segmentation, cloud: &parta_schemas::CloudHeader, origin: u64) {
-        let mut header = PartsHeader {
-            cloud_sequence: cloud.message.sequence,
-            driver_time_ns: cloud.driver_time_ns,
-            // The current schema version up front, so the check before sending can pass.
-            message: parta_schemas::MessageHeader::new(0, 0, 0),
-            ..PartsHeader::default()
-        };
-        wire::encode_header(seg, &mut header);
-        // The flag says how the parts were made, whatever the model reports.
-        header.oracle = self.oracle as u32;
+        let header = wire::parts_header(
+            seg,
+            cloud.message.sequence,
+            cloud.driver_time_ns,
+            self.oracle,
+        );
         let n = self.positions.len();
         let parts = &mut self.parts;
         let sent = parts.loan_uninit(n).and_then(|mut sample| {

@@ -82,6 +82,26 @@ pub fn encode_header(seg: &Segmentation, header: &mut PartsHeader) {
     }
 }
 
+/// The `perception/parts` header of `seg`, computed from cloud `cloud_sequence` captured at
+/// `driver_time_ns`; `oracle` says how the parts were made, whatever the model reports.
+pub fn parts_header(
+    seg: &Segmentation,
+    cloud_sequence: u64,
+    driver_time_ns: u64,
+    oracle: bool,
+) -> PartsHeader {
+    let mut header = PartsHeader {
+        cloud_sequence,
+        driver_time_ns,
+        // The current schema version up front, so the check before sending can pass.
+        message: parta_schemas::MessageHeader::new(0, 0, 0),
+        ..PartsHeader::default()
+    };
+    encode_header(seg, &mut header);
+    header.oracle = oracle as u32;
+    header
+}
+
 /// The payload item of cloud point `i`. Points of parts past [`MAX_PARTS`] get no instance.
 pub fn point_part(seg: &Segmentation, i: usize) -> PointPart {
     let instance = seg.point_instance.get(i).copied().unwrap_or(-1);

@@ -139,15 +139,11 @@ impl Core {
     }
 
     fn sim_time_ns(&self) -> u64 {
-        (self.steps as f64 * self.dt * 1e9).round() as u64
+        sim_time_ns(self.steps, self.dt)
     }
 
     fn apply(&mut self, setpoint: &RobotSetpoint) {
-        let pose = pose_from_wire(&setpoint.pose);
-        let max = self.scene.world.config().gripper.max_opening;
-        let width =
-            (setpoint.finger_positions[0] + setpoint.finger_positions[1]).clamp(0.0, max as f64);
-        self.scene.world.set_gripper_target(pose, width as f32);
+        apply_setpoint(&mut self.scene.world, setpoint);
     }
 
     fn step(&mut self) {
@@ -243,24 +239,42 @@ impl Core {
     }
 
     fn publish_robot_state(&mut self) -> Result<(), SimError> {
-        let world = &self.scene.world;
-        let g = world.gripper_state();
-        let v = g.linear_velocity;
-        let w = g.angular_velocity;
-        let state = RobotState {
-            pose: pose_to_wire(&g.pose),
-            linear_velocity: [v.x as f64, v.y as f64, v.z as f64],
-            angular_velocity: [w.x as f64, w.y as f64, w.z as f64],
-            finger_positions: g.finger_positions.map(f64::from),
-            grip_force: 0.0,
-            in_contact: u32::from(!world.gripper_contacts().is_empty()),
-            driver_time_ns: self.sim_time_ns(),
-            ..Default::default()
-        };
+        let state = robot_state(&self.scene.world, self.sim_time_ns());
         let now = now_ns();
         self.state
             .publish_copy(PlainHeader::default(), &[state], now)?;
         Ok(())
+    }
+}
+
+/// The driver time after `steps` physics steps of `dt` seconds, ns.
+pub fn sim_time_ns(steps: u64, dt: f64) -> u64 {
+    (steps as f64 * dt * 1e9).round() as u64
+}
+
+/// Sets the gripper's targets from a `robot/setpoint` (what the sim does with each one).
+pub fn apply_setpoint(world: &mut World, setpoint: &RobotSetpoint) {
+    let pose = pose_from_wire(&setpoint.pose);
+    let max = world.config().gripper.max_opening;
+    let width =
+        (setpoint.finger_positions[0] + setpoint.finger_positions[1]).clamp(0.0, max as f64);
+    world.set_gripper_target(pose, width as f32);
+}
+
+/// The `robot/state` the sim publishes for `world` at `sim_time_ns`.
+pub fn robot_state(world: &World, sim_time_ns: u64) -> RobotState {
+    let g = world.gripper_state();
+    let v = g.linear_velocity;
+    let w = g.angular_velocity;
+    RobotState {
+        pose: pose_to_wire(&g.pose),
+        linear_velocity: [v.x as f64, v.y as f64, v.z as f64],
+        angular_velocity: [w.x as f64, w.y as f64, w.z as f64],
+        finger_positions: g.finger_positions.map(f64::from),
+        grip_force: 0.0,
+        in_contact: u32::from(!world.gripper_contacts().is_empty()),
+        driver_time_ns: sim_time_ns,
+        ..Default::default()
     }
 }
 

@@ -126,7 +126,7 @@ use crate::{
 /// Subject of cycle-overrun reports on `health`.
 pub const CYCLE_SUBJECT: &str = "trajectory/cycle";
 /// Goals have no completion deadline on the wire; the core's is set this far ahead (s).
-const NO_DEADLINE_S: f64 = 1e9;
+pub const NO_DEADLINE_S: f64 = 1e9;
 /// Goal publishers whose pids are tracked (iceoryx2 services here accept 4).
 const MAX_TRACKED_PUBLISHERS: usize = 8;
 
@@ -461,7 +461,9 @@ fn enter_realtime(priority: u8) {
     }
 }
 
-fn at_rest(generator: &MotionGenerator) -> bool {
+/// Whether `generator` has come to rest: no motion planned and no brake running (what the
+/// lockstep freeze waits for).
+pub fn at_rest(generator: &MotionGenerator) -> bool {
     matches!(
         generator.progress().state,
         MotionState::Idle | MotionState::Done | MotionState::Stopped(_)

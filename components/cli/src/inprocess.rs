@@ -1,0 +1,615 @@
+//! A lockstep graph in one process: the sim's world and camera, the sensor pipeline, the
+//! segmenter's and the affordance process's inference, the trajectory's motion generator and
+//! the policy's step loop ([`parta_policy::episode`]), each from the library its process runs,
+//! wired by function calls instead of iceoryx2, with the settings of a launch file.
+//!
+//! It keeps the lockstep protocol of the processes, so the same seeds and weights make the same
+//! decisions as the launched graph (`parta eval --through-graph N` checks it):
+//! - one motion-generator cycle per robot state, one setpoint per cycle, `steps_per_setpoint`
+//!   physics steps per setpoint, the state after them is the next one served;
+//! - the trajectory's settle and freeze: once no goal runs and the generator is at rest (at the
+//!   driver time `T_end` of that cycle), states are served until one is `lockstep_settle_s`
+//!   later; the driver stands still on it until the next goal is accepted;
+//! - a goal is validated as the trajectory's subscriber and `set_goal` validate it, and ends
+//!   with the status the trajectory would publish (driver time of the cycle it ended in);
+//! - the observation is the frame of the frozen scene (first one: at least the policy's
+//!   `settle_s` after time 0), through the sensor, the segmentation, the parts message's codec,
+//!   the affordance and the same message checks as on the wire.
+//!
+//! What differs: no wall-clock deadline can be missed (nothing waits on another process), the
+//! message stamps other than driver times are this process's clock, and goal ids count from 1.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result, anyhow, bail};
+use parta_model::infer::{CloudView, Perception};
+use parta_policy::PolicySettings;
+use parta_policy::episode::{GoalEnd, Interrupt, Link, Observation};
+use parta_policy::geometry::GoalPlan;
+use parta_schemas::topics::{AffordanceTopic, MotionGoalTopic, PartsTopic};
+use parta_schemas::{
+    CloudPoint, LabelFrameHeader, MessageHeader, MotionGoalHeader, MotionReason, MotionStatus,
+    PointPart, Pose, RobotState, Topic,
+};
+use parta_sim::{Scene, SimSettings};
+use parta_trajectory::node::{NO_DEADLINE_S, TrajectorySettings, at_rest};
+use parta_trajectory::{
+    CycleInput, Goal, GoalError, MAX_WAYPOINTS, MotionGenerator, MotionState, Setpoint, wire,
+};
+use parta_world::World;
+use serde::de::DeserializeOwned;
+use tracing::{debug, warn};
+
+use parta_affordance::node::AffordanceSettings;
+use parta_segmenter::node::SegmenterSettings;
+use parta_sensor::node::SensorSettings;
+use parta_sensor::{LabelImage, Sensor};
+
+/// The settings of every node of a launch file, each read with its node's own type.
+#[derive(Debug, Clone)]
+pub struct GraphSettings {
+    /// `parta-sim`.
+    pub sim: SimSettings,
+    /// `parta-sensor`.
+    pub sensor: SensorSettings,
+    /// `parta-segmenter`.
+    pub segmenter: SegmenterSettings,
+    /// `parta-affordance`.
+    pub affordance: AffordanceSettings,
+    /// `parta-trajectory`.
+    pub trajectory: TrajectorySettings,
+    /// `parta-policy`.
+    pub policy: PolicySettings,
+}
+
+fn node_settings<T: DeserializeOwned>(
+    doc: &toml::Table,
+    executable: &str,
+    file: &Path,
+) -> Result<T> {
+    let nodes = doc
+        .get("node")
+        .and_then(toml::Value::as_array)
+        .ok_or_else(|| anyhow!("{}: no [[node]] tables", file.display()))?;
+    let node = nodes
+        .iter()
+        .filter_map(toml::Value::as_table)
+        .find(|n| {
+            n.get("executable")
+                .and_then(toml::Value::as_str)
+                .is_some_and(|e| e == executable || e.ends_with(&format!("/{executable}")))
+        })
+        .ok_or_else(|| anyhow!("{}: no node runs {executable}", file.display()))?;
+    let settings = node
+        .get("settings")
+        .cloned()
+        .unwrap_or(toml::Value::Table(toml::Table::new()));
+    settings
+        .try_into()
+        .with_context(|| format!("{}: settings of {executable}", file.display()))
+}
+
+impl GraphSettings {
+    /// Reads every node's settings from a launch document (`file` names it in errors).
+    pub fn from_document(doc: &toml::Table, file: &Path) -> Result<Self> {
+        Ok(Self {
+            sim: node_settings(doc, "parta-sim", file)?,
+            sensor: node_settings(doc, "parta-sensor", file)?,
+            segmenter: node_settings(doc, "parta-segmenter", file)?,
+            affordance: node_settings(doc, "parta-affordance", file)?,
+            trajectory: node_settings(doc, "parta-trajectory", file)?,
+            policy: node_settings(doc, "parta-policy", file)?,
+        })
+    }
+
+    /// Checks what a lockstep episode in one process needs: both clocks lockstep, the
+    /// trajectory's cycle one setpoint's worth of physics, the policy in lockstep.
+    pub fn check_lockstep(&self) -> Result<()> {
+        use parta_sim::Clock as SimClock;
+        use parta_trajectory::node::Clock as TrajectoryClock;
+        if self.sim.clock != SimClock::Lockstep
+            || self.trajectory.clock != TrajectoryClock::Lockstep
+            || !self.policy.lockstep
+        {
+            bail!(
+                "in-process episodes run the lockstep clock: set the sim's and the trajectory's \
+                 clock = \"lockstep\" and the policy's lockstep = true"
+            );
+        }
+        let step = self.sim.steps_per_setpoint.max(1) as f64 / self.sim.physics_hz;
+        let cycle = 1.0 / self.trajectory.control_rate_hz;
+        if ((step - cycle) / cycle).abs() > 0.01 {
+            bail!(
+                "trajectory control_rate_hz = {} does not match the sim's physics_hz / \
+                 steps_per_setpoint = {}",
+                self.trajectory.control_rate_hz,
+                1.0 / step
+            );
+        }
+        self.policy.validate()?;
+        self.trajectory.motion_config()?;
+        Ok(())
+    }
+}
+
+/// The networks of the segmenter and the affordance process, loaded once per worker.
+pub struct Models {
+    segmenter: Perception,
+    affordance: Perception,
+    oracle: bool,
+}
+
+fn load(
+    weights: Option<&Path>,
+    config: &parta_model::infer::PerceptionConfig,
+) -> Result<Perception> {
+    let (perception, _) = parta_segmenter::load_perception(weights, config)?;
+    Ok(perception)
+}
+
+impl Models {
+    /// Loads the weights both perception nodes name (each with its own settings).
+    pub fn load(settings: &GraphSettings) -> Result<Self> {
+        Ok(Self {
+            segmenter: load(
+                settings.segmenter.weights.as_deref(),
+                &settings.segmenter.perception,
+            )
+            .context("segmenter weights")?,
+            affordance: load(
+                settings.affordance.weights.as_deref(),
+                &settings.affordance.perception,
+            )
+            .context("affordance weights")?,
+            oracle: settings.segmenter.oracle,
+        })
+    }
+}
+
+/// The true state of one door or drawer over an episode.
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct PartTruth {
+    /// Part id.
+    pub part: u16,
+    /// Open fraction at the first observation.
+    pub initial: f32,
+    /// Highest open fraction reached.
+    pub max: f32,
+    /// Open fraction at the end.
+    pub last: f32,
+}
+
+/// One episode's graph, in one process.
+pub struct InProcess<'m> {
+    models: &'m Models,
+    policy_settle_ns: u64,
+    world: World,
+    camera: parta_world::Camera,
+    dt: f64,
+    steps: u64,
+    steps_per_setpoint: u32,
+    publish_labels: bool,
+    sensor: Sensor,
+    cloud: Vec<CloudPoint>,
+    depth: Vec<f32>,
+    labels: Vec<u16>,
+    generator: MotionGenerator,
+    setpoint: Setpoint,
+    settle_ns: u64,
+    /// The newest robot state (the one the next cycle serves).
+    state: RobotState,
+    running: Option<u64>,
+    idle_since_ns: Option<u64>,
+    frozen: bool,
+    t_end_ns: u64,
+    last_used_ns: Option<u64>,
+    home: Option<Pose>,
+    next_goal_id: u64,
+    sequence: u64,
+    clock: Instant,
+    truth: Vec<PartTruth>,
+    tasks: Option<Vec<parta_collect::expert::Task>>,
+    /// True open fraction of the most open door or drawer at each observation (driver time ns,
+    /// fraction).
+    pub observed_truth: Vec<(u64, f32)>,
+}
+
+impl<'m> InProcess<'m> {
+    /// The graph of `settings` (checked with [`GraphSettings::check_lockstep`]) on `models`.
+    pub fn new(settings: &GraphSettings, models: &'m Models) -> Result<Self> {
+        settings.check_lockstep()?;
+        let scene = Scene::build(&settings.sim)?;
+        let Scene { world, camera, .. } = scene;
+        let sensor = Sensor::new(settings.sensor.sensor_config())?;
+        let dt = 1.0 / settings.sim.physics_hz;
+        let state = parta_sim::robot_state(&world, 0);
+        let generator = MotionGenerator::new(
+            settings.trajectory.motion_config()?,
+            &wire::pose_from_state(&state),
+        )
+        .map_err(|e| anyhow!("motion generator at the start pose: {e}"))?;
+        let truth = door_and_drawer_ids(&world)
+            .into_iter()
+            .map(|part| {
+                let f = world.part_open_fraction(part).unwrap_or(0.0);
+                PartTruth {
+                    part,
+                    initial: f,
+                    max: f,
+                    last: f,
+                }
+            })
+            .collect();
+        Ok(Self {
+            models,
+            policy_settle_ns: (settings.policy.settle_s * 1e9) as u64,
+            world,
+            camera,
+            dt,
+            steps: 0,
+            steps_per_setpoint: settings.sim.steps_per_setpoint.max(1),
+            publish_labels: settings.sim.publish_labels,
+            sensor,
+            cloud: Vec::new(),
+            depth: Vec::new(),
+            labels: Vec::new(),
+            generator,
+            setpoint: Setpoint::default(),
+            settle_ns: (settings.trajectory.lockstep_settle_s * 1e9) as u64,
+            home: Some(state.pose),
+            state,
+            running: None,
+            idle_since_ns: None,
+            frozen: false,
+            t_end_ns: 0,
+            last_used_ns: None,
+            next_goal_id: 0,
+            sequence: 0,
+            clock: Instant::now(),
+            truth,
+            tasks: None,
+            observed_truth: Vec::new(),
+        })
+    }
+
+    /// The world (sim truth).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The doors and drawers' true open fractions so far.
+    pub fn truth(&self) -> &[PartTruth] {
+        &self.truth
+    }
+
+    /// The object's tasks ([`parta_collect::expert::episode_tasks`]) when the scene first
+    /// settled (empty before).
+    pub fn first_tasks(&self) -> &[parta_collect::expert::Task] {
+        self.tasks.as_deref().unwrap_or_default()
+    }
+
+    /// Driver time now, ns.
+    pub fn driver_time_ns(&self) -> u64 {
+        self.state.driver_time_ns
+    }
+
+    fn secs(&self, ns: u64) -> f64 {
+        ns as f64 * 1e-9
+    }
+
+    /// The trajectory's `T_end` bookkeeping: the driver time of the cycle it became idle in.
+    fn update_idle(&mut self) {
+        let idle = self.running.is_none() && at_rest(&self.generator);
+        if !idle {
+            self.idle_since_ns = None;
+        } else if self.idle_since_ns.is_none() {
+            self.idle_since_ns = Some(self.state.driver_time_ns);
+        }
+    }
+
+    fn status(
+        &self,
+        goal_id: u64,
+        state: parta_schemas::MotionState,
+        reason: MotionReason,
+    ) -> MotionStatus {
+        MotionStatus {
+            goal_id,
+            state: state as u8,
+            reason: reason as u8,
+            driver_time_ns: self.state.driver_time_ns,
+            ..MotionStatus::default()
+        }
+    }
+
+    /// Serves the newest state: one generator cycle, the running goal's terminal status if it
+    /// ended in it, then the sim's steps for the setpoint.
+    fn cycle(&mut self) -> Option<MotionStatus> {
+        let t = self.state.driver_time_ns;
+        let input = CycleInput {
+            now: self.secs(t),
+            contact: self.state.in_contact != 0,
+        };
+        let progress = self.generator.update(&input, &mut self.setpoint);
+        let mut ended = None;
+        if let Some(id) = self.running {
+            use parta_schemas::MotionState as Wire;
+            match progress.state {
+                MotionState::Done => {
+                    self.running = None;
+                    ended = Some(self.status(id, Wire::Done, MotionReason::None));
+                }
+                MotionState::Braking(r) | MotionState::Stopped(r) => {
+                    self.running = None;
+                    ended = Some(self.status(id, Wire::Aborted, wire::reason_of_brake(r)));
+                }
+                _ => {}
+            }
+        }
+        self.update_idle();
+        parta_sim::apply_setpoint(&mut self.world, &wire::setpoint_to_wire(&self.setpoint));
+        for _ in 0..self.steps_per_setpoint {
+            self.world.step();
+            self.steps += 1;
+        }
+        self.state =
+            parta_sim::robot_state(&self.world, parta_sim::sim_time_ns(self.steps, self.dt));
+        for p in &mut self.truth {
+            let f = self.world.part_open_fraction(p.part).unwrap_or(p.last);
+            p.last = f;
+            p.max = p.max.max(f);
+        }
+        ended
+    }
+
+    /// Serves states until the trajectory would freeze the driver; returns the frozen time.
+    fn settle(&mut self) -> u64 {
+        loop {
+            self.update_idle();
+            if self.frozen {
+                return self.state.driver_time_ns;
+            }
+            let t = self.state.driver_time_ns;
+            if self
+                .idle_since_ns
+                .is_some_and(|t_end| t >= t_end.saturating_add(self.settle_ns))
+            {
+                self.frozen = true;
+                debug!(driver_time_ns = t, "lockstep: settled, frozen");
+                return t;
+            }
+            self.cycle();
+        }
+    }
+
+    /// Renders the frozen scene and runs the perception chain on it; `None` where a process
+    /// of the graph would drop the frame (the reason is logged).
+    fn perceive(&mut self) -> Option<Observation> {
+        let started = Instant::now();
+        let t = self.state.driver_time_ns;
+        let k = self.camera.intrinsics;
+        let pixels = k.width as usize * k.height as usize;
+        self.depth.resize(pixels, 0.0);
+        self.labels.resize(pixels, 0);
+        self.camera
+            .render_into(&self.world, &mut self.depth, &mut self.labels);
+        self.sequence += 1;
+        let mut header = parta_sim::depth_header(&self.camera, t);
+        header.message = MessageHeader::new(self.sequence, 0, 0);
+        let label_header = LabelFrameHeader {
+            width: k.width,
+            height: k.height,
+            ..Default::default()
+        };
+        let labels = self
+            .publish_labels
+            .then(|| LabelImage::new(&label_header, &self.labels));
+        if let Err(e) = self
+            .sensor
+            .process(&header, &self.depth, labels, &mut self.cloud)
+        {
+            warn!("sensor: dropping depth frame: {e}");
+            return None;
+        }
+        let positions: Vec<[f32; 3]> = self.cloud.iter().map(|p| p.position).collect();
+        let normals: Vec<[f32; 3]> = self.cloud.iter().map(|p| p.normal).collect();
+        let view = CloudView {
+            positions: &positions,
+            normals: &normals,
+        };
+        let models = self.models;
+        let seg = if models.oracle {
+            if !self.publish_labels {
+                warn!("oracle: dropping cloud without labels (the sim's publish_labels is off)");
+                return None;
+            }
+            let ids: Vec<u16> = self.cloud.iter().map(|p| p.label).collect();
+            parta_segmenter::guarded(|| models.segmenter.segment_with_labels(view, &ids))
+        } else {
+            parta_segmenter::guarded(|| models.segmenter.segment(view))
+        };
+        let seg = match seg {
+            Ok(seg) => seg,
+            Err(e) => {
+                warn!("segmenter: dropping cloud: {e}");
+                return None;
+            }
+        };
+        let mut parts_header =
+            parta_segmenter::wire::parts_header(&seg, self.sequence, t, models.oracle);
+        parts_header.message = MessageHeader::new(self.sequence, 0, 0);
+        let items: Vec<PointPart> = (0..positions.len())
+            .map(|i| parta_segmenter::wire::point_part(&seg, i))
+            .collect();
+        if let Err(e) = PartsTopic::validate(&parts_header, &items) {
+            warn!("segmenter: model output is invalid: {e}");
+            return None;
+        }
+        let seg = match parta_segmenter::wire::decode(&parts_header, &items, positions.len()) {
+            Ok(seg) => seg,
+            Err(e) => {
+                warn!("affordance: dropping parts: {e}");
+                return None;
+            }
+        };
+        let map = match parta_segmenter::guarded(|| models.affordance.affordance(view, &seg)) {
+            Ok(map) => map,
+            Err(e) => {
+                warn!("affordance: dropping frame: {e}");
+                return None;
+            }
+        };
+        if map.points.len() != positions.len() || map.parts.len() != seg.parts.len() {
+            warn!("affordance: the model's output does not match the cloud");
+            return None;
+        }
+        let mut affordance_header = parta_affordance::affordance_header(&parts_header, &map);
+        affordance_header.message = MessageHeader::new(self.sequence, 0, 0);
+        let points: Vec<_> = (0..positions.len())
+            .map(|i| {
+                parta_affordance::point_affordance(
+                    &map,
+                    &positions,
+                    &normals,
+                    &seg.point_instance,
+                    i,
+                )
+            })
+            .collect();
+        if let Err(e) = AffordanceTopic::validate(&affordance_header, &points) {
+            warn!("affordance: model output is invalid: {e}");
+            return None;
+        }
+        let waited_ns = (started.elapsed().as_nanos() as u64).max(1);
+        Some(Observation {
+            header: affordance_header,
+            points,
+            received_ns: self.now_ns(),
+            waited_ns,
+        })
+    }
+}
+
+fn door_and_drawer_ids(world: &World) -> Vec<u16> {
+    use parta_world::PartClass;
+    world
+        .annotations()
+        .iter()
+        .filter(|a| {
+            a.joint.is_some() && matches!(a.class, PartClass::HingeDoor | PartClass::SliderDrawer)
+        })
+        .map(|a| a.id)
+        .collect()
+}
+
+impl Link for InProcess<'_> {
+    fn start(&mut self) -> Result<(), Interrupt> {
+        self.t_end_ns = 0;
+        Ok(())
+    }
+
+    fn observe(&mut self) -> Result<Option<Observation>, Interrupt> {
+        let t = self.settle();
+        if self.tasks.is_none() {
+            let cfg = parta_collect::expert::ExpertConfig::default();
+            self.tasks = Some(parta_collect::expert::episode_tasks(&self.world, &cfg));
+            for p in &mut self.truth {
+                p.initial = p.last;
+            }
+        }
+        let fresh_from = if self.last_used_ns.is_some() {
+            self.t_end_ns
+        } else {
+            self.t_end_ns + self.policy_settle_ns
+        };
+        if t < fresh_from || self.last_used_ns.is_some_and(|used| t <= used) {
+            // The graph's policy would wait for a frame that never comes.
+            warn!(
+                driver_time_ns = t,
+                fresh_from, "no fresh frame: the frozen scene is older than the policy waits for"
+            );
+            return Ok(None);
+        }
+        let best = self.truth.iter().map(|p| p.last).fold(0.0f32, f32::max);
+        self.observed_truth.push((t, best));
+        let observation = self.perceive();
+        if observation.is_some() {
+            self.last_used_ns = Some(t);
+        }
+        Ok(observation)
+    }
+
+    fn run_goal(&mut self, plan: &GoalPlan, origin_ns: u64) -> Result<(u64, GoalEnd), Interrupt> {
+        use parta_schemas::MotionState as Wire;
+        self.settle();
+        self.next_goal_id += 1;
+        let id = self.next_goal_id;
+        let header = MotionGoalHeader {
+            message: MessageHeader::new(id, origin_ns, 0),
+            goal_id: id,
+            start_deadline_ns: 0,
+        };
+        let end = |status: MotionStatus, link: &mut Self| {
+            link.t_end_ns = status.driver_time_ns;
+            Ok((id, GoalEnd::Status(status)))
+        };
+        if let Err(e) = MotionGoalTopic::validate(&header, &plan.waypoints) {
+            // The trajectory's subscriber drops it and reports it under id 0.
+            let status = self.status(0, Wire::Rejected, wire::reason_of_validation(&e));
+            return end(status, self);
+        }
+        let n = plan.waypoints.len().min(MAX_WAYPOINTS);
+        let waypoints: Vec<_> = plan.waypoints[..n]
+            .iter()
+            .map(wire::waypoint_from_wire)
+            .collect();
+        let now = self.secs(self.state.driver_time_ns);
+        let goal = Goal {
+            id,
+            stamp: now,
+            deadline: now + NO_DEADLINE_S,
+            waypoints: &waypoints,
+        };
+        if let Err(e) = self.generator.set_goal(&goal, now) {
+            let status = self.status(id, Wire::Rejected, wire::reason_of_goal_error(&e));
+            if matches!(e, GoalError::TooOld { .. }) {
+                warn!("goal too old: cannot happen in lockstep");
+            }
+            return end(status, self);
+        }
+        self.running = Some(id);
+        self.frozen = false;
+        loop {
+            self.update_idle();
+            if let Some(status) = self.cycle() {
+                return end(status, self);
+            }
+        }
+    }
+
+    fn wait_rest(&mut self) -> Result<bool, Interrupt> {
+        self.settle();
+        Ok(true)
+    }
+
+    fn robot(&self) -> Option<RobotState> {
+        Some(self.state)
+    }
+
+    fn home(&self) -> Option<Pose> {
+        self.home
+    }
+
+    fn motion_end_ns(&self) -> u64 {
+        self.t_end_ns
+    }
+
+    fn hold(&mut self) {
+        // The episode ends here: nothing moves the gripper afterwards.
+    }
+
+    fn now_ns(&self) -> u64 {
+        self.clock.elapsed().as_nanos() as u64
+    }
+}
