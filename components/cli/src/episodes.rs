@@ -410,6 +410,13 @@ fn table_in<'a>(table: &'a mut toml::Table, key: &str) -> Result<&'a mut toml::T
 }
 
 /// One episode's inputs.
+/// What an episode's launch file changes besides the object.
+struct LaunchChanges {
+    split: &'static str,
+    clock: Option<ClockArg>,
+    oracle: bool,
+}
+
 struct Plan {
     category: CategoryArg,
     seed: u64,
@@ -424,7 +431,7 @@ struct Plan {
 fn episode_launch(
     base: &toml::Table,
     base_dir: &Path,
-    args: &EpisodesArgs,
+    launch: &LaunchChanges,
     plan: &Plan,
 ) -> Result<String> {
     let mut doc = base.clone();
@@ -446,9 +453,9 @@ fn episode_launch(
         object.remove("spec_file");
         object.remove("urdf_file");
         object.insert("category".into(), plan.category.name().into());
-        object.insert("split".into(), args.split.name().into());
+        object.insert("split".into(), launch.split.into());
         object.insert("seed".into(), toml::Value::Integer(plan.seed as i64));
-        if let Some(clock) = args.clock {
+        if let Some(clock) = launch.clock {
             sim.insert(
                 "clock".into(),
                 match clock {
@@ -469,7 +476,7 @@ fn episode_launch(
             .max(1) as f64;
         physics_hz / steps
     };
-    if let Some(clock) = args.clock {
+    if let Some(clock) = launch.clock {
         let trajectory = settings_of(&mut doc, "parta-trajectory")?;
         let (name, rate) = match clock {
             ClockArg::Lockstep => ("lockstep", physics_steps),
@@ -478,13 +485,16 @@ fn episode_launch(
         trajectory.insert("clock".into(), name.into());
         trajectory.insert("control_rate_hz".into(), rate.into());
     }
-    if args.oracle {
+    if launch.oracle {
         settings_of(&mut doc, "parta-segmenter")?.insert("oracle".into(), true.into());
     }
-    settings_of(&mut doc, "parta-policy")?.insert(
+    let policy = settings_of(&mut doc, "parta-policy")?;
+    policy.insert(
         "summary_file".into(),
         plan.summary_file.display().to_string().into(),
     );
+    // The random candidate order draws from it; as `parta eval --method` seeds it.
+    policy.insert("seed".into(), toml::Value::Integer(plan.seed as i64));
     Ok(toml::to_string(&doc)?)
 }
 
@@ -726,6 +736,53 @@ fn markdown(report: &Report) -> String {
     s
 }
 
+/// Runs one episode through the launched graph of `base` (a launch document, overrides
+/// applied, its relative executables taken against `base_dir`) on this object, with the
+/// launch file, log and summary in `work_dir`; returns the policy's summary (JSON), `None`
+/// when it wrote none, and the wall time.
+pub(crate) fn through_graph(
+    base: &toml::Table,
+    base_dir: &Path,
+    category: parta_world::Category,
+    split: parta_world::Split,
+    seed: u64,
+    work_dir: &Path,
+) -> Result<(Option<Value>, f64)> {
+    let category_arg = CategoryArg::ALL
+        .into_iter()
+        .find(|c| c.category() == category)
+        .unwrap_or(CategoryArg::StorageFurniture);
+    let tag = format!(
+        "{}-{}-{seed}",
+        category_arg.name(),
+        crate::evaluate::split_name(split)
+    );
+    let plan = Plan {
+        category: category_arg,
+        seed,
+        namespace: format!("parta-eval/{tag}-{}", std::process::id()),
+        launch_file: work_dir.join(format!("{tag}.toml")),
+        summary_file: work_dir.join(format!("{tag}.summary.json")),
+        log_file: work_dir.join(format!("{tag}.log")),
+    };
+    let changes = LaunchChanges {
+        split: crate::evaluate::split_name(split),
+        clock: None,
+        oracle: false,
+    };
+    let _ = std::fs::remove_file(&plan.summary_file);
+    std::fs::write(
+        &plan.launch_file,
+        episode_launch(base, base_dir, &changes, &plan)?,
+    )
+    .with_context(|| format!("writing {}", plan.launch_file.display()))?;
+    let (_, _, wall) = run_graph(&plan, Duration::from_secs(600))?;
+    let summary = std::fs::read_to_string(&plan.summary_file)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    Ok((summary, wall))
+}
+
 /// Runs the launcher on `plan.launch_file`; returns (exit code, timed out, wall time).
 fn run_graph(plan: &Plan, timeout: Duration) -> Result<(Option<i32>, bool, f64)> {
     let log = File::create(&plan.log_file)
@@ -842,6 +899,11 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
         work_dir.display()
     );
 
+    let changes = LaunchChanges {
+        split: args.split.name(),
+        clock: args.clock,
+        oracle: args.oracle,
+    };
     let started = Instant::now();
     let mut rows = Vec::new();
     for index in 0..args.episodes {
@@ -859,7 +921,7 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
         let _ = std::fs::remove_file(&plan.summary_file);
         std::fs::write(
             &plan.launch_file,
-            episode_launch(&base, &base_dir, &args, &plan)?,
+            episode_launch(&base, &base_dir, &changes, &plan)?,
         )
         .with_context(|| format!("writing {}", plan.launch_file.display()))?;
 
@@ -979,22 +1041,6 @@ name = "policy"
 executable = "parta-policy"
 "#;
 
-    fn args(clock: Option<ClockArg>) -> EpisodesArgs {
-        EpisodesArgs {
-            launch: "launch/x.toml".into(),
-            episodes: 1,
-            split: SplitArg::Test,
-            seed: 0,
-            category: None,
-            oracle: true,
-            clock,
-            json: None,
-            timeout_s: 1.0,
-            work_dir: None,
-            set: Vec::new(),
-        }
-    }
-
     #[test]
     fn truth_at_a_time_is_the_last_change_before_it() {
         let truth = Truth {
@@ -1046,7 +1092,11 @@ executable = "parta-policy"
         let text = episode_launch(
             &base,
             Path::new("/repo/launch"),
-            &args(Some(ClockArg::Lockstep)),
+            &LaunchChanges {
+                split: "test",
+                clock: Some(ClockArg::Lockstep),
+                oracle: true,
+            },
             &plan,
         )
         .unwrap();
@@ -1065,6 +1115,10 @@ executable = "parta-policy"
         assert_eq!(
             settings_of(&mut doc, "parta-policy").unwrap()["summary_file"].as_str(),
             Some("/w/s.json")
+        );
+        assert_eq!(
+            settings_of(&mut doc, "parta-policy").unwrap()["seed"].as_integer(),
+            Some(17)
         );
         let seg = find_node(&mut doc, "parta-segmenter").unwrap();
         assert_eq!(

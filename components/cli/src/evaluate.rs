@@ -90,6 +90,15 @@ pub struct EvalArgs {
     /// `parta eval episodes --set`).
     #[arg(long = "set", value_name = "NODE.KEY=VALUE")]
     pub set: Vec<String>,
+    /// Learned methods: also run this many of the episodes (spread over the jobs) through
+    /// the launched graph, and compare their decisions and outcomes with the in-process ones;
+    /// any difference makes the command fail.
+    #[arg(long, default_value_t = 0)]
+    pub through_graph: usize,
+    /// Where the through-graph episodes' launch files, logs and summaries go (default: a new
+    /// directory in the system's temporary directory).
+    #[arg(long)]
+    pub work_dir: Option<PathBuf>,
 }
 
 /// Successes, tasks and the Wilson 95 % interval of one table row.
@@ -321,8 +330,9 @@ fn splits_and_categories(args: &EvalArgs) -> (Vec<Split>, Vec<Category>) {
 /// A learned method (or the random baseline) in process.
 fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
     use crate::methods;
-    let mut base = methods::graph_settings(&args.launch, &args.set)?;
-    methods::apply_method(&mut base, method);
+    let mut set = methods::method_overrides(method);
+    set.extend(args.set.iter().cloned());
+    let (doc, base) = methods::launch_document(&args.launch, &set)?;
     base.check_lockstep()
         .with_context(|| format!("{}: in-process episodes", args.launch.display()))?;
     let (splits, categories) = splits_and_categories(args);
@@ -367,6 +377,18 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
         episodes.len(),
         wall / episodes.len().max(1) as f64,
     );
+    let comparisons = if args.through_graph > 0 {
+        through_graph(args, &doc, &episodes)?
+    } else {
+        Vec::new()
+    };
+    let agreeing = comparisons.iter().filter(|c| c.same).count();
+    if !comparisons.is_empty() {
+        println!(
+            "through the graph: {agreeing} of {} episodes made the same decisions and outcome",
+            comparisons.len()
+        );
+    }
     if let Some(path) = &args.markdown {
         std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
     }
@@ -377,12 +399,143 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
             "wall_s": wall,
             "workers": threads,
             "rows": rows,
+            "through_graph": comparisons,
             "episodes": episodes,
         });
         std::fs::write(path, serde_json::to_string_pretty(&doc)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(if agreeing == comparisons.len() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}
+
+/// One episode run both ways.
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    /// Object category.
+    pub category: String,
+    /// Split.
+    pub split: String,
+    /// Seed.
+    pub seed: u64,
+    /// Same steps (part, class, primitive, point, result), outcome and true success.
+    pub same: bool,
+    /// The first difference, if any.
+    pub difference: Option<String>,
+    /// Wall time of the graph episode (s).
+    pub graph_wall_s: f64,
+    /// Wall time of the in-process episode (s).
+    pub in_process_wall_s: f64,
+}
+
+/// What two runs of an episode are compared on: per step the part, class, primitive, point
+/// and result (from the step records as the summary writes them).
+fn decisions(records: &serde_json::Value) -> Vec<String> {
+    records
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|r| {
+            format!(
+                "step {}: part {} {} {} point {} -> {}",
+                r["index"],
+                r["instance"],
+                r["class"],
+                r["primitive"],
+                r["point_index"],
+                r["result"]
+            )
+        })
+        .collect()
+}
+
+/// The first difference between an in-process episode (its step records and outcome, as
+/// JSON) and the graph's summary: a step's decision or result, or the outcome.
+pub(crate) fn compare(
+    records: &serde_json::Value,
+    outcome: &serde_json::Value,
+    summary: Option<&serde_json::Value>,
+) -> Option<String> {
+    let Some(summary) = summary else {
+        return Some("the graph's policy wrote no summary".into());
+    };
+    let ours = decisions(records);
+    let theirs = decisions(&summary["step_records"]);
+    for k in 0..ours.len().max(theirs.len()) {
+        let (a, b) = (ours.get(k), theirs.get(k));
+        if a != b {
+            return Some(format!("in process {a:?}, graph {b:?}"));
+        }
+    }
+    if &summary["outcome"] != outcome {
+        return Some(format!(
+            "outcome: in process {outcome}, graph {}",
+            summary["outcome"]
+        ));
+    }
+    None
+}
+
+/// Runs a sample of `episodes` through the launched graph of `doc` and compares.
+fn through_graph(
+    args: &EvalArgs,
+    doc: &toml::Table,
+    episodes: &[crate::methods::MethodEpisode],
+) -> Result<Vec<Comparison>> {
+    let n = args.through_graph.min(episodes.len());
+    let work_dir = match &args.work_dir {
+        Some(dir) => dir.clone(),
+        None => std::env::temp_dir().join(format!("parta-eval-{}", std::process::id())),
+    };
+    std::fs::create_dir_all(&work_dir)
+        .with_context(|| format!("creating {}", work_dir.display()))?;
+    let work_dir = std::path::absolute(&work_dir)?;
+    let base_dir = std::path::absolute(&args.launch)?
+        .parent()
+        .map(std::path::Path::to_owned)
+        .unwrap_or_default();
+    eprintln!(
+        "{n} episodes through the graph, logs in {}",
+        work_dir.display()
+    );
+    let mut out = Vec::new();
+    for k in 0..n {
+        // Spread over the jobs, so every category is in the sample.
+        let e = &episodes[k * episodes.len() / n];
+        let (summary, graph_wall_s) =
+            crate::episodes::through_graph(doc, &base_dir, e.category, e.split, e.seed, &work_dir)?;
+        let difference = compare(
+            &serde_json::to_value(&e.records)?,
+            &serde_json::to_value(e.outcome)?,
+            summary.as_ref(),
+        );
+        let c = Comparison {
+            category: category_name(e.category),
+            split: split_name(e.split).into(),
+            seed: e.seed,
+            same: difference.is_none(),
+            difference,
+            graph_wall_s,
+            in_process_wall_s: e.wall_time_s,
+        };
+        eprintln!(
+            "{} {} seed {}: {} ({:.1} s graph, {:.1} s in process)",
+            c.category,
+            c.split,
+            c.seed,
+            c.difference.as_deref().unwrap_or("same"),
+            c.graph_wall_s,
+            c.in_process_wall_s
+        );
+        out.push(c);
+        if parta_runtime::termination_requested() {
+            break;
+        }
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -402,5 +555,33 @@ mod tests {
         assert_eq!(wilson(0, 0), [0.0, 1.0]);
         let [lo, hi] = wilson(40, 40);
         assert!((lo - 0.9124).abs() < 1e-3 && hi == 1.0, "{lo}");
+    }
+
+    #[test]
+    fn comparison_names_the_first_differing_step_or_the_outcome() {
+        let step = |i: u32, point: u32, result: &str| {
+            serde_json::json!({"index": i, "instance": 1, "class": "hinge_door",
+                "primitive": "pull", "point_index": point, "result": result, "motion_ms": i})
+        };
+        let ours = serde_json::json!([step(1, 10, "done"), step(2, 20, "done")]);
+        let success = serde_json::json!("success");
+        let summary = |steps: serde_json::Value, outcome: &str| serde_json::json!({"step_records": steps, "outcome": outcome});
+        // Timings are not decisions.
+        let mut timed = ours.clone();
+        timed[0]["motion_ms"] = 99.into();
+        assert_eq!(
+            compare(&ours, &success, Some(&summary(timed, "success"))),
+            None
+        );
+        let other_point = serde_json::json!([step(1, 10, "done"), step(2, 21, "done")]);
+        let d = compare(&ours, &success, Some(&summary(other_point, "success"))).unwrap();
+        assert!(d.contains("step 2") && d.contains("21"), "{d}");
+        let shorter = serde_json::json!([step(1, 10, "done")]);
+        assert!(compare(&ours, &success, Some(&summary(shorter, "success"))).is_some());
+        let failed = compare(&ours, &success, Some(&summary(ours.clone(), "failed"))).unwrap();
+        assert!(failed.contains("outcome"), "{failed}");
+        assert!(compare(&ours, &success, None).is_some());
+        let other_result = serde_json::json!([step(1, 10, "done"), step(2, 20, "push Aborted")]);
+        assert!(compare(&ours, &success, Some(&summary(other_result, "success"))).is_some());
     }
 }

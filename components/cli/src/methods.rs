@@ -11,8 +11,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use parta_collect::expert::{ExpertConfig, Task};
+use parta_policy::Outcome;
 use parta_policy::summary::StepRecord;
-use parta_policy::{CandidateOrder, Outcome};
 use parta_sim::ObjectSettings;
 use parta_world::{Category, PartClass, Split};
 use serde::Serialize;
@@ -199,18 +199,17 @@ pub fn run_batch(
         .collect())
 }
 
-/// The policy settings a method runs with, over the launch file's.
-pub fn apply_method(settings: &mut GraphSettings, method: crate::evaluate::Method) {
+/// The settings a method changes in the launch file, as `--set` assignments (applied the
+/// same way in process and through the graph).
+pub fn method_overrides(method: crate::evaluate::Method) -> Vec<String> {
     use crate::evaluate::Method;
-    match method {
-        Method::Ours | Method::ScriptedExpert => {}
-        Method::OursNoPartScore => settings.policy.candidate_order = CandidateOrder::PointScore,
-        Method::Random => settings.policy.candidate_order = CandidateOrder::Random,
-        Method::OracleParts => {
-            settings.segmenter.oracle = true;
-            settings.sim.publish_labels = true;
-        }
-    }
+    let set: &[&str] = match method {
+        Method::Ours | Method::ScriptedExpert => &[],
+        Method::OursNoPartScore => &["policy.candidate_order=\"point-score\""],
+        Method::Random => &["policy.candidate_order=\"random\""],
+        Method::OracleParts => &["segmenter.oracle=true", "sim.publish_labels=true"],
+    };
+    set.iter().map(|s| s.to_string()).collect()
 }
 
 /// One row of a method's table.
@@ -340,8 +339,9 @@ pub fn method_markdown(rows: &[MethodRow], method: &str, command: &str) -> Strin
     out
 }
 
-/// Reads a launch file and applies `--set` overrides, then each node's settings.
-pub fn graph_settings(launch: &Path, set: &[String]) -> Result<GraphSettings> {
+/// A launch file as a document with `set` applied (each `NODE.KEY=VALUE`), and each node's
+/// settings read from it.
+pub fn launch_document(launch: &Path, set: &[String]) -> Result<(toml::Table, GraphSettings)> {
     let text =
         std::fs::read_to_string(launch).with_context(|| format!("reading {}", launch.display()))?;
     parta_runtime::launch::LaunchFile::parse(&text, launch)?;
@@ -350,5 +350,6 @@ pub fn graph_settings(launch: &Path, set: &[String]) -> Result<GraphSettings> {
     for assignment in set {
         crate::episodes::apply_setting(&mut doc, assignment)?;
     }
-    GraphSettings::from_document(&doc, launch)
+    let settings = GraphSettings::from_document(&doc, launch)?;
+    Ok((doc, settings))
 }

@@ -552,6 +552,102 @@ mod tests {
         h
     }
 
+    fn scored(x: f32, instance: i16, score: f32) -> PointAffordance {
+        PointAffordance {
+            instance,
+            score,
+            ..point(x, Primitive::Pull)
+        }
+    }
+
+    #[test]
+    fn point_score_order_ranks_points_over_the_whole_cloud_not_by_part() {
+        // Part 0 scores high but its points low; part 1's best point is the cloud's best.
+        let points = [
+            scored(0.10, 0, 0.2),
+            scored(0.20, 1, 0.9),
+            scored(0.30, 0, 0.5),
+            scored(0.40, 1, 0.4),
+            scored(0.50, 2, 0.99),
+            scored(0.205, 1, 0.8),
+        ];
+        let h = header(&[
+            part(0, PartClass::HingeDoor, 0.9, 0),
+            part(1, PartClass::SliderDrawer, 0.1, 1),
+            part(2, PartClass::Other, 0.5, 4),
+        ]);
+        let ranked = rank_by_point_score(&h, &points, 2).unwrap();
+        let order: Vec<u32> = ranked.iter().map(|c| c.point_index).collect();
+        // #4 is the body's (never acted on); #5 lies within 2 cm of #1 on the same part; at
+        // most two per part.
+        assert_eq!(order, vec![1, 2, 3, 0]);
+        assert_eq!(ranked[0].score, 0.9, "a choice carries its point's score");
+        assert_eq!(ranked[0].class, PartClass::SliderDrawer);
+        assert!(
+            rank_by_point_score(&header(&[part(0, PartClass::Other, 1.0, 0)]), &points, 4).is_err()
+        );
+    }
+
+    #[test]
+    fn random_order_is_a_function_of_the_seed_and_draws_directions_of_the_scheme() {
+        let points: Vec<_> = (0..40)
+            .map(|i| scored(0.03 * i as f32, (i % 2) as i16, 0.5))
+            .collect();
+        let h = header(&[
+            part(0, PartClass::HingeDoor, 0.9, 0),
+            part(1, PartClass::SliderDrawer, 0.1, 1),
+        ]);
+        let a = rank_random(&h, &points, 4, 7).unwrap();
+        assert_eq!(a, rank_random(&h, &points, 4, 7).unwrap());
+        assert_eq!(a.len(), 8, "four per part");
+        let b = rank_random(&h, &points, 4, 8).unwrap();
+        assert_ne!(
+            a.iter().map(|c| c.point_index).collect::<Vec<_>>(),
+            b.iter().map(|c| c.point_index).collect::<Vec<_>>()
+        );
+        let all: Vec<_> = (0..20)
+            .flat_map(|seed| rank_random(&h, &points, 4, seed).unwrap())
+            .collect();
+        let pulls = all
+            .iter()
+            .filter(|c| c.action.primitive == Primitive::Pull)
+            .count();
+        assert!(
+            pulls > 30 && pulls < 130,
+            "both primitives drawn: {pulls} of {}",
+            all.len()
+        );
+        for c in &all {
+            let n = c.action.normal;
+            let d = c.action.direction;
+            assert!((d.norm() - 1.0).abs() < 1e-9);
+            let toward = d.dot(&n);
+            match c.action.primitive {
+                Primitive::Pull => assert!(toward > 0.0, "a pull leaves the surface"),
+                Primitive::Push => assert!(toward < 0.0, "a push goes into it"),
+            }
+            assert_eq!(c.score, 0.0);
+        }
+        let distinct: std::collections::BTreeSet<_> = all
+            .iter()
+            .map(|c| (c.action.direction.x * 1e6) as i64)
+            .collect();
+        assert!(distinct.len() > 20, "directions vary: {}", distinct.len());
+    }
+
+    #[test]
+    fn scheme_direction_matches_the_collections_first_and_last_direction() {
+        let n = Vec3::new(0.0, -1.0, 0.0);
+        // Index 0 is nearest the normal: cos = 1 − 0.5/68.
+        let first = scheme_direction(&n, 0, 68, Primitive::Pull);
+        assert!((first.dot(&n) - (1.0 - 0.5 / 68.0)).abs() < 1e-9);
+        let last = scheme_direction(&n, 67, 68, Primitive::Push);
+        assert!(
+            (last.dot(&n) + 0.5 / 68.0).abs() < 1e-9,
+            "the last grazes the surface"
+        );
+    }
+
     #[test]
     fn picks_the_best_part_and_its_best_point() {
         let points = [

@@ -1,0 +1,134 @@
+//! `parta eval --method ...` runs episodes in one process with the libraries the graph's
+//! processes run; these tests check that it decides as the launched graph does, on the main
+//! job's object, by running the same episode both ways (`--through-graph`).
+
+use std::process::Command;
+
+use parta_e2e::{binary, workspace_root};
+
+fn eval(
+    args: &[&str],
+    json: &std::path::Path,
+) -> (std::process::ExitStatus, serde_json::Value, String) {
+    let out = Command::new(binary("parta"))
+        .current_dir(workspace_root())
+        .arg("eval")
+        .args(args)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .expect("running parta eval");
+    let text = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc = std::fs::read_to_string(json)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (out.status, doc, text)
+}
+
+/// The main job's object (storage furniture, train split, seed 0) in process and through the
+/// launched graph: the same steps and outcome, and in process the door really opens.
+#[test]
+fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
+    let dir = std::env::temp_dir().join(format!("parta-in-process-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("ours.json");
+    let work = dir.join("graph");
+    let (status, doc, text) = eval(
+        &[
+            "--method",
+            "ours",
+            "--objects",
+            "1",
+            "--split",
+            "train",
+            "--category",
+            "storage_furniture",
+            "--threads",
+            "1",
+            "--through-graph",
+            "1",
+            "--work-dir",
+            work.to_str().unwrap(),
+        ],
+        &json,
+    );
+    assert!(status.success(), "parta eval failed:\n{text}");
+    let comparison = &doc["through_graph"][0];
+    assert_eq!(comparison["same"], true, "{comparison}\n{text}");
+    let episode = &doc["episodes"][0];
+    let steps = episode["records"].as_array().expect("step records");
+    assert!(!steps.is_empty(), "{episode}");
+    // What the sim says, not what the policy perceived: a door ends open by half its range.
+    assert_eq!(episode["success"], true, "{episode}");
+    let last = episode["parts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|p| p["last"].as_f64())
+        .fold(0.0, f64::max);
+    assert!(last >= 0.5, "{episode}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The same seeds give the same episodes, whatever the number of workers.
+#[test]
+fn in_process_episodes_do_not_depend_on_the_number_of_workers() {
+    let dir = std::env::temp_dir().join(format!("parta-in-process-w-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |threads: &str| {
+        let json = dir.join(format!("w{threads}.json"));
+        let (status, doc, text) = eval(
+            &[
+                "--method",
+                "random",
+                "--objects",
+                "2",
+                "--split",
+                "test",
+                "--category",
+                "safe",
+                "--threads",
+                threads,
+            ],
+            &json,
+        );
+        assert!(status.success(), "{text}");
+        doc["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| (e["seed"].clone(), e["records"].clone(), e["parts"].clone()))
+            .collect::<Vec<_>>()
+    };
+    let (one, two) = (run("1"), run("2"));
+    assert_eq!(one.len(), 2);
+    // Wall-clock fields differ; decisions and truth may not.
+    let strip = |v: &[(serde_json::Value, serde_json::Value, serde_json::Value)]| {
+        v.iter()
+            .map(|(seed, records, parts)| {
+                let steps: Vec<_> = records
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|r| {
+                        (
+                            r["instance"].clone(),
+                            r["primitive"].clone(),
+                            r["point_index"].clone(),
+                            r["result"].clone(),
+                            r["progress_after"].clone(),
+                        )
+                    })
+                    .collect();
+                (seed.clone(), steps, parts.clone())
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&one), strip(&two));
+    std::fs::remove_dir_all(&dir).ok();
+}
