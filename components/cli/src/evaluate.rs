@@ -95,6 +95,10 @@ pub struct EvalArgs {
     /// any difference makes the command fail.
     #[arg(long, default_value_t = 0)]
     pub through_graph: usize,
+    /// Learned methods: write a picture of every step (what the policy saw and did) to
+    /// `DIR/CATEGORY-SPLIT-SEED/step-K.png`.
+    #[arg(long)]
+    pub pictures: Option<PathBuf>,
     /// Where the through-graph episodes' launch files, logs and summaries go (default: a new
     /// directory in the system's temporary directory).
     #[arg(long)]
@@ -360,7 +364,7 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
     );
     let opened = AtomicUsize::new(0);
     let started = Instant::now();
-    let episodes = methods::run_batch(&base, &jobs, threads, |e| {
+    let episodes = methods::run_batch(&base, &jobs, threads, args.pictures.as_deref(), |e| {
         let ok =
             opened.fetch_add(usize::from(e.success), Ordering::Relaxed) + usize::from(e.success);
         bar.set_message(format!("{ok} opened"));

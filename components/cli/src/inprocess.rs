@@ -210,6 +210,9 @@ pub struct InProcess<'m> {
     clock: Instant,
     truth: Vec<PartTruth>,
     tasks: Option<Vec<parta_collect::expert::Task>>,
+    /// Each observation's depth frame and perception result, when kept ([`Self::keep_frames`]).
+    pub frames: Vec<crate::pictures::Frame>,
+    keep_frames: bool,
     /// True open fraction of the most open door or drawer at each observation (driver time ns,
     /// fraction).
     pub observed_truth: Vec<(u64, f32)>,
@@ -269,8 +272,20 @@ impl<'m> InProcess<'m> {
             clock: Instant::now(),
             truth,
             tasks: None,
+            frames: Vec::new(),
+            keep_frames: false,
             observed_truth: Vec::new(),
         })
+    }
+
+    /// Keeps every observation's frame in [`Self::frames`] (for pictures).
+    pub fn keep_frames(&mut self) {
+        self.keep_frames = true;
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &parta_world::Camera {
+        &self.camera
     }
 
     /// The world (sim truth).
@@ -480,6 +495,13 @@ impl<'m> InProcess<'m> {
         if let Err(e) = AffordanceTopic::validate(&affordance_header, &points) {
             warn!("affordance: model output is invalid: {e}");
             return None;
+        }
+        if self.keep_frames {
+            self.frames.push(crate::pictures::Frame {
+                driver_time_ns: t,
+                depth: self.depth.clone(),
+                points: points.clone(),
+            });
         }
         let waited_ns = (started.elapsed().as_nanos() as u64).max(1);
         Some(Observation {

@@ -3,12 +3,14 @@
 pub mod bench_ipc;
 mod bench_model;
 mod bench_trajectory;
+mod chart;
 mod episodes;
 mod evaluate;
 pub mod inprocess;
 mod launch_cmd;
 mod methods;
 mod model_cmd;
+mod pictures;
 pub mod probe;
 mod render;
 

@@ -97,10 +97,27 @@ pub fn run_episode(
     category: Category,
     split: Split,
     seed: u64,
+    pictures: Option<&Path>,
 ) -> Result<MethodEpisode> {
     let started = Instant::now();
     let mut graph = InProcess::new(settings, models)?;
+    if pictures.is_some() {
+        graph.keep_frames();
+    }
     let result = parta_policy::episode::run(&mut graph, &settings.policy);
+    if let Some(dir) = pictures {
+        let tag = format!(
+            "{}-{}-{seed}",
+            crate::evaluate::category_name(category),
+            crate::evaluate::split_name(split)
+        );
+        crate::pictures::write_episode(
+            &dir.join(tag),
+            graph.camera(),
+            &graph.frames,
+            &result.records,
+        )?;
+    }
     let expert = ExpertConfig::default();
     let fraction = expert.success_fraction;
     let tasks = graph.first_tasks().to_vec();
@@ -146,6 +163,7 @@ pub fn run_batch(
     base: &GraphSettings,
     jobs: &[Job],
     threads: usize,
+    pictures: Option<&Path>,
     done: impl Fn(&MethodEpisode) + Sync,
 ) -> Result<Vec<MethodEpisode>> {
     let next = AtomicUsize::new(0);
@@ -169,7 +187,9 @@ pub fn run_batch(
                         let settings = episode_settings(base, j.category, j.split, j.seed);
                         let episode = pool
                             .install(|| {
-                                run_episode(&settings, &models, j.category, j.split, j.seed)
+                                run_episode(
+                                    &settings, &models, j.category, j.split, j.seed, pictures,
+                                )
                             })
                             .with_context(|| {
                                 format!("episode {:?} {:?} seed {}", j.category, j.split, j.seed)

@@ -70,6 +70,9 @@ pub enum EvalCommand {
     Metrics(MetricsArgs),
     /// Episodes of the sim graph on generated objects, scored against the sim's joint states.
     Episodes(crate::episodes::EpisodesArgs),
+    /// One SVG chart of success per method and category from `parta eval --method --json`
+    /// files.
+    Chart(crate::chart::ChartArgs),
 }
 
 /// `parta eval invariance`.
@@ -350,6 +353,7 @@ pub fn run_eval(cmd: EvalCommand) -> Result<ExitCode> {
         }
         EvalCommand::Invariance(args) => run_invariance(args),
         EvalCommand::Episodes(args) => crate::episodes::run(args),
+        EvalCommand::Chart(args) => crate::chart::run(args),
     }
 }
 

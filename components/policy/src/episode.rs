@@ -285,6 +285,7 @@ impl State<'_> {
                 primitive: None,
                 point_index: None,
                 point: None,
+                direction: None,
                 score: None,
                 result: String::new(),
                 progress_after: None,
@@ -324,6 +325,7 @@ impl State<'_> {
             record.primitive = Some(a.primitive);
             record.point_index = Some(choice.point_index);
             record.point = Some([a.point.x, a.point.y, a.point.z]);
+            record.direction = Some([a.direction.x, a.direction.y, a.direction.z]);
             record.score = Some(choice.score);
             info!(
                 step = steps_spent,

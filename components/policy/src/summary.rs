@@ -45,6 +45,8 @@ pub struct StepRecord {
     pub point_index: Option<u32>,
     /// The point (m, world).
     pub point: Option<[f64; 3]>,
+    /// The direction acted along (unit, world).
+    pub direction: Option<[f64; 3]>,
     /// The part score.
     pub score: Option<f32>,
     /// `done`, or why the step failed.
