@@ -635,3 +635,122 @@ impl Link for InProcess<'_> {
         self.clock.elapsed().as_nanos() as u64
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parta_policy::geometry::{GoalKind, position};
+    use parta_schemas::{MotionState as Wire, Waypoint};
+
+    fn settings() -> GraphSettings {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let launch = root.join("launch/sim.toml");
+        let weights = root.join("weights/parta-small.safetensors");
+        let set = [
+            format!("segmenter.weights={:?}", weights.display().to_string()),
+            format!("affordance.weights={:?}", weights.display().to_string()),
+        ];
+        crate::methods::launch_document(&launch, &set).unwrap().1
+    }
+
+    /// A goal of one waypoint at `p` (the gripper's orientation at the start, fingers open).
+    fn goal_to(state: &RobotState, p: [f64; 3]) -> GoalPlan {
+        GoalPlan {
+            kind: GoalKind::Approach,
+            waypoints: vec![Waypoint {
+                pose: Pose {
+                    position: p,
+                    orientation: state.pose.orientation,
+                },
+                finger_targets: [0.04, 0.04],
+                speed_scale: 0.5,
+                flags: 0,
+                reserved: 0,
+            }],
+        }
+    }
+
+    fn status(end: GoalEnd) -> MotionStatus {
+        match end {
+            GoalEnd::Status(s) => s,
+            GoalEnd::DeadlineMissed => panic!("no deadline can be missed in process"),
+        }
+    }
+
+    #[test]
+    fn the_in_process_graph_keeps_the_lockstep_protocol() {
+        let s = settings();
+        let models = Models::load(&s).unwrap();
+        let mut g = InProcess::new(&s, &models).unwrap();
+        let settle = (s.trajectory.lockstep_settle_s * 1e9) as u64;
+        g.start().unwrap();
+        // The first observation is the frame of the scene frozen `settle` after time 0, with
+        // the tasks read off the settled world.
+        let first = g.observe().unwrap().expect("a frame");
+        assert_eq!(first.driver_time_ns(), settle);
+        assert_eq!(g.driver_time_ns(), settle);
+        assert!(
+            !g.first_tasks().is_empty(),
+            "the default object has a door to open"
+        );
+        assert_eq!(first.points.len(), s.sensor.points as usize);
+        assert_eq!(g.observed_truth.len(), 1);
+        // The scene stands still until a goal moves it: no second frame of it.
+        assert!(g.observe().unwrap().is_none());
+
+        // A goal 5 cm up runs to Done; its status carries the driver time of the cycle it
+        // ended in, which becomes T_end.
+        let here = position(&g.robot().unwrap().pose);
+        let up = goal_to(&g.robot().unwrap(), [here.x, here.y, here.z + 0.05]);
+        let (id, end) = g.run_goal(&up, 0).unwrap();
+        let done = status(end);
+        assert_eq!((id, done.goal_id, done.state), (1, 1, Wire::Done as u8));
+        assert!(done.driver_time_ns > settle);
+        assert_eq!(g.motion_end_ns(), done.driver_time_ns);
+        // Rest: the trajectory settles `settle` after the idle cycle, then freezes.
+        assert!(g.wait_rest().unwrap());
+        let frozen = g.driver_time_ns();
+        assert!(
+            frozen >= done.driver_time_ns + settle,
+            "{frozen} {}",
+            done.driver_time_ns
+        );
+        assert!(frozen < done.driver_time_ns + settle + 2 * (1e9 / s.sim.physics_hz) as u64);
+        let moved = position(&g.robot().unwrap().pose);
+        assert!((moved.z - here.z - 0.05).abs() < 0.005, "{moved:?}");
+        assert!(g.wait_rest().unwrap());
+        assert_eq!(g.driver_time_ns(), frozen, "a frozen driver does not step");
+        let next = g.observe().unwrap().expect("the frame after the motion");
+        assert_eq!(next.driver_time_ns(), frozen);
+
+        // A goal outside the trajectory's workspace is rejected at once: nothing steps, and
+        // its status carries the frozen time.
+        let away = goal_to(&g.robot().unwrap(), [here.x, here.y, -1.0]);
+        let (id, end) = g.run_goal(&away, 0).unwrap();
+        let rejected = status(end);
+        assert_eq!(id, 2);
+        assert_eq!(rejected.state, Wire::Rejected as u8);
+        assert_eq!(rejected.driver_time_ns, frozen);
+        assert_eq!(g.motion_end_ns(), frozen);
+        assert_eq!(g.driver_time_ns(), frozen);
+        // The policy's rule: a step that moved nothing acts on the same observation again.
+        assert!(g.motion_end_ns() <= next.driver_time_ns());
+    }
+
+    #[test]
+    fn in_process_episodes_need_the_lockstep_clock_and_matching_rates() {
+        let mut s = settings();
+        s.check_lockstep().unwrap();
+        s.trajectory.control_rate_hz = 1000.0;
+        let e = s.check_lockstep().unwrap_err().to_string();
+        assert!(e.contains("control_rate_hz"), "{e}");
+        let mut s = settings();
+        s.policy.lockstep = false;
+        assert!(
+            s.check_lockstep()
+                .unwrap_err()
+                .to_string()
+                .contains("lockstep")
+        );
+    }
+}

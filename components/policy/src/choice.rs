@@ -632,7 +632,43 @@ mod tests {
             .iter()
             .map(|c| (c.action.direction.x * 1e6) as i64)
             .collect();
-        assert!(distinct.len() > 20, "directions vary: {}", distinct.len());
+        // 160 draws over 68 directions reach ~60 of them (odd indices as well as even).
+        assert!(distinct.len() > 40, "directions vary: {}", distinct.len());
+        for c in &all {
+            let own = points[c.point_index as usize].instance;
+            assert_eq!(
+                c.instance as i16, own,
+                "a choice acts on its point's own part"
+            );
+        }
+    }
+
+    #[test]
+    fn mix_is_splitmix64s_output_function() {
+        // The reference SplitMix64 stream from seed 0: mix(state) for states γ·1, γ·2.
+        assert_eq!(mix(0), 0xe220_a839_7b1d_cdaf);
+        assert_eq!(mix(0x9e37_79b9_7f4a_7c15), 0x6e78_9e6a_a1b9_65f4);
+    }
+
+    #[test]
+    fn scheme_directions_sit_on_equal_area_bands_at_golden_angle_steps() {
+        let golden = std::f64::consts::PI * (3.0 - 5.0f64.sqrt());
+        for n in [Vec3::z(), Vec3::new(0.3, -0.5, 0.8).normalize(), Vec3::x()] {
+            let (t, b) = geometry::tangent_frame(&n);
+            for i in 0..68 {
+                let d = scheme_direction(&n, i, 68, Primitive::Pull);
+                let c = 1.0 - (i as f64 + 0.5) / 68.0;
+                assert!((d.dot(&n) - c).abs() < 1e-9, "band of {i}");
+                let phi = d.dot(&b).atan2(d.dot(&t));
+                let want = (i as f64 * golden).rem_euclid(std::f64::consts::TAU);
+                let diff = (phi.rem_euclid(std::f64::consts::TAU) - want).abs();
+                assert!(
+                    diff < 1e-6 || (diff - std::f64::consts::TAU).abs() < 1e-6,
+                    "{i}"
+                );
+                assert!((scheme_direction(&n, i, 68, Primitive::Push) + d).norm() < 1e-12);
+            }
+        }
     }
 
     #[test]
