@@ -338,7 +338,7 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
     set.extend(args.set.iter().cloned());
     let (doc, base) = methods::launch_document(&args.launch, &set)?;
     base.check_lockstep()
-        .with_context(|| format!("{}: in-process episodes", args.launch.display()))?;
+        .with_context(|| args.launch.display().to_string())?;
     let (splits, categories) = splits_and_categories(args);
     let jobs: Vec<methods::Job> = splits
         .iter()
