@@ -693,7 +693,7 @@ mod tests {
             !g.first_tasks().is_empty(),
             "the default object has a door to open"
         );
-        assert_eq!(first.points.len(), s.sensor.points as usize);
+        assert_eq!(first.points.len(), s.sensor.points);
         assert_eq!(g.observed_truth.len(), 1);
         // The scene stands still until a goal moves it: no second frame of it.
         assert!(g.observe().unwrap().is_none());
