@@ -301,21 +301,30 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
         args.threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
     );
-    if let Some(path) = &args.markdown {
-        std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
-    }
-    if let Some(path) = &args.json {
-        let doc = serde_json::json!({
+    write_outputs(
+        &args,
+        &text,
+        serde_json::json!({
             "command": command,
             "method": method,
             "wall_s": wall,
             "rows": rows,
             "episodes": results,
-        });
+        }),
+    )?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Writes the table (`--markdown`) and the whole result (`--json`) where asked.
+fn write_outputs(args: &EvalArgs, markdown: &str, doc: serde_json::Value) -> Result<()> {
+    if let Some(path) = &args.markdown {
+        std::fs::write(path, markdown).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&doc)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }
 
 fn splits_and_categories(args: &EvalArgs) -> (Vec<Split>, Vec<Category>) {
@@ -393,11 +402,10 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
             comparisons.len()
         );
     }
-    if let Some(path) = &args.markdown {
-        std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
-    }
-    if let Some(path) = &args.json {
-        let doc = serde_json::json!({
+    write_outputs(
+        args,
+        &text,
+        serde_json::json!({
             "command": command,
             "method": method,
             "wall_s": wall,
@@ -405,10 +413,8 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
             "rows": rows,
             "through_graph": comparisons,
             "episodes": episodes,
-        });
-        std::fs::write(path, serde_json::to_string_pretty(&doc)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
+        }),
+    )?;
     Ok(if agreeing == comparisons.len() {
         ExitCode::SUCCESS
     } else {

@@ -186,6 +186,15 @@ pub fn rank_by_point_score(
             ranked.push((k, choice));
         }
     }
+    per_part_ranking(header, ranked)
+}
+
+/// The choices of a ranking built per part (`(part, choice)` pairs in order), or why there is
+/// none.
+fn per_part_ranking(
+    header: &AffordanceHeader,
+    ranked: Vec<(usize, Choice)>,
+) -> Result<Vec<Choice>, NothingActionable> {
     if ranked.is_empty() {
         return Err(NothingActionable {
             parts: header.part_count,
@@ -267,14 +276,7 @@ pub fn rank_random(
         choice.score = 0.0;
         ranked.push((k, choice));
     }
-    if ranked.is_empty() {
-        return Err(NothingActionable {
-            parts: header.part_count,
-            best_score: None,
-            min_score: 0.0,
-        });
-    }
-    Ok(ranked.into_iter().map(|(_, c)| c).collect())
+    per_part_ranking(header, ranked)
 }
 
 /// Acting at point `index` of `part`, if the point exists and has a usable normal and direction.

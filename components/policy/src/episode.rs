@@ -481,15 +481,9 @@ fn execute(
     origin_ns: u64,
     goals: &mut Vec<u64>,
 ) -> Result<StepEnd, Interrupt> {
-    let first = match geometry::first_goal(action, s) {
-        Ok(plan) => plan,
-        Err(e) => return Ok(StepEnd::Failed(format!("unplannable: {e}"))),
-    };
-    let (id, end) = link.run_goal(&first, origin_ns)?;
-    goals.push(id);
-    let status = match end {
-        GoalEnd::DeadlineMissed => return Ok(StepEnd::MotionDeadline),
-        GoalEnd::Status(status) => status,
+    let status = match planned_goal(link, geometry::first_goal(action, s), origin_ns, goals)? {
+        Ok(status) => status,
+        Err(end) => return Ok(end),
     };
     let state = MotionState::try_from(status.state);
     let reason = MotionReason::try_from(status.reason);
@@ -525,15 +519,10 @@ fn execute(
         let Some(here) = here(link) else {
             return Ok(StepEnd::Failed("no robot/state".into()));
         };
-        let plan = match geometry::pull_interaction(action, &here, s) {
-            Ok(plan) => plan,
-            Err(e) => return Ok(StepEnd::Failed(format!("unplannable: {e}"))),
-        };
-        let (id, end) = link.run_goal(&plan, origin_ns)?;
-        goals.push(id);
-        let status = match end {
-            GoalEnd::DeadlineMissed => return Ok(StepEnd::MotionDeadline),
-            GoalEnd::Status(status) => status,
+        let plan = geometry::pull_interaction(action, &here, s);
+        let status = match planned_goal(link, plan, origin_ns, goals)? {
+            Ok(status) => status,
+            Err(end) => return Ok(end),
         };
         let state = MotionState::try_from(status.state);
         let braking = state == Ok(MotionState::Rejected)
@@ -549,6 +538,26 @@ fn execute(
         return Ok(StepEnd::Failed(format!("pull {}", describe(&status))));
     }
     Ok(StepEnd::Failed("pull refused while braking".into()))
+}
+
+/// Runs a step's goal if it could be planned: its terminal status, or how the step ends (an
+/// unplannable goal fails the step, a missed deadline is the caller's to react to).
+fn planned_goal(
+    link: &mut impl Link,
+    plan: Result<GoalPlan, PlanError>,
+    origin_ns: u64,
+    goals: &mut Vec<u64>,
+) -> Result<Result<MotionStatus, StepEnd>, Interrupt> {
+    let plan = match plan {
+        Ok(plan) => plan,
+        Err(e) => return Ok(Err(StepEnd::Failed(format!("unplannable: {e}")))),
+    };
+    let (id, end) = link.run_goal(&plan, origin_ns)?;
+    goals.push(id);
+    Ok(match end {
+        GoalEnd::DeadlineMissed => Err(StepEnd::MotionDeadline),
+        GoalEnd::Status(status) => Ok(status),
+    })
 }
 
 /// Parks the gripper (best effort; [`geometry::park`]) after a step that moved it.
