@@ -631,3 +631,216 @@ pub fn contact_stop(status: &MotionStatus, kind: GoalKind) -> bool {
         && status.state == MotionState::Aborted as u8
         && status.reason == MotionReason::Contact as u8
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Rotation;
+    use parta_schemas::{MotionState as Wire, PartClass, PartScore};
+
+    /// A door 0.4 m wide hinged on the vertical line through `hinge`, opened by `angle`
+    /// (instance 0), with a bar handle near its free edge (instance 1), seen at `t` ns.
+    fn door(angle: f64, t: u64) -> Observation {
+        let hinge = Vec3::new(0.6, -0.2, 0.8);
+        let r = Rotation::from_axis_angle(&Vec3::z_axis(), angle);
+        let on_door = |local: Vec3| hinge + r * local;
+        let pose = |p: Vec3| parta_schemas::Pose {
+            position: [p.x, p.y, p.z],
+            orientation: [r.coords.x, r.coords.y, r.coords.z, r.coords.w],
+        };
+        let mut header = AffordanceHeader {
+            part_count: 2,
+            driver_time_ns: t,
+            ..Default::default()
+        };
+        header.parts[0] = PartScore {
+            instance: 0,
+            class: PartClass::HingeDoor as u8,
+            score: 0.9,
+            world_from_part: pose(on_door(Vec3::new(0.0, 0.2, 0.0))),
+            ..Default::default()
+        };
+        header.parts[1] = PartScore {
+            instance: 1,
+            class: PartClass::LineFixedHandle as u8,
+            score: 0.5,
+            best_point: 27,
+            world_from_part: pose(on_door(Vec3::new(0.04, 0.35, 0.0))),
+            ..Default::default()
+        };
+        let n = r * Vec3::x();
+        let mut points = Vec::new();
+        let mut push = |p: Vec3, instance: i16, score: f32| {
+            points.push(PointAffordance {
+                position: [p.x as f32, p.y as f32, p.z as f32],
+                normal: [n.x as f32, n.y as f32, n.z as f32],
+                direction: [n.x as f32, n.y as f32, n.z as f32],
+                score,
+                instance,
+                primitive: Primitive::Pull as u8,
+                ..Default::default()
+            })
+        };
+        for k in 0..=8 {
+            for z in [-0.1, 0.0, 0.1] {
+                push(
+                    on_door(Vec3::new(0.0, 0.05 * k as f64, z)),
+                    0,
+                    0.1 + 0.01 * k as f32,
+                );
+            }
+        }
+        for z in [-0.05, 0.0, 0.05] {
+            push(on_door(Vec3::new(0.04, 0.35, z)), 1, 0.8);
+        }
+        Observation {
+            header,
+            points,
+            received_ns: t,
+            waited_ns: 1,
+        }
+    }
+
+    /// A scripted robot: every goal ends with `answer`; each observation shows the door at
+    /// the angle `opened` gives for the number of goals that ended `Done` so far.
+    struct Script {
+        answer: Wire,
+        opened: fn(usize) -> f64,
+        done: usize,
+        t: u64,
+        t_end: u64,
+        observed: usize,
+        goals: Vec<GoalKind>,
+    }
+
+    impl Script {
+        fn new(answer: Wire, opened: fn(usize) -> f64) -> Self {
+            Self {
+                answer,
+                opened,
+                done: 0,
+                t: 0,
+                t_end: 0,
+                observed: 0,
+                goals: Vec::new(),
+            }
+        }
+    }
+
+    impl Link for Script {
+        fn start(&mut self) -> Result<(), Interrupt> {
+            Ok(())
+        }
+        fn observe(&mut self) -> Result<Option<Observation>, Interrupt> {
+            self.observed += 1;
+            self.t += 1_000;
+            Ok(Some(door((self.opened)(self.done), self.t)))
+        }
+        fn run_goal(&mut self, plan: &GoalPlan, _: u64) -> Result<(u64, GoalEnd), Interrupt> {
+            self.goals.push(plan.kind);
+            if self.answer == Wire::Done {
+                self.done += 1;
+                self.t += 1_000;
+            }
+            self.t_end = self.t;
+            let status = MotionStatus {
+                goal_id: self.goals.len() as u64,
+                state: self.answer as u8,
+                driver_time_ns: self.t,
+                ..Default::default()
+            };
+            Ok((self.goals.len() as u64, GoalEnd::Status(status)))
+        }
+        fn wait_rest(&mut self) -> Result<bool, Interrupt> {
+            Ok(true)
+        }
+        fn robot(&self) -> Option<RobotState> {
+            Some(RobotState::default())
+        }
+        fn home(&self) -> Option<Pose> {
+            None
+        }
+        fn motion_end_ns(&self) -> u64 {
+            self.t_end
+        }
+        fn hold(&mut self) {}
+        fn now_ns(&self) -> u64 {
+            self.t
+        }
+    }
+
+    fn lockstep() -> PolicySettings {
+        PolicySettings {
+            lockstep: true,
+            ..PolicySettings::default()
+        }
+    }
+
+    #[test]
+    fn the_episode_ends_when_the_tracked_door_is_perceived_open() {
+        // Each completed goal swings the door 0.2 rad; the target is half of 1.2 rad.
+        let mut link = Script::new(Wire::Done, |done| 0.2 * done as f64);
+        let r = run(&mut link, &lockstep());
+        assert_eq!(r.outcome, Outcome::Success, "{}", r.reason);
+        let last = r.records.last().unwrap();
+        assert!(r.progress.unwrap() >= 0.5 && last.progress_after == r.progress);
+        assert!(
+            r.records.len() < 8,
+            "stopped before the budget: {}",
+            r.records.len()
+        );
+        assert_eq!(
+            link.observed,
+            r.records.len() + 1,
+            "one observation a step, one to judge"
+        );
+        // The best part is the door (score 0.9), its best point is point 0; a pull is an
+        // approach then an interaction.
+        assert_eq!(r.records[0].instance, Some(0));
+        assert_eq!(&link.goals[..2], &[GoalKind::Approach, GoalKind::Interact]);
+        assert!(r.records.iter().all(|s| s.result == "done"));
+    }
+
+    #[test]
+    fn a_door_that_never_opens_spends_the_budget() {
+        let mut link = Script::new(Wire::Done, |_| 0.0);
+        let s = lockstep();
+        let r = run(&mut link, &s);
+        assert_eq!(r.outcome, Outcome::Failed);
+        assert_eq!(r.records.len(), s.step_budget as usize);
+        assert!(r.reason.contains("step budget"), "{}", r.reason);
+        assert_eq!(r.progress, Some(0.0));
+    }
+
+    #[test]
+    fn in_lockstep_a_step_that_moved_nothing_acts_on_the_same_observation_again() {
+        // Every goal is rejected at the observation's time: nothing moves, no new frame.
+        let mut link = Script::new(Wire::Rejected, |_| 0.0);
+        let r = run(&mut link, &lockstep());
+        assert_eq!(
+            link.observed, 1,
+            "never waits for a frame a frozen scene cannot give"
+        );
+        let points: Vec<_> = r.records.iter().map(|s| s.point_index).collect();
+        let mut distinct = points.clone();
+        distinct.sort();
+        distinct.dedup();
+        assert_eq!(
+            distinct.len(),
+            points.len(),
+            "each step a new candidate: {points:?}"
+        );
+        let results: Vec<_> = r.records.iter().map(|s| s.result.as_str()).collect();
+        assert!(
+            results
+                .iter()
+                .all(|s| s.starts_with("approach Rejected") || s.starts_with("no candidate left")),
+            "{results:?}"
+        );
+        assert_eq!(r.outcome, Outcome::Failed);
+        // Without lockstep the same rejection waits for a new observation each step.
+        let mut link = Script::new(Wire::Rejected, |_| 0.0);
+        let r = run(&mut link, &PolicySettings::default());
+        assert_eq!(link.observed, r.records.len() + 1);
+    }
+}
