@@ -711,6 +711,10 @@ mod tests {
         t_end: u64,
         observed: usize,
         goals: Vec<GoalKind>,
+        /// Approaches end `Aborted`/`Contact` (stopped on contact) instead of `answer`.
+        contact_on_approach: bool,
+        /// Interactions end `Aborted` instead of `answer`.
+        abort_interaction: bool,
     }
 
     impl Script {
@@ -723,6 +727,8 @@ mod tests {
                 t_end: 0,
                 observed: 0,
                 goals: Vec::new(),
+                contact_on_approach: false,
+                abort_interaction: false,
             }
         }
     }
@@ -738,14 +744,24 @@ mod tests {
         }
         fn run_goal(&mut self, plan: &GoalPlan, _: u64) -> Result<(u64, GoalEnd), Interrupt> {
             self.goals.push(plan.kind);
-            if self.answer == Wire::Done {
-                self.done += 1;
+            let (state, reason) = match plan.kind {
+                GoalKind::Approach if self.contact_on_approach => {
+                    (Wire::Aborted, MotionReason::Contact)
+                }
+                GoalKind::Interact if self.abort_interaction => (Wire::Aborted, MotionReason::None),
+                _ => (self.answer, MotionReason::None),
+            };
+            if state != Wire::Rejected {
                 self.t += 1_000;
+            }
+            if state == Wire::Done {
+                self.done += 1;
             }
             self.t_end = self.t;
             let status = MotionStatus {
                 goal_id: self.goals.len() as u64,
-                state: self.answer as u8,
+                state: state as u8,
+                reason: reason as u8,
                 driver_time_ns: self.t,
                 ..Default::default()
             };
@@ -842,5 +858,94 @@ mod tests {
         let mut link = Script::new(Wire::Rejected, |_| 0.0);
         let r = run(&mut link, &PolicySettings::default());
         assert_eq!(link.observed, r.records.len() + 1);
+    }
+
+    /// A link that never has a fresh observation (every wait's deadline passes).
+    struct Blind {
+        waits: usize,
+        held: bool,
+    }
+
+    impl Link for Blind {
+        fn start(&mut self) -> Result<(), Interrupt> {
+            Ok(())
+        }
+        fn observe(&mut self) -> Result<Option<Observation>, Interrupt> {
+            self.waits += 1;
+            Ok(None)
+        }
+        fn run_goal(&mut self, _: &GoalPlan, _: u64) -> Result<(u64, GoalEnd), Interrupt> {
+            Ok((1, GoalEnd::DeadlineMissed))
+        }
+        fn wait_rest(&mut self) -> Result<bool, Interrupt> {
+            Ok(true)
+        }
+        fn robot(&self) -> Option<RobotState> {
+            None
+        }
+        fn home(&self) -> Option<Pose> {
+            None
+        }
+        fn motion_end_ns(&self) -> u64 {
+            0
+        }
+        fn hold(&mut self) {
+            self.held = true;
+        }
+        fn now_ns(&self) -> u64 {
+            0
+        }
+    }
+
+    #[test]
+    fn missed_perception_is_retried_then_aborts_with_a_hold() {
+        let s = PolicySettings {
+            max_retries: 2,
+            ..lockstep()
+        };
+        let mut link = Blind {
+            waits: 0,
+            held: false,
+        };
+        let r = run(&mut link, &s);
+        assert_eq!(r.outcome, Outcome::Aborted);
+        assert_eq!(link.waits, 3, "two retries, then the miss that aborts");
+        assert_eq!(r.retries, 2);
+        assert!(link.held, "an aborted episode holds the gripper");
+        assert!(r.reason.contains("3 times in a row"), "{}", r.reason);
+        assert!(r.records.is_empty());
+    }
+
+    #[test]
+    fn a_pull_whose_approach_stops_on_contact_goes_on_to_the_interaction() {
+        // Approaches end Aborted/Contact (the trajectory's stop on contact), the rest Done.
+        let mut link = Script::new(Wire::Done, |done| 0.2 * done as f64);
+        link.contact_on_approach = true;
+        let r = run(&mut link, &lockstep());
+        assert_eq!(r.outcome, Outcome::Success, "{}", r.reason);
+        assert_eq!(&link.goals[..2], &[GoalKind::Approach, GoalKind::Interact]);
+        assert!(r.records.iter().all(|s| s.result == "done"));
+    }
+
+    #[test]
+    fn an_aborted_interaction_fails_the_step_and_releases() {
+        let mut link = Script::new(Wire::Done, |_| 0.0);
+        link.abort_interaction = true;
+        let s = PolicySettings {
+            step_budget: 1,
+            ..lockstep()
+        };
+        let r = run(&mut link, &s);
+        assert_eq!(
+            &link.goals,
+            &[GoalKind::Approach, GoalKind::Interact, GoalKind::Release]
+        );
+        assert!(
+            r.records[0].result.starts_with("pull Aborted"),
+            "{}",
+            r.records[0].result
+        );
+        assert_eq!(r.records[0].goals, vec![1, 2, 3]);
+        assert_eq!(r.outcome, Outcome::Failed);
     }
 }
