@@ -715,6 +715,9 @@ mod tests {
         contact_on_approach: bool,
         /// Interactions end `Aborted` instead of `answer`.
         abort_interaction: bool,
+        /// No observation is ever fresh (every wait's deadline passes).
+        blind: bool,
+        held: bool,
     }
 
     impl Script {
@@ -729,6 +732,8 @@ mod tests {
                 goals: Vec::new(),
                 contact_on_approach: false,
                 abort_interaction: false,
+                blind: false,
+                held: false,
             }
         }
     }
@@ -739,6 +744,9 @@ mod tests {
         }
         fn observe(&mut self) -> Result<Option<Observation>, Interrupt> {
             self.observed += 1;
+            if self.blind {
+                return Ok(None);
+            }
             self.t += 1_000;
             Ok(Some(door((self.opened)(self.done), self.t)))
         }
@@ -779,7 +787,9 @@ mod tests {
         fn motion_end_ns(&self) -> u64 {
             self.t_end
         }
-        fn hold(&mut self) {}
+        fn hold(&mut self) {
+            self.held = true;
+        }
         fn now_ns(&self) -> u64 {
             self.t
         }
@@ -860,56 +870,17 @@ mod tests {
         assert_eq!(link.observed, r.records.len() + 1);
     }
 
-    /// A link that never has a fresh observation (every wait's deadline passes).
-    struct Blind {
-        waits: usize,
-        held: bool,
-    }
-
-    impl Link for Blind {
-        fn start(&mut self) -> Result<(), Interrupt> {
-            Ok(())
-        }
-        fn observe(&mut self) -> Result<Option<Observation>, Interrupt> {
-            self.waits += 1;
-            Ok(None)
-        }
-        fn run_goal(&mut self, _: &GoalPlan, _: u64) -> Result<(u64, GoalEnd), Interrupt> {
-            Ok((1, GoalEnd::DeadlineMissed))
-        }
-        fn wait_rest(&mut self) -> Result<bool, Interrupt> {
-            Ok(true)
-        }
-        fn robot(&self) -> Option<RobotState> {
-            None
-        }
-        fn home(&self) -> Option<Pose> {
-            None
-        }
-        fn motion_end_ns(&self) -> u64 {
-            0
-        }
-        fn hold(&mut self) {
-            self.held = true;
-        }
-        fn now_ns(&self) -> u64 {
-            0
-        }
-    }
-
     #[test]
     fn missed_perception_is_retried_then_aborts_with_a_hold() {
         let s = PolicySettings {
             max_retries: 2,
             ..lockstep()
         };
-        let mut link = Blind {
-            waits: 0,
-            held: false,
-        };
+        let mut link = Script::new(Wire::Done, |_| 0.0);
+        link.blind = true;
         let r = run(&mut link, &s);
         assert_eq!(r.outcome, Outcome::Aborted);
-        assert_eq!(link.waits, 3, "two retries, then the miss that aborts");
+        assert_eq!(link.observed, 3, "two retries, then the miss that aborts");
         assert_eq!(r.retries, 2);
         assert!(link.held, "an aborted episode holds the gripper");
         assert!(r.reason.contains("3 times in a row"), "{}", r.reason);
