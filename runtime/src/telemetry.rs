@@ -35,7 +35,14 @@ pub struct TelemetryGuard {
 /// Installs the global subscriber for process `node`. Safe to call once per process; a second
 /// call leaves the first subscriber in place.
 pub fn init(node: &str) -> TelemetryGuard {
-    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    init_with_default(node, "info")
+}
+
+/// [`init`] with another filter than `info` when `RUST_LOG` is unset: a tool whose progress
+/// bar shares the terminal (`parta eval`) logs less unless asked for more.
+pub fn init_with_default(node: &str, default_filter: &str) -> TelemetryGuard {
+    let filter =
+        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default_filter));
     // Colour only for a terminal: logs piped through the launcher or into files stay plain text.
     let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let fmt_layer = fmt::layer()

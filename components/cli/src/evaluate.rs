@@ -250,6 +250,10 @@ pub fn markdown(rows: &[Row], method: Method, command: &str) -> String {
 
 /// Runs `parta eval --method ...`.
 pub fn run(args: EvalArgs) -> Result<ExitCode> {
+    // The policy's warnings (a failed step, a part not re-identified) are an episode's
+    // ordinary events here and its record keeps them; `RUST_LOG=warn` (or `debug`: the task
+    // truth, the opening estimates, each goal's contacts) shows them.
+    let _telemetry = parta_runtime::telemetry::init_with_default("eval", "error");
     let Some(method) = args.method else {
         anyhow::bail!(
             "parta eval needs --method METHOD or a subcommand (metrics, invariance, episodes); \

@@ -525,6 +525,41 @@ fn door_and_drawer_ids(world: &World) -> Vec<u16> {
         .collect()
 }
 
+/// The task part's joint and handle in the world frame, at debug level: what a policy's
+/// perceived hinge and grasp are compared with when an episode is read.
+fn log_task_truth(world: &World, task: &parta_collect::expert::Task) {
+    let Some(a) = world.annotation(task.part) else {
+        return;
+    };
+    let object = world.object_pose();
+    let joint = world.link_joint(a.link).map(|j| {
+        (
+            object * parta_world::Vector::from_array(j.origin),
+            (object.rotation * parta_world::Vector::from_array(j.axis)).normalize(),
+        )
+    });
+    let handle = match task.kind {
+        parta_collect::expert::TaskKind::Handle { handle } => {
+            world.part_frame_world(handle).map(|(pose, frame)| {
+                (
+                    pose.translation,
+                    pose.rotation * parta_world::Vector::Z,
+                    frame.half_extents,
+                )
+            })
+        }
+        parta_collect::expert::TaskKind::AjarEdge => None,
+    };
+    debug!(
+        part = task.part,
+        class = ?task.class,
+        initial = task.initial_fraction,
+        joint = ?joint,
+        handle_centre = ?handle,
+        "task truth"
+    );
+}
+
 impl Link for InProcess<'_> {
     fn start(&mut self) -> Result<(), Interrupt> {
         self.t_end_ns = 0;
@@ -535,7 +570,11 @@ impl Link for InProcess<'_> {
         let t = self.settle();
         if self.tasks.is_none() {
             let cfg = parta_collect::expert::ExpertConfig::default();
-            self.tasks = Some(parta_collect::expert::episode_tasks(&self.world, &cfg));
+            let tasks = parta_collect::expert::episode_tasks(&self.world, &cfg);
+            for task in &tasks {
+                log_task_truth(&self.world, task);
+            }
+            self.tasks = Some(tasks);
             for p in &mut self.truth {
                 p.initial = p.last;
             }
@@ -602,9 +641,32 @@ impl Link for InProcess<'_> {
         }
         self.running = Some(id);
         self.frozen = false;
+        // Which parts each gripper body touched during the goal, for reading an episode at
+        // debug level (a pull whose fingers never closed on the handle, a palm on the door).
+        let watch_contacts = tracing::enabled!(tracing::Level::DEBUG);
+        let mut touched: [Vec<u16>; 3] = Default::default();
         loop {
             self.update_idle();
+            if watch_contacts {
+                for c in self.world.gripper_contacts() {
+                    let body = &mut touched[c.gripper_link as usize];
+                    if !body.contains(&c.part_id) {
+                        body.push(c.part_id);
+                    }
+                }
+            }
             if let Some(status) = self.cycle() {
+                if watch_contacts {
+                    debug!(
+                        goal = id,
+                        kind = plan.kind.name(),
+                        state = ?status.state,
+                        palm = ?touched[0],
+                        left_finger = ?touched[1],
+                        right_finger = ?touched[2],
+                        "goal ended"
+                    );
+                }
                 return end(status, self);
             }
         }

@@ -226,7 +226,11 @@ pub fn method_overrides(method: crate::evaluate::Method) -> Vec<String> {
     let set: &[&str] = match method {
         Method::Ours | Method::ScriptedExpert => &[],
         Method::OursNoPartScore => &["policy.candidate_order=\"point-score\""],
-        Method::Random => &["policy.candidate_order=\"random\""],
+        // Random primitive and direction as drawn: informed actions would choose them.
+        Method::Random => &[
+            "policy.candidate_order=\"random\"",
+            "policy.informed_actions=false",
+        ],
         Method::OracleParts => &["segmenter.oracle=true", "sim.publish_labels=true"],
     };
     set.iter().map(|s| s.to_string()).collect()
