@@ -2,10 +2,10 @@
 
 use parta_schemas::{AffordanceHeader, PartClass, PartScore, PointAffordance, Primitive};
 
-use tracing::info;
+use tracing::{debug, info};
 
 use crate::geometry::{self, Action, PullPath, Vec3, rotation};
-use crate::opening::{bar_direction, bar_frame, estimate};
+use crate::opening::{bar_direction, bar_frame, estimate, handle_grip};
 use crate::progress::{Articulation, target_instance};
 use crate::settings::{CandidateOrder, PolicySettings};
 
@@ -287,6 +287,10 @@ fn candidate(
     index: u32,
 ) -> Option<Choice> {
     let point = points.get(index as usize)?;
+    // A part's best point may have been taken from it since (the gripper's own points).
+    if point.instance != part.instance as i16 {
+        return None;
+    }
     let (normal, direction) = (unit(point.normal)?, unit(point.direction)?);
     let primitive = Primitive::try_from(point.primitive)
         .or_else(|_| Primitive::try_from(part.primitive))
@@ -358,15 +362,36 @@ pub fn informed(
     else {
         return Ok(out);
     };
+    debug!(
+        instance = choice.instance,
+        class = ?choice.class,
+        point = ?a.point,
+        normal = ?a.normal,
+        outward = ?opening.outward,
+        hinge = ?opening.hinge,
+        "opening estimate"
+    );
     let handle = matches!(
         choice.class,
         PartClass::LineFixedHandle | PartClass::RoundFixedHandle
     );
     if handle {
         a.primitive = Primitive::Pull;
-        if let Some(bar) = bar_direction(points, choice.instance, &opening.outward) {
+        let bar = bar_direction(points, choice.instance, &opening.outward);
+        if let Some(bar) = bar {
             a.part_rotation = bar_frame(&opening.outward, &bar);
         }
+        if let Some(grip) = handle_grip(
+            points,
+            choice.instance,
+            &opening.outward,
+            bar.as_ref(),
+            &a.point,
+        ) {
+            a.point = grip;
+            a.normal = opening.outward;
+        }
+        debug!(bar = ?bar, grip = ?a.point, "handle grasp");
     }
     let t = opening.direction_at(&a.point);
     match a.primitive {
@@ -688,10 +713,11 @@ mod tests {
 
     #[test]
     fn picks_the_best_part_and_its_best_point() {
+        let on = |instance, p: PointAffordance| PointAffordance { instance, ..p };
         let points = [
             point(0.1, Primitive::Pull),
-            point(0.2, Primitive::Push),
-            point(0.3, Primitive::Pull),
+            on(2, point(0.2, Primitive::Push)),
+            on(1, point(0.3, Primitive::Pull)),
         ];
         let h = header(&[
             part(0, PartClass::HingeDoor, 0.3, 0),
@@ -839,15 +865,20 @@ mod tests {
         // The fingers close across the vertical bar: along world y.
         let y = c.action.orientation() * Vec3::y();
         assert!(y.y.abs() > 0.99, "{y:?}");
-        // Everything else of the candidate stays.
+        // The grip is on the bar's centre line (y = 0.37, between its points at 0.365 and
+        // 0.375) at the proposed point's height, on the bar's front, approached along the
+        // door's normal.
+        let expected = Vec3::new(0.53, 0.37, handle.action.point.z);
+        assert!(
+            (c.action.point - expected).norm() < 1e-6,
+            "grip {:?}, expected {expected:?}",
+            c.action.point
+        );
+        assert!((c.action.normal - Vec3::x()).norm() < 1e-9);
+        // The candidate's identity stays.
         assert_eq!(
-            (c.instance, c.point_index, c.action.point, c.action.normal),
-            (
-                handle.instance,
-                handle.point_index,
-                handle.action.point,
-                handle.action.normal
-            )
+            (c.instance, c.point_index),
+            (handle.instance, handle.point_index)
         );
     }
 

@@ -13,7 +13,7 @@ use parta_schemas::{
     AffordanceHeader, MotionReason, MotionState, MotionStatus, PointAffordance, Pose, Primitive,
     RobotState,
 };
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 
 use crate::choice::next_candidate;
 use crate::deadline::{Decision, Reactor, Stage};
@@ -225,7 +225,7 @@ impl State<'_> {
                     .as_ref()
                     .is_some_and(|o| link.motion_end_ns() <= o.driver_time_ns());
             if !unchanged {
-                let observation = match link.observe()? {
+                let mut observation = match link.observe()? {
                     Some(observation) => {
                         self.reactor.completed();
                         observation
@@ -245,6 +245,17 @@ impl State<'_> {
                         }
                     },
                 };
+                if let Some(robot) = link.robot() {
+                    let removed = crate::geometry::remove_gripper_points(
+                        &mut observation.points,
+                        &robot.pose,
+                        &s.gripper_box_min_m,
+                        &s.gripper_box_max_m,
+                    );
+                    if removed > 0 {
+                        debug!(removed, "points of the gripper taken out of the parts");
+                    }
+                }
                 self.update_progress(&observation);
                 if self.progress.is_some_and(|p| p >= s.target_open_fraction) {
                     return Ok((
@@ -406,7 +417,9 @@ impl State<'_> {
             {
                 seen = true;
             } else {
-                warn!(
+                // Expected when the part swung out of view or the segmentation split it; the
+                // tracker keeps its last reading.
+                info!(
                     tracker = k,
                     "tracked part not re-identified in this observation"
                 );
@@ -718,6 +731,8 @@ mod tests {
         /// No observation is ever fresh (every wait's deadline passes).
         blind: bool,
         held: bool,
+        /// The robot's TCP pose it reports.
+        tcp: parta_schemas::Pose,
     }
 
     impl Script {
@@ -734,6 +749,10 @@ mod tests {
                 abort_interaction: false,
                 blind: false,
                 held: false,
+                tcp: parta_schemas::Pose {
+                    position: [0.0; 3],
+                    orientation: [0.0, 0.0, 0.0, 1.0],
+                },
             }
         }
     }
@@ -779,7 +798,10 @@ mod tests {
             Ok(true)
         }
         fn robot(&self) -> Option<RobotState> {
-            Some(RobotState::default())
+            Some(RobotState {
+                pose: self.tcp,
+                ..Default::default()
+            })
         }
         fn home(&self) -> Option<Pose> {
             None
@@ -825,6 +847,34 @@ mod tests {
         assert_eq!(r.records[0].instance, Some(0));
         assert_eq!(&link.goals[..2], &[GoalKind::Approach, GoalKind::Interact]);
         assert!(r.records.iter().all(|s| s.result == "done"));
+    }
+
+    #[test]
+    fn the_grippers_own_points_are_never_acted_on() {
+        // The gripper stands where the closed door is (its centre, 0.6 m in front of the
+        // hinge line's x): with its volume covering the door's points, the door (the best
+        // part) is no part any more, and the handle in front of it is acted on instead.
+        let door_centre = parta_schemas::Pose {
+            position: [0.6, 0.0, 0.8],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+        };
+        let first_instance = |filter: bool| {
+            let mut link = Script::new(Wire::Done, |_| 0.0);
+            link.tcp = door_centre;
+            let mut s = lockstep();
+            s.step_budget = 1;
+            if filter {
+                s.gripper_box_min_m = [-0.01, -0.25, -0.15];
+                s.gripper_box_max_m = [0.01, 0.25, 0.15];
+            }
+            run(&mut link, &s).records[0].instance
+        };
+        assert_eq!(
+            first_instance(false),
+            Some(0),
+            "the door, without the filter"
+        );
+        assert_eq!(first_instance(true), Some(1), "the handle, with it");
     }
 
     #[test]

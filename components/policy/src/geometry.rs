@@ -192,7 +192,8 @@ fn checked(
     Ok(GoalPlan { kind, waypoints })
 }
 
-/// Pull, goal 1: to the approach line, then toward the grasp pose until contact.
+/// Pull, goal 1: to the approach line, then to the grasp pose (stopping at the first contact
+/// with [`PolicySettings::pull_stops_on_contact`]).
 pub fn pull_approach(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanError> {
     let (p, n, q) = (a.point, a.normal, a.orientation());
     let open = s.finger_open_m;
@@ -211,7 +212,11 @@ pub fn pull_approach(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanErr
             &q,
             open,
             s.contact_speed_scale,
-            segment_flags::STOP_ON_CONTACT,
+            if s.pull_stops_on_contact {
+                segment_flags::STOP_ON_CONTACT
+            } else {
+                0
+            },
         ),
     ];
     checked(GoalKind::Approach, waypoints, s)
@@ -367,6 +372,35 @@ pub fn hold(pose: &Pose, fingers: [f64; 2], s: &PolicySettings) -> GoalPlan {
     }
 }
 
+/// Takes the points inside the gripper's own volume (`min`..`max` in the frame of `tcp`) out
+/// of every part (instance −1); returns how many. The camera sees the gripper wherever it
+/// stopped after a step, and the segmentation gives it a part of its own.
+pub fn remove_gripper_points(
+    points: &mut [parta_schemas::PointAffordance],
+    tcp: &Pose,
+    min: &[f64; 3],
+    max: &[f64; 3],
+) -> usize {
+    if (0..3).any(|i| min[i] >= max[i]) {
+        return 0;
+    }
+    let (origin, to_tcp) = (position(tcp), rotation(tcp).inverse());
+    let mut removed = 0;
+    for p in points.iter_mut().filter(|p| p.instance >= 0) {
+        let world = Vec3::new(
+            p.position[0] as f64,
+            p.position[1] as f64,
+            p.position[2] as f64,
+        );
+        let local = to_tcp * (world - origin);
+        if (0..3).all(|i| local[i] >= min[i] && local[i] <= max[i]) {
+            p.instance = -1;
+            removed += 1;
+        }
+    }
+    removed
+}
+
 /// A pose's position as a vector.
 pub fn position(p: &Pose) -> Vec3 {
     Vec3::from(p.position)
@@ -449,6 +483,19 @@ mod tests {
         }
         assert_eq!(g.waypoints[2].flags, segment_flags::STOP_ON_CONTACT);
         assert_eq!(g.waypoints[0].flags | g.waypoints[1].flags, 0);
+        let compliant = PolicySettings {
+            pull_stops_on_contact: false,
+            ..PolicySettings::default()
+        };
+        let g_through = pull_approach(&a, &compliant).unwrap();
+        assert_eq!(
+            g_through.waypoints[2].flags, 0,
+            "to the grasp pose, through contact"
+        );
+        assert_eq!(
+            g_through.waypoints[0].flags | g_through.waypoints[1].flags,
+            0
+        );
 
         let here = Vec3::new(0.595, 0.1, 0.8);
         let g = pull_interaction(&a, &here, &s).unwrap();
@@ -488,6 +535,45 @@ mod tests {
         let gap = (pos(&g.waypoints[1]) - contact).dot(&a.normal);
         assert!((gap - (s.push_clearance_m - s.push_contact_gap_m)).abs() < 1e-12);
         assert!(g.waypoints.iter().all(|w| w.flags == 0));
+    }
+
+    #[test]
+    fn the_grippers_own_points_leave_their_part() {
+        // The gripper pointing down (+z of the TCP toward −z of the world) at 0.5 m height.
+        let tcp = Pose {
+            position: [0.3, 0.0, 0.5],
+            orientation: [1.0, 0.0, 0.0, 0.0],
+        };
+        let at = |x: f32, y: f32, z: f32, instance: i16| parta_schemas::PointAffordance {
+            position: [x, y, z],
+            instance,
+            ..Default::default()
+        };
+        let mut points = [
+            at(0.3, 0.0, 0.5, 3),   // the TCP itself
+            at(0.3, 0.1, 0.56, 3),  // the palm's end, above the TCP (TCP z −0.06, y 0.1)
+            at(0.3, 0.0, 0.465, 3), // 3.5 cm below the TCP: past the finger tips, inside
+            at(0.3, 0.0, 0.45, 2),  // 5 cm below: the surface the gripper backed off from
+            at(0.36, 0.0, 0.5, 2),  // 6 cm to the side along the TCP's x
+            at(0.3, 0.0, 0.5, -1),  // already no part's
+        ];
+        use crate::settings::{SIM_GRIPPER_BOX_MAX_M, SIM_GRIPPER_BOX_MIN_M};
+        let removed = remove_gripper_points(
+            &mut points,
+            &tcp,
+            &SIM_GRIPPER_BOX_MIN_M,
+            &SIM_GRIPPER_BOX_MAX_M,
+        );
+        assert_eq!(removed, 3);
+        let instances: Vec<i16> = points.iter().map(|p| p.instance).collect();
+        assert_eq!(instances, [-1, -1, -1, 2, 2, -1]);
+        // Equal corners filter nothing.
+        let mut again = [at(0.3, 0.0, 0.5, 3)];
+        assert_eq!(
+            remove_gripper_points(&mut again, &tcp, &[0.0; 3], &[0.0; 3]),
+            0
+        );
+        assert_eq!(again[0].instance, 3);
     }
 
     #[test]

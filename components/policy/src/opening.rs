@@ -58,7 +58,8 @@ impl Opening {
     }
 }
 
-fn position(p: &PointAffordance) -> Vec3 {
+/// A point's position as a vector.
+pub(crate) fn point_position(p: &PointAffordance) -> Vec3 {
     Vec3::new(
         p.position[0] as f64,
         p.position[1] as f64,
@@ -74,7 +75,7 @@ fn instance_points(points: &[PointAffordance], instance: u16) -> Option<Vec<Vec3
     let own: Vec<Vec3> = points
         .iter()
         .filter(|p| p.instance == instance as i16)
-        .map(position)
+        .map(point_position)
         .collect();
     (own.len() >= MIN_PART_POINTS).then_some(own)
 }
@@ -197,6 +198,45 @@ pub fn bar_direction(points: &[PointAffordance], instance: u16, outward: &Vec3) 
     Some((u * e[0] + v * e[1]).normalize())
 }
 
+/// Where to grip a handle near `near`: on the line along `bar` through the middle of the
+/// handle's points' extent across the front (at `near`'s place along it; the middle itself for
+/// a knob or a bar too short to tell, `bar = None`), at the depth of its front-most point
+/// along `outward`. A grasp at a surface point of the bar approaches along that point's
+/// normal, which on a round bar tilts away from the door's front, and closes off the bar's
+/// middle; the scripted expert's grasp (the bar's centre line, approached along the front's
+/// normal) holds.
+pub fn handle_grip(
+    points: &[PointAffordance],
+    instance: u16,
+    outward: &Vec3,
+    bar: Option<&Vec3>,
+    near: &Vec3,
+) -> Option<Vec3> {
+    let own = instance_points(points, instance)?;
+    // The middle of the handle's extent across the front, not its points' centroid: the
+    // camera sees one post and one side of a bar more densely than the other.
+    let (u, v) = plane_basis(outward, &Vec3::z());
+    let span = |axis: &Vec3| {
+        own.iter()
+            .map(|q| q.dot(axis))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+                (lo.min(x), hi.max(x))
+            })
+    };
+    let ((u_lo, u_hi), (v_lo, v_hi)) = (span(&u), span(&v));
+    let middle = u * (0.5 * (u_lo + u_hi)) + v * (0.5 * (v_lo + v_hi));
+    let middle = middle + outward * own[0].dot(outward);
+    let on_line = match bar {
+        Some(b) => middle + b * (near - middle).dot(b),
+        None => middle,
+    };
+    let front = own
+        .iter()
+        .map(|q| (q - on_line).dot(outward))
+        .fold(f64::NEG_INFINITY, f64::max);
+    Some(on_line + outward * front)
+}
+
 /// The canonical-frame rotation a line handle's grasp should use: `x` = outward, `z` along the
 /// bar, `y = z × x` across it, so the fingers close across the bar
 /// ([`crate::geometry::gripper_orientation`] closes them along canonical `y`).
@@ -254,6 +294,48 @@ mod tests {
             }
         }
         out
+    }
+
+    #[test]
+    fn a_handle_grip_is_the_middle_of_its_extent_at_its_front() {
+        // A knob seen unevenly: many points on its left half, few on its right; its front
+        // face at x = 0.56, its back (nearer the door) at x = 0.53.
+        let mut points = Vec::new();
+        let mut add = |x: f32, y: f32, z: f32| {
+            points.push(PointAffordance {
+                position: [x, y, z],
+                instance: 3,
+                ..Default::default()
+            })
+        };
+        for k in 0..30 {
+            add(
+                0.56,
+                0.30 + 0.0005 * k as f32,
+                0.50 + 0.001 * (k % 5) as f32,
+            );
+        }
+        add(0.53, 0.34, 0.50);
+        add(0.55, 0.34, 0.504);
+        let outward = Vec3::x();
+        let grip = handle_grip(&points, 3, &outward, None, &Vec3::new(0.6, 0.31, 0.5)).unwrap();
+        assert!(
+            (grip - Vec3::new(0.56, 0.32, 0.502)).norm() < 1e-6,
+            "the middle of y in [0.30, 0.34] and z in [0.50, 0.504], at the front: {grip:?}"
+        );
+        // Along a bar (here z) the grip keeps the place asked for.
+        let grip = handle_grip(
+            &points,
+            3,
+            &outward,
+            Some(&Vec3::z()),
+            &Vec3::new(0.6, 0.31, 0.52),
+        );
+        assert!((grip.unwrap() - Vec3::new(0.56, 0.32, 0.52)).norm() < 1e-6);
+        assert_eq!(
+            handle_grip(&points, 4, &outward, None, &Vec3::zeros()),
+            None
+        );
     }
 
     #[test]

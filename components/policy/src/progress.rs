@@ -14,7 +14,10 @@
 //! first observation; a drawer's travel is how far the front of its points (the 75th percentile
 //! of their positions along the first mean normal) has come out. Both err on the low side when
 //! the segmentation mixes in body points (their normals and positions do not move), so noise
-//! delays a success rather than faking one. Progress = motion / nominal range.
+//! delays a success rather than faking one. The points' centroid gives a second reading of the
+//! same motion (its swing about a door's estimated hinge, its travel along a drawer's first
+//! normal); the smaller of the two counts, so one cue thrown off by a segment that gained or
+//! lost a patch of another surface does not fake an opening. Progress = motion / nominal range.
 
 use parta_schemas::{AffordanceHeader, MAX_PARTS, PartClass, PointAffordance};
 use serde::Serialize;
@@ -97,6 +100,9 @@ pub struct Tracker {
     pub articulation: Articulation,
     first_normal: Vec3,
     first_front: f64,
+    first_centroid: Vec3,
+    /// Half the part's narrower in-plane extent at the first observation (m).
+    first_half_width: f64,
     last_centroid: Vec3,
     range: f64,
     gate: f64,
@@ -136,6 +142,18 @@ impl Swing {
     fn off_circle(&self, p: &Vec3) -> f64 {
         let (radius, height) = Self::coordinates(&self.hinge, p);
         (radius - self.radius).hypot(height - self.height)
+    }
+
+    /// The signed angle (rad, opening positive) by which the part's centroid swung from
+    /// `from` to `to` about the hinge line.
+    fn centroid_angle(&self, from: &Vec3, to: &Vec3) -> f64 {
+        let a = self.hinge.axis;
+        let project = |p: &Vec3| {
+            let v = p - self.hinge.point;
+            v - a * v.dot(&a)
+        };
+        let (f, t) = (project(from), project(to));
+        f.cross(&t).dot(&a).atan2(f.dot(&t))
     }
 
     /// The signed angle (rad, opening positive) that turns `from` into `to` about the hinge
@@ -183,6 +201,8 @@ impl Tracker {
             articulation,
             first_front: front(points, i, &first_normal)?,
             first_normal,
+            first_centroid: centroid,
+            first_half_width: half_width(points, i, &first_normal, &centroid),
             last_centroid: centroid,
             range: match articulation {
                 Articulation::Revolute => hinge_range_rad,
@@ -201,12 +221,12 @@ impl Tracker {
     }
 
     /// The instance in a new observation that is the tracked part: an articulated class, the
-    /// centroid nearest to the last one seen, within the gate. A door with a known swing is
-    /// first looked for on it: the instance whose centroid lies nearest its swing circle,
+    /// centroid nearest to the last one seen, within the gate, with between a quarter and four
+    /// times the points it had when tracking began. A door with a known swing is first looked
+    /// for on it: the instance of that size whose centroid lies nearest its swing circle,
     /// within [`SWING_TOLERANCE_M`], of any actionable class (an open door seen from behind is
-    /// easily taken for a large handle) and with at least a quarter of the points it had when
-    /// tracking began (a door that swung far moves its centroid past the gate, while a
-    /// neighbour near the last centroid is off the circle).
+    /// easily taken for a large handle; a door that swung far moves its centroid past the
+    /// gate, while a neighbour near the last centroid is off the circle).
     pub fn reidentify(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<u16> {
         self.find(header, points).map(|(i, _)| i)
     }
@@ -224,20 +244,24 @@ impl Tracker {
                 .min_by(|a, b| a.1.total_cmp(&b.1))
                 .map(|(i, _)| i as u16)
         };
-        if let Some(swing) = &self.swing {
-            let mut counts = [0usize; MAX_PARTS];
-            for p in points {
-                if let Ok(i) = usize::try_from(p.instance)
-                    && i < MAX_PARTS
-                {
-                    counts[i] += 1;
-                }
+        let mut counts = [0usize; MAX_PARTS];
+        for p in points {
+            if let Ok(i) = usize::try_from(p.instance)
+                && i < MAX_PARTS
+            {
+                counts[i] += 1;
             }
+        }
+        // The part seen now has about as many points as when tracking began: a door that
+        // swung far shows fewer, but a segment four times larger or smaller is another part
+        // (a sliver of the body taken for a door, or the whole front merged into one).
+        let similar_size = |i: usize| {
+            4 * counts[i] >= self.first_points && counts[i] <= 4 * self.first_points.max(1)
+        };
+        if let Some(swing) = &self.swing {
             let on_swing = nearest(
                 &mut parts()
-                    .filter(|&(i, class, _)| {
-                        class.is_actionable() && 4 * counts[i] >= self.first_points
-                    })
+                    .filter(|&(i, class, _)| class.is_actionable() && similar_size(i))
                     .map(|(i, _, p)| (i, swing.off_circle(&p))),
                 SWING_TOLERANCE_M,
             );
@@ -247,7 +271,7 @@ impl Tracker {
         }
         nearest(
             &mut parts()
-                .filter(|&(_, class, _)| articulation(class).is_some())
+                .filter(|&(i, class, _)| articulation(class).is_some() && similar_size(i))
                 .map(|(i, _, p)| (i, (p - self.last_centroid).norm())),
             self.gate,
         )
@@ -262,23 +286,85 @@ impl Tracker {
         let (i, on_swing) = self.find(header, points)?;
         let i = i as usize;
         self.last_centroid = centre(header, &centroids(points), i);
+        // Where two cues measure the motion, the smaller counts: the normals and the centroid
+        // move together only when the part did, while a segmentation that gained or lost a
+        // patch of another surface moves one of them alone.
         let moved = match (self.articulation, &self.swing) {
             (Articulation::Revolute, Some(swing)) if on_swing => {
                 let n = mean_normal(points, i)?;
-                swing.angle(&self.first_normal, &n).max(0.0)
+                let by_normals = swing.angle(&self.first_normal, &n);
+                let by_centroid = swing.centroid_angle(&self.first_centroid, &self.last_centroid);
+                by_normals.min(by_centroid).max(0.0)
             }
             (Articulation::Revolute, _) => {
                 let n = mean_normal(points, i)?;
-                n.dot(&self.first_normal).clamp(-1.0, 1.0).acos()
+                let by_normals = n.dot(&self.first_normal).clamp(-1.0, 1.0).acos();
+                // Without a hinge, the centroid's chord: a door turned by θ moves its centroid
+                // by 2 r sin(θ/2), r its distance from the hinge, about half the door's
+                // narrower side (the hinge runs along a door's longer side more often than
+                // not; a wider door than that reads higher, never lower).
+                let chord = (self.last_centroid - self.first_centroid).norm();
+                let by_centroid = if self.first_half_width > 1e-6 {
+                    2.0 * (chord / (2.0 * self.first_half_width)).min(1.0).asin()
+                } else {
+                    by_normals
+                };
+                by_normals.min(by_centroid)
             }
             (Articulation::Prismatic, _) => {
-                (front(points, i, &self.first_normal)? - self.first_front).max(0.0)
+                let by_front = front(points, i, &self.first_normal)? - self.first_front;
+                let by_centroid =
+                    (self.last_centroid - self.first_centroid).dot(&self.first_normal);
+                by_front.min(by_centroid).max(0.0)
             }
         };
         let progress = moved / self.range;
+        tracing::debug!(
+            class = ?self.class,
+            instance = i,
+            on_swing,
+            points = points.iter().filter(|p| p.instance == i as i16).count(),
+            first_points = self.first_points,
+            centroid = ?self.last_centroid,
+            first_centroid = ?self.first_centroid,
+            progress,
+            "tracked part read"
+        );
         self.last_progress = Some(progress);
         Some(progress)
     }
+}
+
+/// Half the narrower extent of instance `i`'s points in the plane normal to `normal`, along
+/// their principal axes about `centroid` (0 for fewer than two points).
+fn half_width(points: &[PointAffordance], i: usize, normal: &Vec3, centroid: &Vec3) -> f64 {
+    let (u, v) = crate::opening::plane_basis(normal, &Vec3::z());
+    let own: Vec<nalgebra::Vector2<f64>> = points
+        .iter()
+        .filter(|p| p.instance == i as i16)
+        .map(|p| {
+            let d = crate::opening::point_position(p) - centroid;
+            nalgebra::Vector2::new(d.dot(&u), d.dot(&v))
+        })
+        .collect();
+    if own.len() < 2 {
+        return 0.0;
+    }
+    let c: nalgebra::Matrix2<f64> = own.iter().map(|x| x * x.transpose()).sum();
+    let eig = c.symmetric_eigen();
+    let minor = if eig.eigenvalues[0] <= eig.eigenvalues[1] {
+        0
+    } else {
+        1
+    };
+    let axis = eig.eigenvectors.column(minor).into_owned();
+    let (lo, hi) = own
+        .iter()
+        .map(|x| x.dot(&axis))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), t| {
+            (lo.min(t), hi.max(t))
+        });
+    0.5 * (hi - lo)
 }
 
 /// Unit mean of the normals of instance `i`'s points (`None`: no points or no net normal).
@@ -484,6 +570,84 @@ mod tests {
         };
         let (h0, p0) = scene(0.0, hinge);
         [Some(swing), None].map(|s| Tracker::start(&h0, &p0, 0, 1.2, 0.2, gate, s).unwrap())
+    }
+
+    #[test]
+    fn a_segment_four_times_larger_or_smaller_is_another_part() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        for with_hinge in [true, false] {
+            let [with, without] = door_trackers(hinge, 0.3);
+            let mut t = if with_hinge { with } else { without };
+            let (h, p) = scene(0.1, hinge);
+            let door: Vec<PointAffordance> =
+                p.iter().filter(|q| q.instance == 0).copied().collect();
+            // The whole front merged into the door's segment: five times its points.
+            let mut merged = p.clone();
+            for _ in 0..4 {
+                merged.extend(door.iter().copied());
+            }
+            assert_eq!(t.update(&h, &merged), None, "hinge {with_hinge}");
+            // A sliver of it: a fifth of its points.
+            let sliver: Vec<PointAffordance> = p
+                .iter()
+                .enumerate()
+                .filter(|(k, q)| q.instance != 0 || k % 5 == 0)
+                .map(|(_, q)| *q)
+                .collect();
+            assert_eq!(t.update(&h, &sliver), None, "hinge {with_hinge}");
+            // Four times as many is still the part.
+            let mut grown = p.clone();
+            for _ in 0..3 {
+                grown.extend(door.iter().copied());
+            }
+            assert!(t.update(&h, &grown).is_some(), "hinge {with_hinge}");
+        }
+    }
+
+    #[test]
+    fn normals_that_turned_without_the_centroid_do_not_read_as_an_opening() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let [mut with, mut without] = door_trackers(hinge, 0.1);
+        // The door's segment now carries normals turned by 0.9 rad (a patch of the cabinet's
+        // side taken in), its points where they were: the centroid did not swing.
+        let (h, mut p) = scene(0.0, hinge);
+        let turned = Rotation::from_axis_angle(&Vec3::z_axis(), 0.9) * Vec3::x();
+        for q in p.iter_mut().filter(|q| q.instance == 0) {
+            q.normal = [turned.x as f32, turned.y as f32, turned.z as f32];
+        }
+        let got = with.update(&h, &p).unwrap();
+        assert!(got.abs() < 1e-6, "read {got}");
+        // Without a hinge: the centroid's chord is 0, so is the reading.
+        let got = without.update(&h, &p).unwrap();
+        assert!(got.abs() < 1e-6, "read {got} without a hinge");
+        // A door that truly turned reads its angle when the chord allows it: the centroid
+        // (0.2 m from the hinge) moves 0.156 m for 0.8 rad, the narrower half side is 0.1 m.
+        let [_, mut without] = door_trackers(hinge, 0.3);
+        let (h, p) = scene(0.8, hinge);
+        let got = without.update(&h, &p).unwrap();
+        assert!((got - 0.8 / 1.2).abs() < 1e-6, "read {got}");
+        // A drawer whose front percentile jumped 0.3 m (a patch in front of it taken in, and
+        // one behind) while its centroid came out 2 cm reads the 2 cm.
+        let (h0, p0) = scene(0.0, hinge);
+        let mut drawer = Tracker::start(&h0, &p0, 2, 1.2, 0.2, 0.25, None).unwrap();
+        let (h, mut p) = scene(0.0, hinge);
+        for q in p.iter_mut().filter(|q| q.instance == 2) {
+            q.position[0] += 0.02;
+        }
+        for (x, y) in [(0.8, -0.05), (0.8, 0.05), (0.8, 0.1)].into_iter().chain([
+            (0.24, -0.05),
+            (0.24, 0.05),
+            (0.24, 0.1),
+        ]) {
+            p.push(PointAffordance {
+                position: [x, y, 0.2],
+                normal: [1.0, 0.0, 0.0],
+                instance: 2,
+                ..Default::default()
+            });
+        }
+        let got = drawer.update(&h, &p).unwrap();
+        assert!((got - 0.02 / 0.2).abs() < 1e-5, "read {got}");
     }
 
     #[test]

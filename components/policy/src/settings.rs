@@ -81,9 +81,15 @@ pub struct PolicySettings {
     // --- motion geometry (the conventions of `parta collect`'s trials) ------------------
     /// Pull: TCP distance in front of the point at the pre-contact pose. Default 0.035.
     pub pre_grasp_distance_m: f64,
-    /// Pull: TCP depth behind the point the approach aims for (stops at first contact).
-    /// Default 0.008.
+    /// Pull: TCP depth behind the point the approach aims for. Default 0.008.
     pub grasp_depth_m: f64,
+    /// Pull: stop the approach at the first contact of any gripper body (the trials' pull)
+    /// instead of going on to the grasp pose. Default true. With informed actions, `false`
+    /// grasps far better: a finger brushing the side of the handle it is about to straddle
+    /// stops the grasp short, and the fingers then pinch the bar's front edge and slip
+    /// (docs/results.md). The sim's palm hangs on a force-capped spring, as a compliant wrist
+    /// does; a stiff arm without force control must keep it `true`.
+    pub pull_stops_on_contact: bool,
     /// Pull: travel along the direction after the grasp. Default 0.12.
     pub pull_distance_m: f64,
     /// Push: gap between the closed finger tips and the surface at the pre-contact pose.
@@ -118,6 +124,15 @@ pub struct PolicySettings {
     pub workspace_min_m: [f64; 3],
     /// Upper corner of the workspace box. Default `[2, 2, 2]`.
     pub workspace_max_m: [f64; 3],
+    /// The gripper's own volume in its TCP frame (`+z` toward the finger tips), lower corner:
+    /// cloud points inside it are the gripper itself and belong to no part (the networks never
+    /// saw a gripper; segmented, it becomes a "door" that moves whenever the gripper does).
+    /// Equal corners filter nothing: the default, `[0, 0, 0]`, so the paper's policy as
+    /// written sees what the network gives it. The sim's palm and pads with 1.5 cm to spare:
+    /// [`SIM_GRIPPER_BOX_MIN_M`] and [`SIM_GRIPPER_BOX_MAX_M`].
+    pub gripper_box_min_m: [f64; 3],
+    /// Upper corner of the gripper's volume. Default `[0, 0, 0]`.
+    pub gripper_box_max_m: [f64; 3],
     /// After a stop on contact the trajectory brakes and refuses goals until stopped: the next
     /// goal waits for a `robot/state` slower than this (m/s, and rad/s for rotation).
     /// Default 0.01.
@@ -154,6 +169,13 @@ pub struct PolicySettings {
     pub summary_file: String,
 }
 
+/// Lower corner of the sim gripper's volume in its TCP frame (palm 6 × 20 × 4 cm behind the
+/// 5 cm pads, `parta_world::GripperConfig`'s defaults) with 1.5 cm to spare, for
+/// [`PolicySettings::gripper_box_min_m`].
+pub const SIM_GRIPPER_BOX_MIN_M: [f64; 3] = [-0.045, -0.115, -0.08];
+/// Upper corner of the sim gripper's volume, for [`PolicySettings::gripper_box_max_m`].
+pub const SIM_GRIPPER_BOX_MAX_M: [f64; 3] = [0.045, 0.115, 0.04];
+
 impl Default for PolicySettings {
     fn default() -> Self {
         Self {
@@ -172,6 +194,7 @@ impl Default for PolicySettings {
             settle_s: 0.3,
             pre_grasp_distance_m: 0.035,
             grasp_depth_m: 0.008,
+            pull_stops_on_contact: true,
             pull_distance_m: 0.12,
             push_clearance_m: 0.01,
             push_contact_gap_m: 0.002,
@@ -186,6 +209,8 @@ impl Default for PolicySettings {
             interaction_speed_scale: 0.3,
             workspace_min_m: [-2.0, -2.0, 0.0],
             workspace_max_m: [2.0, 2.0, 2.0],
+            gripper_box_min_m: [0.0; 3],
+            gripper_box_max_m: [0.0; 3],
             rest_speed: 0.01,
             lockstep: false,
             goal_start_deadline_s: 0.25,
@@ -235,6 +260,17 @@ pub enum SettingsError {
     /// The workspace box is empty or not finite.
     #[error("settings.workspace_min_m / workspace_max_m: {min:?} .. {max:?} is not a box")]
     Workspace {
+        /// Lower corner.
+        min: [f64; 3],
+        /// Upper corner.
+        max: [f64; 3],
+    },
+    /// The gripper's box is inverted or not finite.
+    #[error(
+        "settings.gripper_box_min_m / gripper_box_max_m: {min:?} .. {max:?} is not a box \
+         (equal corners filter nothing)"
+    )]
+    GripperBox {
         /// Lower corner.
         min: [f64; 3],
         /// Upper corner.
@@ -309,6 +345,10 @@ impl PolicySettings {
         if !(0..3).all(|i| min[i].is_finite() && max[i].is_finite() && min[i] < max[i]) {
             return Err(SettingsError::Workspace { min, max });
         }
+        let (min, max) = (self.gripper_box_min_m, self.gripper_box_max_m);
+        if !(0..3).all(|i| min[i].is_finite() && max[i].is_finite() && min[i] <= max[i]) {
+            return Err(SettingsError::GripperBox { min, max });
+        }
         if self.finger_closed_m >= self.finger_open_m {
             return Err(SettingsError::Fingers {
                 closed: self.finger_closed_m,
@@ -348,6 +388,27 @@ mod tests {
                 ..
             })
         ));
+        let inverted = PolicySettings {
+            gripper_box_min_m: [0.0, 0.0, 0.1],
+            gripper_box_max_m: [0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let text = inverted.validate().unwrap_err().to_string();
+        assert!(text.contains("gripper_box_min_m"), "{text}");
+        let nan = PolicySettings {
+            gripper_box_max_m: [f64::NAN, 0.1, 0.1],
+            ..Default::default()
+        };
+        assert!(matches!(
+            nan.validate(),
+            Err(SettingsError::GripperBox { .. })
+        ));
+        let off = PolicySettings {
+            gripper_box_min_m: [0.0; 3],
+            gripper_box_max_m: [0.0; 3],
+            ..Default::default()
+        };
+        off.validate().expect("equal corners: no filter, but valid");
     }
 
     #[test]
