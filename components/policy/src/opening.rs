@@ -224,8 +224,8 @@ pub fn handle_grip(
             })
     };
     let ((u_lo, u_hi), (v_lo, v_hi)) = (span(&u), span(&v));
+    // In the front's plane through the origin; the depth comes from the front-most point.
     let middle = u * (0.5 * (u_lo + u_hi)) + v * (0.5 * (v_lo + v_hi));
-    let middle = middle + outward * own[0].dot(outward);
     let on_line = match bar {
         Some(b) => middle + b * (near - middle).dot(b),
         None => middle,

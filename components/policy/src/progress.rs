@@ -724,6 +724,31 @@ mod tests {
             let from = Vec3::new(1.0, 0.0, 0.5);
             let to = Rotation::from_axis_angle(&Vec3::z_axis(), 0.7) * from;
             assert!((swing.angle(&from, &to) - 0.7).abs() < 1e-9, "dz {dz}");
+            // The centroid's swing, wherever the hinge point sits along the line.
+            assert!(
+                (swing.centroid_angle(&centroid, &moved) - 1.0).abs() < 1e-9,
+                "dz {dz}"
+            );
+            assert!(
+                (swing.centroid_angle(&moved, &centroid) + 1.0).abs() < 1e-9,
+                "closing reads negative, dz {dz}"
+            );
         }
+    }
+
+    #[test]
+    fn points_of_no_known_instance_are_no_part() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let [mut with, _] = door_trackers(hinge, 0.1);
+        let (h, mut p) = scene(0.2, hinge);
+        for instance in [-1, MAX_PARTS as i16, i16::MAX] {
+            p.push(PointAffordance {
+                position: [0.5, 0.3, 0.8],
+                instance,
+                ..Default::default()
+            });
+        }
+        let got = with.update(&h, &p).expect("the door, on its swing");
+        assert!((got - 0.2 / 1.2).abs() < 1e-6, "{got}");
     }
 }
