@@ -75,6 +75,54 @@ fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The informed policy that parks the gripper between steps and filters its points, on an
+/// object where parking once went elsewhere in the graph than in process (the park's target
+/// was the first robot state each side happened to see): the same steps both ways.
+#[test]
+fn parking_informed_policy_decides_as_the_launched_graph() {
+    let dir = std::env::temp_dir().join(format!("parta-in-process-park-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("informed.json");
+    let work = dir.join("graph");
+    let (status, doc, text) = eval(
+        &[
+            "--method",
+            "ours",
+            "--objects",
+            "1",
+            "--split",
+            "test",
+            "--category",
+            "table",
+            "--threads",
+            "1",
+            "--through-graph",
+            "1",
+            "--work-dir",
+            work.to_str().unwrap(),
+            "--set",
+            "policy.informed_actions=true",
+            "--set",
+            "policy.pull_stops_on_contact=false",
+            "--set",
+            "policy.park_between_steps=true",
+            "--set",
+            "policy.gripper_box_min_m=[-0.045,-0.115,-0.08]",
+            "--set",
+            "policy.gripper_box_max_m=[0.045,0.115,0.04]",
+        ],
+        &json,
+    );
+    assert!(status.success(), "parta eval failed:\n{text}");
+    let comparison = &doc["through_graph"][0];
+    assert_eq!(comparison["same"], true, "{comparison}\n{text}");
+    let steps = doc["episodes"][0]["records"]
+        .as_array()
+        .expect("step records");
+    assert!(steps.len() >= 2, "parks happen between steps: {steps:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 /// The same seeds give the same episodes, whatever the number of workers.
 #[test]
 fn in_process_episodes_do_not_depend_on_the_number_of_workers() {

@@ -30,7 +30,7 @@ use parta_policy::geometry::GoalPlan;
 use parta_schemas::topics::{AffordanceTopic, MotionGoalTopic, PartsTopic};
 use parta_schemas::{
     CloudPoint, LabelFrameHeader, MessageHeader, MotionGoalHeader, MotionReason, MotionStatus,
-    PointPart, Pose, RobotState, Topic,
+    PointPart, RobotState, Topic,
 };
 use parta_sim::{Scene, SimSettings};
 use parta_trajectory::node::{NO_DEADLINE_S, TrajectorySettings, at_rest};
@@ -204,7 +204,6 @@ pub struct InProcess<'m> {
     frozen: bool,
     t_end_ns: u64,
     last_used_ns: Option<u64>,
-    home: Option<Pose>,
     next_goal_id: u64,
     sequence: u64,
     clock: Instant,
@@ -260,7 +259,6 @@ impl<'m> InProcess<'m> {
             generator,
             setpoint: Setpoint::default(),
             settle_ns: (settings.trajectory.lockstep_settle_s * 1e9) as u64,
-            home: Some(state.pose),
             state,
             running: None,
             idle_since_ns: None,
@@ -681,10 +679,6 @@ impl Link for InProcess<'_> {
         Some(self.state)
     }
 
-    fn home(&self) -> Option<Pose> {
-        self.home
-    }
-
     fn motion_end_ns(&self) -> u64 {
         self.t_end_ns
     }
@@ -720,7 +714,7 @@ mod tests {
         GoalPlan {
             kind: GoalKind::Approach,
             waypoints: vec![Waypoint {
-                pose: Pose {
+                pose: parta_schemas::Pose {
                     position: p,
                     orientation: state.pose.orientation,
                 },

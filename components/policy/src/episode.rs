@@ -85,8 +85,6 @@ pub trait Link {
     fn wait_rest(&mut self) -> Result<bool, Interrupt>;
     /// The newest robot state.
     fn robot(&self) -> Option<RobotState>;
-    /// The gripper's pose at the first robot state.
-    fn home(&self) -> Option<Pose>;
     /// Driver time the last motion ended at (0 before any).
     fn motion_end_ns(&self) -> u64;
     /// Holds the measured pose (best effort) before the episode is given up.
@@ -219,6 +217,11 @@ impl State<'_> {
         let mut no_progress_points: Vec<Vec3> = Vec::new();
         let mut progress_before_step: Option<f64> = None;
         let mut last_acted: Option<Vec3> = None;
+        // Where parking returns to: the gripper's pose at the first observation, with the
+        // scene at rest (in lockstep, frozen). The first state a process happens to receive
+        // is not a fixed moment: the gripper still settles on its spring then, and a park
+        // aimed there ends elsewhere in the graph than in process.
+        let mut home: Option<Pose> = None;
         loop {
             let unchanged = s.lockstep
                 && current
@@ -245,6 +248,9 @@ impl State<'_> {
                         }
                     },
                 };
+                if home.is_none() {
+                    home = link.robot().map(|r| r.pose);
+                }
                 if let Some(robot) = link.robot() {
                     let removed = crate::geometry::remove_gripper_points(
                         &mut observation.points,
@@ -354,7 +360,8 @@ impl State<'_> {
             if s.park_between_steps
                 && !goals.is_empty()
                 && matches!(end, Ok(StepEnd::Done | StepEnd::Failed(_)))
-                && let Err(i) = park(link, s, &a, origin_ns, &mut goals)
+                && let Some(home) = &home
+                && let Err(i) = park(link, s, &a, home, origin_ns, &mut goals)
             {
                 end = Err(i);
             }
@@ -578,15 +585,13 @@ fn park(
     link: &mut impl Link,
     s: &PolicySettings,
     action: &Action,
+    home: &Pose,
     origin_ns: u64,
     goals: &mut Vec<u64>,
 ) -> Result<(), Interrupt> {
-    let Some(home) = link.home() else {
-        return Ok(());
-    };
     run_from_rest(
         link,
-        |here| geometry::park(action, here, &home, s),
+        |here| geometry::park(action, here, home, s),
         origin_ns,
         goals,
     )
@@ -802,9 +807,6 @@ mod tests {
                 pose: self.tcp,
                 ..Default::default()
             })
-        }
-        fn home(&self) -> Option<Pose> {
-            None
         }
         fn motion_end_ns(&self) -> u64 {
             self.t_end

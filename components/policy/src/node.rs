@@ -112,8 +112,6 @@ struct Episode<'a> {
     next_heartbeat_ns: u64,
 
     robot: Option<RobotState>,
-    /// The gripper's pose at the first `robot/state` (where [`geometry::park`] goes).
-    home: Option<parta_schemas::Pose>,
     robot_sequence: u64,
     first_driver_ns: Option<u64>,
     statuses: VecDeque<MotionStatus>,
@@ -269,7 +267,6 @@ impl<'a> Episode<'a> {
         while self.robot.is_none() {
             self.pump(Duration::from_secs(1))?;
         }
-        self.home = self.robot.map(|r| r.pose);
         // The episode starts at the driver's time 0, not at the first state this node saw: a
         // lockstep trajectory freezes the sim `settle` after time 0, so a policy that started
         // a few steps late would otherwise wait for a frame that never comes.
@@ -542,10 +539,6 @@ impl Link for Episode<'_> {
         self.robot
     }
 
-    fn home(&self) -> Option<parta_schemas::Pose> {
-        self.home
-    }
-
     fn motion_end_ns(&self) -> u64 {
         self.t_end_ns
     }
@@ -602,7 +595,6 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         episode_deadline_reported: false,
         next_heartbeat_ns: started_ns,
         robot: None,
-        home: None,
         robot_sequence: 0,
         first_driver_ns: None,
         statuses: VecDeque::new(),
