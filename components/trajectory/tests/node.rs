@@ -667,17 +667,31 @@ fn stalled_cycle_counts_a_deadline_miss_and_brakes() {
     assert_eq!(speed(&driver.setpoints.last().expect("setpoints").sp), 0.0);
     // After an overrun the node resumes from its last setpoint (no jump), so the stream is
     // within the limits between overruns, not across them. On a loaded machine more overruns
-    // than the provoked one may happen; each leaves such a gap.
+    // than the provoked one may happen; each leaves such a gap. A tick at most
+    // `max_late_cycles` periods late is no overrun: it catches up along the trajectory, so
+    // across its shorter gap the setpoint moves, within the velocity limit.
+    let settings = TrajectorySettings::default();
+    let period_ns = 1e9 / settings.control_rate_hz;
+    let resume_gap_ns = (settings.max_late_cycles as f64 + 1.0) * period_ns;
     let s = &driver.setpoints;
     let mut start = 0;
     for i in 1..s.len() {
-        if s[i].due_ns - s[i - 1].due_ns > 3_000_000 {
+        let gap_ns = (s[i].due_ns - s[i - 1].due_ns) as f64;
+        if gap_ns > 3_000_000.0 {
             check_limits(&s[start..i]);
             let jump = (0..3)
                 .map(|k| (s[i].sp.pose.position[k] - s[i - 1].sp.pose.position[k]).powi(2))
                 .sum::<f64>()
                 .sqrt();
-            assert!(jump < 1.5e-3, "setpoint jumped {jump} m across a stall");
+            if gap_ns > resume_gap_ns {
+                assert!(jump < 1.5e-3, "setpoint jumped {jump} m across a stall");
+            } else {
+                let reach = settings.linear.max_velocity * gap_ns * 1e-9;
+                assert!(
+                    jump <= reach * (1.0 + 1e-6) + 1e-9,
+                    "setpoint moved {jump} m in a {gap_ns} ns catch-up (limit {reach} m)"
+                );
+            }
             start = i;
         }
     }
