@@ -325,8 +325,8 @@ pub fn release(a: &Action, here: &Vec3, s: &PolicySettings) -> Result<GoalPlan, 
     checked(GoalKind::Release, waypoints, s)
 }
 
-/// After a step: back off along the action's normal, then to `home` (the pose the episode
-/// started at) with open fingers, so the next observation sees the part, not the gripper.
+/// After a step: back off along the action's normal, then to `home` (the gripper's pose at the
+/// first observation) with open fingers, so the next observation sees the part, not the gripper.
 pub fn park(
     a: &Action,
     here: &Vec3,

@@ -64,9 +64,9 @@ pub struct PolicySettings {
     /// or drawer is tracked. `false` acts on the network's primitive and direction as they are
     /// (the paper's policy as written). Default false: see docs/benchmarks.md for both.
     pub informed_actions: bool,
-    /// After each step, move the gripper back to where the episode started (out of the
-    /// camera's view) before the next observation: the networks never saw a gripper, and a
-    /// gripper in the cloud is segmented as a part. Default false.
+    /// After each step, move the gripper back to its pose at the first observation (out of
+    /// the camera's view) before the next observation: the networks never saw a gripper, and
+    /// a gripper in the cloud is segmented as a part. Default false.
     pub park_between_steps: bool,
     /// Informed pulls on doors and lids: angle of the arc about the likely hinge (rad).
     /// Default 1.0 (past 0.5 of the widest hinge range the generator draws, 1.9 rad).
