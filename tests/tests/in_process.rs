@@ -30,37 +30,51 @@ fn eval(
     (out.status, doc, text)
 }
 
+/// Runs `method` on one object of `category` and `split` in process and through the launched
+/// graph (`--through-graph 1`, one worker, `settings` as `--set`); asserts the command
+/// succeeded and both ways made the same steps and outcome; returns the in-process episode.
+fn one_object_both_ways(
+    name: &str,
+    split: &str,
+    category: &str,
+    settings: &[&str],
+) -> serde_json::Value {
+    let dir = std::env::temp_dir().join(format!("parta-in-process-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("episodes.json");
+    let work = dir.join("graph");
+    let mut args = vec![
+        "--method",
+        "ours",
+        "--objects",
+        "1",
+        "--split",
+        split,
+        "--category",
+        category,
+        "--threads",
+        "1",
+        "--through-graph",
+        "1",
+        "--work-dir",
+        work.to_str().unwrap(),
+    ];
+    for s in settings {
+        args.extend(["--set", s]);
+    }
+    let (status, doc, text) = eval(&args, &json);
+    assert!(status.success(), "parta eval failed:\n{text}");
+    let comparison = &doc["through_graph"][0];
+    assert_eq!(comparison["same"], true, "{comparison}\n{text}");
+    std::fs::remove_dir_all(&dir).ok();
+    doc["episodes"][0].clone()
+}
+
 /// The main job's object (storage furniture, train split, seed 0) in process and through the
 /// launched graph: the same steps and outcome, and in process the door really opens.
 #[test]
 fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
-    let dir = std::env::temp_dir().join(format!("parta-in-process-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let json = dir.join("ours.json");
-    let work = dir.join("graph");
-    let (status, doc, text) = eval(
-        &[
-            "--method",
-            "ours",
-            "--objects",
-            "1",
-            "--split",
-            "train",
-            "--category",
-            "storage_furniture",
-            "--threads",
-            "1",
-            "--through-graph",
-            "1",
-            "--work-dir",
-            work.to_str().unwrap(),
-        ],
-        &json,
-    );
-    assert!(status.success(), "parta eval failed:\n{text}");
-    let comparison = &doc["through_graph"][0];
-    assert_eq!(comparison["same"], true, "{comparison}\n{text}");
-    let episode = &doc["episodes"][0];
+    let episode = one_object_both_ways("main", "train", "storage_furniture", &[]);
     let steps = episode["records"].as_array().expect("step records");
     assert!(!steps.is_empty(), "{episode}");
     // What the sim says, not what the policy perceived: a door ends open by half its range.
@@ -72,7 +86,6 @@ fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
         .filter_map(|p| p["last"].as_f64())
         .fold(0.0, f64::max);
     assert!(last >= 0.5, "{episode}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The informed policy that parks the gripper between steps and filters its points, on an
@@ -80,47 +93,20 @@ fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
 /// was the first robot state each side happened to see): the same steps both ways.
 #[test]
 fn parking_informed_policy_decides_as_the_launched_graph() {
-    let dir = std::env::temp_dir().join(format!("parta-in-process-park-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let json = dir.join("informed.json");
-    let work = dir.join("graph");
-    let (status, doc, text) = eval(
+    let episode = one_object_both_ways(
+        "park",
+        "test",
+        "table",
         &[
-            "--method",
-            "ours",
-            "--objects",
-            "1",
-            "--split",
-            "test",
-            "--category",
-            "table",
-            "--threads",
-            "1",
-            "--through-graph",
-            "1",
-            "--work-dir",
-            work.to_str().unwrap(),
-            "--set",
             "policy.informed_actions=true",
-            "--set",
             "policy.pull_stops_on_contact=false",
-            "--set",
             "policy.park_between_steps=true",
-            "--set",
             "policy.gripper_box_min_m=[-0.045,-0.115,-0.08]",
-            "--set",
             "policy.gripper_box_max_m=[0.045,0.115,0.04]",
         ],
-        &json,
     );
-    assert!(status.success(), "parta eval failed:\n{text}");
-    let comparison = &doc["through_graph"][0];
-    assert_eq!(comparison["same"], true, "{comparison}\n{text}");
-    let steps = doc["episodes"][0]["records"]
-        .as_array()
-        .expect("step records");
+    let steps = episode["records"].as_array().expect("step records");
     assert!(steps.len() >= 2, "parks happen between steps: {steps:?}");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The same seeds give the same episodes, whatever the number of workers.
