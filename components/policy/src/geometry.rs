@@ -387,12 +387,7 @@ pub fn remove_gripper_points(
     let (origin, to_tcp) = (position(tcp), rotation(tcp).inverse());
     let mut removed = 0;
     for p in points.iter_mut().filter(|p| p.instance >= 0) {
-        let world = Vec3::new(
-            p.position[0] as f64,
-            p.position[1] as f64,
-            p.position[2] as f64,
-        );
-        let local = to_tcp * (world - origin);
+        let local = to_tcp * (crate::opening::point_position(p) - origin);
         if (0..3).all(|i| local[i] >= min[i] && local[i] <= max[i]) {
             p.instance = -1;
             removed += 1;
