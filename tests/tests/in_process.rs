@@ -88,25 +88,38 @@ fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
     assert!(last >= 0.5, "{episode}");
 }
 
-/// The informed policy that parks the gripper between steps and filters its points, on an
-/// object where parking once went elsewhere in the graph than in process (the park's target
-/// was the first robot state each side happened to see): the same steps both ways.
+/// The informed policy of docs/results.md without its hooks: it parks the gripper between
+/// steps and filters the gripper's points out of the parts.
+const INFORMED: [&str; 5] = [
+    "policy.informed_actions=true",
+    "policy.pull_stops_on_contact=false",
+    "policy.park_between_steps=true",
+    "policy.gripper_box_min_m=[-0.045,-0.115,-0.08]",
+    "policy.gripper_box_max_m=[0.045,0.115,0.04]",
+];
+
+/// The informed policy on an object where parking once went elsewhere in the graph than in
+/// process (the park's target was the first robot state each side happened to see): the same
+/// steps both ways.
 #[test]
 fn parking_informed_policy_decides_as_the_launched_graph() {
-    let episode = one_object_both_ways(
-        "park",
-        "test",
-        "table",
-        &[
-            "policy.informed_actions=true",
-            "policy.pull_stops_on_contact=false",
-            "policy.park_between_steps=true",
-            "policy.gripper_box_min_m=[-0.045,-0.115,-0.08]",
-            "policy.gripper_box_max_m=[0.045,0.115,0.04]",
-        ],
-    );
+    let episode = one_object_both_ways("park", "test", "table", &INFORMED);
     let steps = episode["records"].as_array().expect("step records");
     assert!(steps.len() >= 2, "parks happen between steps: {steps:?}");
+}
+
+/// The same table with hooks: the segmentation sees no handle on the drawer, so the closed
+/// fingers come down behind the top of its front and draw it out, the same way both ways,
+/// and the sim says it opened.
+#[test]
+fn a_hooked_drawer_opens_as_the_launched_graph_decides() {
+    let mut settings = INFORMED.to_vec();
+    settings.push("policy.hook_handleless_parts=true");
+    let episode = one_object_both_ways("hook", "test", "table", &settings);
+    let first = &episode["records"][0];
+    assert_eq!(first["primitive"], "push", "a hook: {first}");
+    assert_eq!(first["class"], "slider_drawer", "{first}");
+    assert_eq!(episode["success"], true, "{episode}");
 }
 
 /// The same seeds give the same episodes, whatever the number of workers.

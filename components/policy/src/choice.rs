@@ -5,7 +5,8 @@ use parta_schemas::{AffordanceHeader, PartClass, PartScore, PointAffordance, Pri
 use tracing::{debug, info};
 
 use crate::geometry::{self, Action, PullPath, Vec3, rotation};
-use crate::opening::{bar_direction, bar_frame, estimate, handle_grip};
+use crate::hook;
+use crate::opening::{Opening, bar_direction, bar_frame, estimate, handle_grip};
 use crate::progress::{Articulation, target_instance};
 use crate::settings::{CandidateOrder, PolicySettings};
 
@@ -307,7 +308,8 @@ fn candidate(
             direction,
             primitive,
             part_rotation: rotation(&part.world_from_part),
-            pull_path: None,
+            path: None,
+            hook: false,
         },
     })
 }
@@ -371,10 +373,43 @@ pub fn informed(
         hinge = ?opening.hinge,
         "opening estimate"
     );
-    let handle = matches!(
-        choice.class,
-        PartClass::LineFixedHandle | PartClass::RoundFixedHandle
-    );
+    let handle = is_handle(choice.class);
+    if s.hook_handleless_parts
+        && !handle
+        && opening.instance == choice.instance
+        && !has_handle(header, points, choice.instance)
+        && let Some(h) = hook::hook(
+            points,
+            choice.instance,
+            &opening.outward,
+            opening.articulation,
+            s,
+        )
+    {
+        let up = Vec3::z();
+        let moving = Opening {
+            hinge: h.hinge,
+            ..opening
+        };
+        a.primitive = Primitive::Push;
+        a.normal = up;
+        // The push's contact pose puts the TCP at the hook.
+        a.point = h.tcp - up * (s.finger_tip_offset_m + s.push_contact_gap_m);
+        a.part_rotation = h.frame;
+        a.direction = moving.direction_at(&h.tcp);
+        a.path = Some(match h.hinge {
+            Some(hinge) => PullPath::Arc {
+                hinge,
+                angle: s.door_pull_arc_rad,
+            },
+            None => PullPath::Straight {
+                distance: s.drawer_pull_distance_m,
+            },
+        });
+        a.hook = true;
+        debug!(tcp = ?h.tcp, hinge = ?h.hinge, "hook");
+        return Ok(out);
+    }
     if handle {
         a.primitive = Primitive::Pull;
         let bar = bar_direction(points, choice.instance, &opening.outward);
@@ -397,7 +432,7 @@ pub fn informed(
     match a.primitive {
         Primitive::Pull => {
             a.direction = t;
-            a.pull_path = Some(match (opening.articulation, opening.hinge) {
+            a.path = Some(match (opening.articulation, opening.hinge) {
                 (Articulation::Revolute, Some(hinge)) => PullPath::Arc {
                     hinge,
                     angle: s.door_pull_arc_rad,
@@ -420,14 +455,34 @@ pub fn informed(
     Ok(out)
 }
 
+fn is_handle(class: PartClass) -> bool {
+    matches!(
+        class,
+        PartClass::LineFixedHandle | PartClass::RoundFixedHandle
+    )
+}
+
+/// Whether a handle segment (of at least [`crate::opening::MIN_PART_POINTS`] points) sits on
+/// articulated instance `part`: one whose nearest door or drawer ([`target_instance`]) it is.
+pub fn has_handle(header: &AffordanceHeader, points: &[PointAffordance], part: u16) -> bool {
+    let count = (header.part_count as usize).min(header.parts.len());
+    (0..count as u16).any(|i| {
+        PartClass::try_from(header.parts[i as usize].class).is_ok_and(is_handle)
+            && points.iter().filter(|p| p.instance == i as i16).count()
+                >= crate::opening::MIN_PART_POINTS
+            && target_instance(header, points, i) == Some(part)
+    })
+}
+
 /// The best candidate of one message ([`rank`]) not in `tried` whose first goal can be
 /// planned; every candidate acted on or found unplannable joins `tried`. Unplannable ones
 /// (e.g. an approach that leaves the workspace) are passed over without spending a step.
 /// With [`PolicySettings::informed_actions`]: each is bounded by [`informed`] first; parts
 /// below `min_part_score` follow the others; after every proposal, each refused push is offered
 /// once more as a pull at its point; candidates within [`MIN_CANDIDATE_SPACING_M`] of a point
-/// in `avoid` (acted on before without progress) are passed over. The error says why none is
-/// left.
+/// in `avoid` (acted on before without progress) are passed over; a hook stands for every
+/// candidate of its part (it is one try, and passed over too when its own point is in
+/// `avoid`). The error says why none is left.
 pub fn next_candidate(
     s: &PolicySettings,
     header: &AffordanceHeader,
@@ -501,6 +556,19 @@ pub fn next_candidate(
                 choice.action.primitive = Primitive::Pull;
             }
             match informed(choice, header, points, s) {
+                Ok(acted) if acted.action.hook => {
+                    // Every candidate of the part leads to this one hook: it is one try.
+                    for c in ranked.iter().filter(|c| c.instance == choice.instance) {
+                        tried.extend([c.point_index, c.point_index | PULL_FALLBACK_KEY]);
+                    }
+                    if avoid
+                        .iter()
+                        .any(|q| (q - acted.action.point).norm() < MIN_CANDIDATE_SPACING_M)
+                    {
+                        continue;
+                    }
+                    acted
+                }
                 Ok(choice) => choice,
                 Err(e) => {
                     unplannable += 1;
@@ -518,7 +586,8 @@ pub fn next_candidate(
                     point = ?a.point.as_slice(),
                     normal = ?a.normal.as_slice(),
                     direction = ?a.direction.as_slice(),
-                    pull_path = ?a.pull_path,
+                    path = ?a.path,
+                    hook = a.hook,
                     fallback = as_pull,
                     "candidate"
                 );
@@ -854,8 +923,8 @@ mod tests {
             "outward: {:?}",
             c.action.direction
         );
-        let Some(PullPath::Arc { hinge, angle }) = c.action.pull_path else {
-            panic!("an arc: {:?}", c.action.pull_path);
+        let Some(PullPath::Arc { hinge, angle }) = c.action.path else {
+            panic!("an arc: {:?}", c.action.path);
         };
         assert_eq!(angle, s.door_pull_arc_rad);
         assert!(
@@ -916,7 +985,7 @@ mod tests {
         let c = informed(rank(&h, &points, 0.05).unwrap()[0], &h, &points, &s).unwrap();
         assert!((c.action.direction - Vec3::x()).norm() < 1e-9);
         assert_eq!(
-            c.action.pull_path,
+            c.action.path,
             Some(PullPath::Straight {
                 distance: s.drawer_pull_distance_m
             })
@@ -929,7 +998,7 @@ mod tests {
         assert_eq!(push.action.primitive, Primitive::Push);
         let c = informed(push, &h, &points, &s).unwrap();
         assert!((c.action.direction - Vec3::x()).norm() < 1e-9);
-        assert_eq!(c.action.pull_path, None);
+        assert_eq!(c.action.path, None);
         points[0].direction = [0.8, 0.6, 0.0];
         let push = rank(&h, &points, 0.05).unwrap()[0];
         let c = informed(push, &h, &points, &s).unwrap();
@@ -1009,5 +1078,96 @@ mod tests {
         let a = next_candidate(&raw, &h, &points, &mut Vec::new(), &[]).unwrap();
         let b = next_candidate(&raw, &h, &points, &mut Vec::new(), &[a.action.point]).unwrap();
         assert_eq!(a, b, "the paper's policy as written has no such memory");
+    }
+
+    /// An ajar handle-less door (hinge at y = −0.2) in a cabinet front, its best point in
+    /// the middle of the panel, proposed as a push.
+    fn ajar_handleless_door() -> (AffordanceHeader, Vec<PointAffordance>) {
+        let mut points = crate::hook::scenes::ajar_cabinet(-0.2, 0.15, true);
+        for p in points.iter_mut().filter(|p| p.instance == 0) {
+            p.direction = [-1.0, 0.0, 0.0];
+            p.primitive = Primitive::Push as u8;
+            p.score = 0.5;
+        }
+        let best = points
+            .iter()
+            .position(|p| p.instance == 0 && (p.position[2] - 0.6).abs() < 0.011)
+            .unwrap() as u32
+            + 10;
+        (header(&[part(0, PartClass::HingeDoor, 0.5, best)]), points)
+    }
+
+    fn hooking() -> PolicySettings {
+        PolicySettings {
+            hook_handleless_parts: true,
+            ..informed_settings()
+        }
+    }
+
+    #[test]
+    fn an_ajar_door_without_a_handle_is_hooked_once_per_observation() {
+        let (h, points) = ajar_handleless_door();
+        let s = hooking();
+        let mut tried = Vec::new();
+        let c = next_candidate(&s, &h, &points, &mut tried, &[]).unwrap();
+        let a = c.action;
+        assert!(a.hook, "{a:?}");
+        assert_eq!(a.primitive, Primitive::Push);
+        assert!((a.normal - Vec3::z()).norm() < 1e-12, "from above");
+        let Some(PullPath::Arc { hinge, angle }) = a.path else {
+            panic!("an arc: {:?}", a.path);
+        };
+        assert_eq!(angle, s.door_pull_arc_rad);
+        assert!((hinge.point.y + 0.2).abs() < 0.03, "{hinge:?}");
+        // It draws the free edge outward, and the TCP comes down to the hook from above.
+        assert!(a.direction.x > 0.9, "{:?}", a.direction);
+        let g = geometry::first_goal(&a, &s).unwrap();
+        let wp: Vec<Vec3> = g
+            .waypoints
+            .iter()
+            .map(|w| Vec3::from(w.pose.position))
+            .collect();
+        let tcp = a.point + Vec3::z() * (s.finger_tip_offset_m + s.push_contact_gap_m);
+        assert!((wp[2] - tcp).norm() < 1e-9);
+        assert!(wp[0].z > tcp.z + 0.05 && (wp[0].xy() - tcp.xy()).norm() < 1e-9);
+        assert!(
+            g.waypoints
+                .iter()
+                .take(g.waypoints.len() - 1)
+                .all(|w| w.finger_targets == [s.finger_closed_m; 2])
+        );
+        // The arc after the contact swings about the hinge.
+        let r = (tcp - hinge.point).xy().norm();
+        assert!(
+            wp[3..wp.len() - 2]
+                .iter()
+                .all(|p| ((p - hinge.point).xy().norm() - r).abs() < 1e-9)
+        );
+        assert!(wp[wp.len() - 3].x > tcp.x + 0.15, "swung out: {wp:?}");
+        // One try for the part: its other candidates all led here.
+        let err = next_candidate(&s, &h, &points, &mut tried, &[]).unwrap_err();
+        assert!(err.contains("no candidate left"), "{err}");
+        // Acted on before without progress: not again.
+        let err = next_candidate(&s, &h, &points, &mut Vec::new(), &[a.point]).unwrap_err();
+        assert!(err.contains("no candidate left"), "{err}");
+        // Not asked to hook: the door's refused pushes come back as pulls on its face.
+        let c = next_candidate(&informed_settings(), &h, &points, &mut Vec::new(), &[]).unwrap();
+        assert!(!c.action.hook);
+        assert_eq!(c.action.primitive, Primitive::Pull);
+    }
+
+    #[test]
+    fn a_door_with_a_handle_is_not_hooked() {
+        let (h, points) = door_with_handle();
+        assert!(has_handle(&h, &points, 0));
+        assert!(!has_handle(&h, &points, 1), "a handle has none of its own");
+        let s = hooking();
+        let mut tried = Vec::new();
+        let mut seen = Vec::new();
+        while let Ok(c) = next_candidate(&s, &h, &points, &mut tried, &[]) {
+            assert!(!c.action.hook, "{c:?}");
+            seen.push(c.class);
+        }
+        assert!(seen.contains(&PartClass::HingeDoor) && seen.contains(&PartClass::LineFixedHandle));
     }
 }

@@ -483,6 +483,11 @@ impl State<'_> {
             hinge,
         );
         if let Some(tracker) = tracker {
+            let tracker = if s.progress_from_closed {
+                tracker.counting_from_the_front(p, target)
+            } else {
+                tracker
+            };
             self.trackers.push(tracker);
             self.progress.get_or_insert(0.0);
         }

@@ -90,9 +90,13 @@ pub struct Action {
     pub primitive: Primitive,
     /// Rotation of the acted part's canonical frame.
     pub part_rotation: Rotation,
-    /// A pull's motion after the grasp; `None`: along `direction` by
-    /// [`PolicySettings::pull_distance_m`] (the trials' motion).
-    pub pull_path: Option<PullPath>,
+    /// The motion after a pull's grasp or a push's contact; `None`: along `direction` by
+    /// [`PolicySettings::pull_distance_m`] or [`PolicySettings::push_distance_m`] (the
+    /// trials' motions).
+    pub path: Option<PullPath>,
+    /// A hook ([`crate::hook`]): a push whose closed fingers come down (`normal` up) behind
+    /// a panel with no handle and draw it open along `path`.
+    pub hook: bool,
 }
 
 impl Action {
@@ -103,8 +107,15 @@ impl Action {
 
     /// The pull's motion after the grasp, the trials' straight one when none was chosen.
     pub fn pull_path(&self, s: &PolicySettings) -> PullPath {
-        self.pull_path.unwrap_or(PullPath::Straight {
+        self.path.unwrap_or(PullPath::Straight {
             distance: s.pull_distance_m,
+        })
+    }
+
+    /// The push's motion after the contact, the trials' straight one when none was chosen.
+    pub fn push_path(&self, s: &PolicySettings) -> PullPath {
+        self.path.unwrap_or(PullPath::Straight {
+            distance: s.push_distance_m,
         })
     }
 }
@@ -226,10 +237,58 @@ pub fn pull_approach(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanErr
 /// 0.13 % of the arc, so the grasped handle follows the door's swing.
 pub const ARC_STEP_RAD: f64 = 0.1;
 
+/// The waypoints of `path` from `start` (TCP orientation `q`, fingers at `fingers`, moving
+/// along `direction` when straight), appended to `waypoints`, which keeps `reserve` of the
+/// goal's [`MAX_WAYPOINTS`] free for what follows; returns where the motion ends and how the
+/// gripper turned on the way. An arc is cut short before its first waypoint whose own retreat
+/// along the turned `normal` would leave the workspace (the part opens less, the step is not
+/// lost); refused only when not even its first step fits.
+fn follow_path(
+    path: PullPath,
+    (start, q, direction, normal): (&Vec3, &Rotation, &Vec3, &Vec3),
+    (fingers, reserve): (f64, usize),
+    waypoints: &mut Vec<Waypoint>,
+    s: &PolicySettings,
+) -> Result<(Vec3, Rotation), PlanError> {
+    let speed = s.interaction_speed_scale;
+    match path {
+        PullPath::Straight { distance } => {
+            let end = start + direction * distance;
+            waypoints.push(waypoint(end, q, fingers, speed, 0));
+            Ok((end, Rotation::identity()))
+        }
+        PullPath::Arc { hinge, angle } => {
+            let room = MAX_WAYPOINTS
+                .saturating_sub(waypoints.len() + reserve)
+                .max(1);
+            let steps = ((angle.abs() / ARC_STEP_RAD).ceil() as usize).clamp(1, room);
+            let inside = |p: &Vec3| s.in_workspace(&[p.x, p.y, p.z]);
+            let first = waypoints.len();
+            let mut last = None;
+            for k in 1..=steps {
+                let (r, t) = hinge.motion(angle * k as f64 / steps as f64);
+                let p = r * start + t;
+                // The arc may end here only if the retreat from here stays inside too.
+                if !(inside(&p) && inside(&(p + r * normal * s.retreat_distance_m))) {
+                    break;
+                }
+                waypoints.push(waypoint(p, &(r * q), fingers, speed, 0));
+                last = Some((p, r));
+            }
+            last.ok_or_else(|| {
+                let (r, t) = hinge.motion(angle / steps as f64);
+                let p = r * start + t;
+                PlanError::OutsideWorkspace {
+                    index: first,
+                    position: [p.x, p.y, p.z],
+                }
+            })
+        }
+    }
+}
+
 /// Pull, goal 2: close where the approach ended (`here`, measured), pull along the action's
-/// path, release, retreat. An arc is cut short before its first waypoint whose own retreat
-/// would leave the workspace (the part opens less, the step is not lost); the goal is refused
-/// only when not even its first arc step fits.
+/// path ([`follow_path`]), release, retreat.
 pub fn pull_interaction(
     a: &Action,
     here: &Vec3,
@@ -239,38 +298,14 @@ pub fn pull_interaction(
     let (open, closed) = (s.finger_open_m, s.finger_closed_m);
     let speed = s.interaction_speed_scale;
     let mut waypoints = vec![waypoint(*here, &q, closed, speed, 0)];
-    // Where the pull ends and how the gripper (with the part) turned on the way.
-    let (end, turned) = match a.pull_path(s) {
-        PullPath::Straight { distance } => {
-            let end = here + a.direction * distance;
-            waypoints.push(waypoint(end, &q, closed, speed, 0));
-            (end, Rotation::identity())
-        }
-        PullPath::Arc { hinge, angle } => {
-            // The close, release and retreat take three of the goal's waypoints.
-            let steps = ((angle.abs() / ARC_STEP_RAD).ceil() as usize).clamp(1, MAX_WAYPOINTS - 3);
-            let inside = |p: &Vec3| s.in_workspace(&[p.x, p.y, p.z]);
-            let mut last = None;
-            for k in 1..=steps {
-                let (r, t) = hinge.motion(angle * k as f64 / steps as f64);
-                let p = r * here + t;
-                // The arc may end here only if the retreat from here stays inside too.
-                if !(inside(&p) && inside(&(p + r * a.normal * s.retreat_distance_m))) {
-                    break;
-                }
-                waypoints.push(waypoint(p, &(r * q), closed, speed, 0));
-                last = Some((p, r));
-            }
-            last.ok_or_else(|| {
-                let (r, t) = hinge.motion(angle / steps as f64);
-                let p = r * here + t;
-                PlanError::OutsideWorkspace {
-                    index: 1,
-                    position: [p.x, p.y, p.z],
-                }
-            })?
-        }
-    };
+    // The release and retreat take two more of the goal's waypoints.
+    let (end, turned) = follow_path(
+        a.pull_path(s),
+        (here, &q, &a.direction, &a.normal),
+        (closed, 2),
+        &mut waypoints,
+        s,
+    )?;
     let end_q = turned * q;
     waypoints.push(waypoint(end, &end_q, open, speed, 0));
     waypoints.push(waypoint(
@@ -283,15 +318,14 @@ pub fn pull_interaction(
     checked(GoalKind::Interact, waypoints, s)
 }
 
-/// Push, the one goal: closed fingers to just off the surface, along the direction, retreat.
+/// Push, the one goal: closed fingers to just off the surface, along the action's path
+/// ([`follow_path`]), retreat, release.
 pub fn push_motion(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanError> {
-    let (p, n, d, q) = (a.point, a.normal, a.direction, a.orientation());
+    let (p, n, q) = (a.point, a.normal, a.orientation());
     let (open, closed) = (s.finger_open_m, s.finger_closed_m);
     let pre = p + n * (s.finger_tip_offset_m + s.push_clearance_m);
     let contact = p + n * (s.finger_tip_offset_m + s.push_contact_gap_m);
-    let end = contact + d * s.push_distance_m;
-    let retreat = end + n * s.retreat_distance_m;
-    let waypoints = vec![
+    let mut waypoints = vec![
         waypoint(
             pre + n * s.approach_standoff_m,
             &q,
@@ -301,10 +335,25 @@ pub fn push_motion(a: &Action, s: &PolicySettings) -> Result<GoalPlan, PlanError
         ),
         waypoint(pre, &q, closed, s.transit_speed_scale, 0),
         waypoint(contact, &q, closed, s.contact_speed_scale, 0),
-        waypoint(end, &q, closed, s.interaction_speed_scale, 0),
-        waypoint(retreat, &q, closed, s.transit_speed_scale, 0),
-        waypoint(retreat, &q, open, s.interaction_speed_scale, 0),
     ];
+    // The retreat and release take two more of the goal's waypoints.
+    let (end, turned) = follow_path(
+        a.push_path(s),
+        (&contact, &q, &a.direction, &n),
+        (closed, 2),
+        &mut waypoints,
+        s,
+    )?;
+    let end_q = turned * q;
+    let retreat = end + turned * n * s.retreat_distance_m;
+    waypoints.push(waypoint(retreat, &end_q, closed, s.transit_speed_scale, 0));
+    waypoints.push(waypoint(
+        retreat,
+        &end_q,
+        open,
+        s.interaction_speed_scale,
+        0,
+    ));
     checked(GoalKind::Interact, waypoints, s)
 }
 
@@ -418,7 +467,8 @@ mod tests {
             direction: Vec3::new(0.6, -0.8, 0.0),
             primitive,
             part_rotation: Rotation::identity(),
-            pull_path: None,
+            path: None,
+            hook: false,
         }
     }
 
@@ -488,8 +538,9 @@ mod tests {
             "to the grasp pose, through contact"
         );
         assert_eq!(
-            g_through.waypoints[0].flags | g_through.waypoints[1].flags,
-            0
+            g_through.waypoints[..2],
+            g.waypoints[..2],
+            "the same way in otherwise"
         );
 
         let here = Vec3::new(0.595, 0.1, 0.8);
@@ -590,7 +641,7 @@ mod tests {
             axis: Vec3::z(),
         };
         let mut a = door_action(Primitive::Pull);
-        a.pull_path = Some(PullPath::Arc { hinge, angle: 1.0 });
+        a.path = Some(PullPath::Arc { hinge, angle: 1.0 });
         let here = Vec3::new(0.595, 0.1, 0.8);
         let g = pull_interaction(&a, &here, &s).unwrap();
         // Close, ten arc steps of 0.1 rad, release, retreat.
@@ -650,7 +701,7 @@ mod tests {
     fn arcs_past_the_goal_capacity_take_larger_steps() {
         let s = PolicySettings::default();
         let mut a = door_action(Primitive::Pull);
-        a.pull_path = Some(PullPath::Arc {
+        a.path = Some(PullPath::Arc {
             hinge: Hinge {
                 point: Vec3::new(0.6, 0.5, 0.8),
                 axis: Vec3::z(),
@@ -660,7 +711,7 @@ mod tests {
         let g = pull_interaction(&a, &Vec3::new(0.6, 0.1, 0.8), &s).unwrap();
         assert_eq!(g.waypoints.len(), MAX_WAYPOINTS);
         let straight = PullPath::Straight { distance: 0.3 };
-        a.pull_path = Some(straight);
+        a.path = Some(straight);
         let here = Vec3::new(0.6, 0.1, 0.8);
         let g = pull_interaction(&a, &here, &s).unwrap();
         assert_eq!(g.waypoints.len(), 4);

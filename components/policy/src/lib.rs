@@ -11,6 +11,7 @@
 //!   waypoints of each primitive;
 //! - [`opening`]: how the acted part opens (articulation, front, likely hinge), from one
 //!   observation;
+//! - [`hook`]: closed fingers behind the free edge of a door or drawer with no handle;
 //! - [`progress`]: tracking and re-identifying the acted door or drawer, progress from poses;
 //! - [`deadline`]: stage deadlines with an injectable clock and the retry/abort reaction;
 //! - [`summary`]: the episode summary (text block, JSON);
@@ -25,6 +26,7 @@ pub mod choice;
 pub mod deadline;
 pub mod episode;
 pub mod geometry;
+pub mod hook;
 pub mod node;
 pub mod opening;
 pub mod progress;

@@ -111,6 +111,9 @@ pub struct Tracker {
     first_points: usize,
     /// The last progress read.
     pub last_progress: Option<f64>,
+    /// How far the part stood open when tracking began (rad or m), counted into every
+    /// reading: 0 unless [`Self::counting_from_the_front`] measured it.
+    first_opening: f64,
 }
 
 /// A tracked door's swing about its estimated hinge: where its centroid must stay (same
@@ -177,6 +180,55 @@ impl Swing {
 /// centimetres of segmentation noise, far less than a neighbouring door is off it.
 pub const SWING_TOLERANCE_M: f64 = 0.08;
 
+/// Most median distance (m) of a segment's points from the plane through the hinge line
+/// normal to the segment's mean normal, for the segment to be the door seen in part.
+pub const HINGE_PLANE_TOLERANCE_M: f64 = 0.03;
+
+/// A door seen in part (the camera sees the far half of a wide-open flap) has its centroid
+/// this many times its first distance from the hinge line, at most; a coplanar neighbour
+/// beside a door lies three door half-widths out.
+const PARTIAL_RADIUS_RANGE: [f64; 2] = [0.4, 2.0];
+
+impl Swing {
+    /// How far the points of segment `i` lie from a plane through the hinge line (median,
+    /// m), if the segment could be the door seen in part: its mean normal normal to the axis
+    /// (within 12°), its centroid at its first height along the axis (within
+    /// [`SWING_TOLERANCE_M`]) and within [`PARTIAL_RADIUS_RANGE`] of its first distance from
+    /// the line. A door open so far that the camera sees only part of it moves its centroid
+    /// off the swing circle, but every point of it stays on a plane through its hinge.
+    fn off_hinge_plane(
+        &self,
+        points: &[PointAffordance],
+        i: usize,
+        centroid: &Vec3,
+    ) -> Option<f64> {
+        let n = mean_normal(points, i)?;
+        if n.dot(&self.hinge.axis).abs() > 0.2 {
+            return None;
+        }
+        let (radius, height) = Self::coordinates(&self.hinge, centroid);
+        let [lo, hi] = PARTIAL_RADIUS_RANGE;
+        if (height - self.height).abs() > SWING_TOLERANCE_M
+            || radius < lo * self.radius
+            || radius > hi * self.radius
+        {
+            return None;
+        }
+        let n = (n - self.hinge.axis * n.dot(&self.hinge.axis)).normalize();
+        let mut off: Vec<f64> = points
+            .iter()
+            .filter(|p| p.instance == i as i16)
+            .map(|p| {
+                (crate::opening::point_position(p) - self.hinge.point)
+                    .dot(&n)
+                    .abs()
+            })
+            .collect();
+        off.sort_by(f64::total_cmp);
+        off.get(off.len() / 2).copied()
+    }
+}
+
 impl Tracker {
     /// Starts tracking `instance` of this observation; `None` if it does not open.
     /// `hinge_range_rad` / `slider_range_m` are the nominal ranges, `gate` the
@@ -217,7 +269,30 @@ impl Tracker {
                 .filter(|p| p.instance == instance as i16)
                 .count(),
             last_progress: None,
+            first_opening: 0.0,
         })
+    }
+
+    /// Counts progress from closed rather than from where the part first stood: a door's
+    /// opening at the first observation is the angle between its normal and that of the front
+    /// around it ([`crate::hook::surrounding_front`]: the body's frame, closed neighbours).
+    /// Without such a front, or for a drawer, it stays 0. `points` and `instance` are those
+    /// of the observation [`Self::start`] was given.
+    pub fn counting_from_the_front(mut self, points: &[PointAffordance], instance: u16) -> Self {
+        if self.articulation != Articulation::Revolute {
+            return self;
+        }
+        let own: Vec<Vec3> = points
+            .iter()
+            .filter(|p| p.instance == instance as i16)
+            .map(crate::opening::point_position)
+            .collect();
+        if let Some(front) =
+            crate::hook::surrounding_front(points, instance, &own, &self.first_normal)
+        {
+            self.first_opening = self.first_normal.dot(&front).clamp(-1.0, 1.0).acos();
+        }
+        self
     }
 
     /// The instance in a new observation that is the tracked part: an articulated class, the
@@ -226,7 +301,9 @@ impl Tracker {
     /// for on it: the instance of that size whose centroid lies nearest its swing circle,
     /// within [`SWING_TOLERANCE_M`], of any actionable class (an open door seen from behind is
     /// easily taken for a large handle; a door that swung far moves its centroid past the
-    /// gate, while a neighbour near the last centroid is off the circle).
+    /// gate, while a neighbour near the last centroid is off the circle); then, seen only in
+    /// part (its centroid off the circle), on a plane through its hinge line
+    /// ([`HINGE_PLANE_TOLERANCE_M`]).
     pub fn reidentify(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<u16> {
         self.find(header, points).map(|(i, _)| i)
     }
@@ -266,6 +343,15 @@ impl Tracker {
                 SWING_TOLERANCE_M,
             );
             if let Some(i) = on_swing {
+                return Some((i, true));
+            }
+            let on_plane = nearest(
+                &mut parts()
+                    .filter(|&(i, class, _)| class.is_actionable() && similar_size(i))
+                    .filter_map(|(i, _, p)| Some((i, swing.off_hinge_plane(points, i, &p)?))),
+                HINGE_PLANE_TOLERANCE_M,
+            );
+            if let Some(i) = on_plane {
                 return Some((i, true));
             }
         }
@@ -318,7 +404,7 @@ impl Tracker {
                 by_front.min(by_centroid).max(0.0)
             }
         };
-        let progress = moved / self.range;
+        let progress = (self.first_opening + moved) / self.range;
         tracing::debug!(
             class = ?self.class,
             instance = i,
@@ -473,6 +559,34 @@ mod tests {
             last = t.update(&h, &p).expect("re-identified");
         }
         assert!((last - 0.8 / 1.2).abs() < 1e-6, "{last}");
+    }
+
+    #[test]
+    fn a_door_found_ajar_counts_from_closed_when_asked() {
+        let header = {
+            let mut h = AffordanceHeader {
+                part_count: 1,
+                ..Default::default()
+            };
+            h.parts[0].class = PartClass::HingeDoor as u8;
+            h
+        };
+        let cabinet = |angle| crate::hook::scenes::ajar_cabinet(-0.2, angle, true);
+        let (p0, p1) = (cabinet(0.3), cabinet(0.6));
+        let start = || Tracker::start(&header, &p0, 0, 1.2, 0.2, 0.35, None).unwrap();
+        let mut from_start = start();
+        let mut from_closed = start().counting_from_the_front(&p0, 0);
+        let got = from_start.update(&header, &p1).unwrap();
+        assert!((got - 0.3 / 1.2).abs() < 1e-3, "{got}");
+        let got = from_closed.update(&header, &p1).unwrap();
+        assert!((got - 0.6 / 1.2).abs() < 1e-3, "{got}");
+        // Without a front around it there is nothing to count from.
+        let alone: Vec<_> = p0.iter().filter(|q| q.instance == 0).copied().collect();
+        let mut t = Tracker::start(&header, &alone, 0, 1.2, 0.2, 0.35, None)
+            .unwrap()
+            .counting_from_the_front(&alone, 0);
+        let got = t.update(&header, &p1).unwrap();
+        assert!((got - 0.3 / 1.2).abs() < 1e-3, "{got}");
     }
 
     #[test]
@@ -672,6 +786,40 @@ mod tests {
         // Pushed past closed: no progress, never negative.
         let (h, p) = scene(-0.2, hinge);
         assert_eq!(with.update(&h, &p), Some(0.0));
+    }
+
+    #[test]
+    fn a_door_seen_only_in_part_far_out_is_found_on_the_plane_through_its_hinge() {
+        let hinge = Vec3::new(0.5, 0.3, 0.8);
+        let [mut with, mut without] = door_trackers(hinge, 0.1);
+        // Wide open; the camera sees only the outer 40 % of the door: its centroid lies
+        // 0.325 m from the hinge line instead of 0.2 (off the swing circle by 0.125 m).
+        let (h, p) = scene(1.3, hinge);
+        let far_part = |p: &[PointAffordance]| -> Vec<PointAffordance> {
+            p.iter()
+                .filter(|q| {
+                    let d = crate::opening::point_position(q) - hinge;
+                    q.instance != 0 || d.xy().norm() > 0.24
+                })
+                .copied()
+                .collect()
+        };
+        let seen = far_part(&p);
+        assert_eq!(seen.iter().filter(|q| q.instance == 0).count(), 12);
+        assert_eq!(without.update(&h, &seen), None, "past the gate");
+        let got = with.update(&h, &seen).expect("on the hinge's plane");
+        assert!((got - 1.3 / 1.2).abs() < 1e-6, "{got}");
+        // The same part moved off the hinge line (a segment 5 cm in front of that plane) is
+        // not the door.
+        let mut shifted = far_part(&scene(1.3, hinge).1);
+        let n = Rotation::from_axis_angle(&Vec3::z_axis(), 1.3) * Vec3::x();
+        for q in shifted.iter_mut().filter(|q| q.instance == 0) {
+            for k in 0..3 {
+                q.position[k] += 0.05 * n[k] as f32;
+            }
+        }
+        let [mut fresh, _] = door_trackers(hinge, 0.1);
+        assert_eq!(fresh.update(&h, &shifted), None);
     }
 
     #[test]

@@ -52,6 +52,11 @@ pub struct PolicySettings {
     /// Nominal opening range of drawers and slider lids (m): about the smallest travel the
     /// generator gives a drawer (0.6 × the shallowest body). Default 0.2.
     pub slider_range_m: f64,
+    /// Perceived progress of a door counts from closed: its opening when tracking began is
+    /// read as the angle between its normal and the front around it (the body's frame,
+    /// closed neighbours), so a door found ajar needs less to count as open, as the task's
+    /// truth does. `false`: from where it first stood. Default false.
+    pub progress_from_closed: bool,
     /// Re-identification gate: a tracked part is the articulated instance (door, drawer or
     /// lid: the segmentation may confuse them) whose point centroid lies nearest to its last
     /// centroid, if within this distance. Default 0.35 (a 0.4 m door's centroid moves ~0.2 m
@@ -74,6 +79,27 @@ pub struct PolicySettings {
     /// Informed pulls on drawers and slider lids: travel along the front normal (m).
     /// Default 0.25.
     pub drawer_pull_distance_m: f64,
+    /// Informed actions on a door or drawer with no handle seen on it: hook it instead
+    /// ([`crate::opening::hook`]): the closed fingers come down behind the free edge of a door
+    /// (near its top) or behind the top of a drawer's front, through the gap an ajar part
+    /// leaves, and draw it open along its motion (a push from behind, in the paper's terms).
+    /// A hook whose way down the cloud shows blocked is not tried. `false`: such parts get the
+    /// network's proposal like any other (a pull on a flat face, which cannot grasp). Default
+    /// false.
+    pub hook_handleless_parts: bool,
+    /// Hook: TCP distance behind the part's observed front face (m): the panel's thickness,
+    /// half the closed pads' depth and a margin (the generator's fronts are 1.8–3.2 cm).
+    /// Default 0.047.
+    pub hook_behind_m: f64,
+    /// Hook: how far in from a door's free edge (toward the hinge) the fingers go (m).
+    /// Default 0.03.
+    pub hook_edge_inset_m: f64,
+    /// Hook: TCP distance below the top of the part's observed front (m). Default 0.04.
+    pub hook_below_top_m: f64,
+    /// Hook: half extents of the closed pads in the TCP frame (m), with which the way down
+    /// is checked against the cloud. Default `[0.012, 0.022, 0.027]` (the sim's two
+    /// 2 × 2 × 5 cm pads side by side, 2 mm to spare).
+    pub hook_pads_half_extents_m: [f64; 3],
     /// Perception must be this much newer (driver time) than the end of the last motion, so
     /// the scene has come to rest. Default 0.3.
     pub settle_s: f64,
@@ -187,10 +213,16 @@ impl Default for PolicySettings {
             hinge_range_rad: 1.2,
             slider_range_m: 0.2,
             reid_gate_m: 0.35,
+            progress_from_closed: false,
             informed_actions: false,
             park_between_steps: false,
             door_pull_arc_rad: 1.0,
             drawer_pull_distance_m: 0.25,
+            hook_handleless_parts: false,
+            hook_behind_m: 0.047,
+            hook_edge_inset_m: 0.03,
+            hook_below_top_m: 0.04,
+            hook_pads_half_extents_m: [0.012, 0.022, 0.027],
             settle_s: 0.3,
             pre_grasp_distance_m: 0.035,
             grasp_depth_m: 0.008,
@@ -296,6 +328,19 @@ impl PolicySettings {
             ("reid_gate_m", self.reid_gate_m),
             ("door_pull_arc_rad", self.door_pull_arc_rad),
             ("drawer_pull_distance_m", self.drawer_pull_distance_m),
+            ("hook_behind_m", self.hook_behind_m),
+            (
+                "hook_pads_half_extents_m[0]",
+                self.hook_pads_half_extents_m[0],
+            ),
+            (
+                "hook_pads_half_extents_m[1]",
+                self.hook_pads_half_extents_m[1],
+            ),
+            (
+                "hook_pads_half_extents_m[2]",
+                self.hook_pads_half_extents_m[2],
+            ),
             ("pull_distance_m", self.pull_distance_m),
             ("push_distance_m", self.push_distance_m),
             ("rest_speed", self.rest_speed),
@@ -321,6 +366,8 @@ impl PolicySettings {
             ("finger_tip_offset_m", self.finger_tip_offset_m),
             ("approach_standoff_m", self.approach_standoff_m),
             ("retreat_distance_m", self.retreat_distance_m),
+            ("hook_edge_inset_m", self.hook_edge_inset_m),
+            ("hook_below_top_m", self.hook_below_top_m),
             ("finger_open_m", self.finger_open_m),
             ("finger_closed_m", self.finger_closed_m),
         ];
@@ -409,6 +456,23 @@ mod tests {
             ..Default::default()
         };
         off.validate().expect("equal corners: no filter, but valid");
+        let flat_pads = PolicySettings {
+            hook_pads_half_extents_m: [0.01, 0.0, 0.02],
+            ..Default::default()
+        };
+        let text = flat_pads.validate().unwrap_err().to_string();
+        assert!(text.contains("hook_pads_half_extents_m[1]"), "{text}");
+        let inset = PolicySettings {
+            hook_edge_inset_m: f64::NAN,
+            ..Default::default()
+        };
+        assert!(matches!(
+            inset.validate(),
+            Err(SettingsError::Negative {
+                key: "hook_edge_inset_m",
+                ..
+            })
+        ));
     }
 
     #[test]
