@@ -348,6 +348,9 @@ pub enum Refusal {
 ///   [`PolicySettings::door_pull_arc_rad`] about its likely hinge.
 /// - A push is refused where it can only close the part ([`PUSH_MAX_NORMAL_ALONG_OPENING`]);
 ///   an allowed one never moves against the opening ([`PUSH_MIN_DIRECTION_ALONG_OPENING`]).
+/// - With [`PolicySettings::hook_handleless_parts`], a door or drawer with no handle seen on
+///   it ([`has_handle`]) is hooked wherever the candidate was ([`crate::hook`]), if a hook
+///   can be placed; else it is bounded as above.
 ///
 /// A candidate whose part's opening cannot be told (no articulated part near, too few points)
 /// is returned unchanged.
