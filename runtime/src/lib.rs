@@ -14,7 +14,8 @@
 //!   them on the `health` service;
 //! - [`telemetry`]: tracing setup (env filter, optional Chrome/Perfetto trace file);
 //! - [`launch`] and [`supervisor`]: the launch-file model and the process supervisor behind
-//!   `parta launch`.
+//!   `parta launch`; [`settings`]: a node's settings checked before it starts, and
+//!   [`node_main`], the `main` of every node binary.
 //!
 //! ## A publisher and a subscriber in one process
 //! ```
@@ -57,6 +58,7 @@ pub mod latency;
 pub mod launch;
 mod node;
 mod pubsub;
+pub mod settings;
 pub mod supervisor;
 pub mod telemetry;
 mod ticker;
@@ -72,6 +74,7 @@ pub use pubsub::{
     Publisher, PublisherBuilder, ReceiveError, Received, SendError, Subscriber, SubscriberBuilder,
     SubscriberStats, qos,
 };
+pub use settings::{CHECK_SETTINGS_ARG, CONFIG_ERROR_EXIT, NodeSettings, node_main};
 pub use ticker::Ticker;
 
 /// True once SIGINT or SIGTERM arrived (and clears the flag): for loops that sleep on a

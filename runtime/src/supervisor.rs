@@ -1,5 +1,7 @@
 //! Runs a [`LaunchFile`]'s graph: starts the processes in order, prefixes their output with
 //! their node name, restarts them per policy, and stops them in reverse order on request.
+//! A node that exits with [`crate::CONFIG_ERROR_EXIT`] (its settings are wrong) is never
+//! restarted, whatever its policy.
 //!
 //! Each child gets its own process group (so a terminal's Ctrl-C reaches the supervisor only,
 //! which then stops the children in order) and dies with the supervisor (`PR_SET_PDEATHSIG`),
@@ -125,6 +127,8 @@ impl Supervisor {
         if self.handle_signals {
             install_signal_thread(self.events.0.clone());
         }
+        // What graphs killed before us left behind (a SIGKILLed launcher cannot clean up).
+        cleanup_dead_node_resources();
         let mut nodes: Vec<NodeState> = self
             .graph
             .nodes
@@ -208,11 +212,18 @@ impl Supervisor {
                         warn!(node = %name, "exited: {}", describe(status));
                         state.consecutive_failures += 1;
                     }
-                    let wants_restart = match state.spec.restart {
-                        RestartPolicy::Never => false,
-                        RestartPolicy::OnFailure => !ok,
-                        RestartPolicy::Always => true,
-                    };
+                    // Wrong settings fail the same way every time: never restarted.
+                    let config_error =
+                        status.code() == Some(i32::from(crate::settings::CONFIG_ERROR_EXIT));
+                    let wants_restart = !config_error
+                        && match state.spec.restart {
+                            RestartPolicy::Never => false,
+                            RestartPolicy::OnFailure => !ok,
+                            RestartPolicy::Always => true,
+                        };
+                    if config_error {
+                        error!(node = %name, "configuration error: not restarted (fix its settings)");
+                    }
                     if wants_restart && state.restarts < state.spec.max_restarts {
                         let factor = 1u32 << state.consecutive_failures.saturating_sub(1).min(3);
                         let delay = state.spec.backoff * factor;
@@ -461,21 +472,72 @@ fn install_signal_thread(events: Sender<Event>) {
 /// Removes shared-memory resources left by nodes that were killed (SIGKILL leaves them behind;
 /// the next node to start would clean them too, but a stopped graph should leave none).
 fn cleanup_dead_node_resources() {
+    match clean_dead_nodes() {
+        Ok(cleaned) if cleaned.files_before > cleaned.files_after => {
+            info!(
+                files = cleaned.files_before - cleaned.files_after,
+                "removed resources of killed nodes"
+            );
+        }
+        Ok(_) => {}
+        Err(e) => warn!("could not check for dead nodes' resources: {e}"),
+    }
+}
+
+/// What [`clean_dead_nodes`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Cleaned {
+    /// iceoryx2 files on this host (shared memory in `/dev/shm`, `/tmp/iceoryx2`) before.
+    pub files_before: usize,
+    /// The same after: live graphs keep theirs.
+    pub files_after: usize,
+    /// Dead nodes whose resources could not be removed (another user's, say).
+    pub failed: usize,
+}
+
+/// How many files iceoryx2 keeps on this host.
+fn iceoryx2_file_count() -> usize {
+    fn walk(dir: &std::path::Path) -> usize {
+        std::fs::read_dir(dir).map_or(0, |entries| {
+            entries
+                .flatten()
+                .map(|e| {
+                    1 + if e.path().is_dir() {
+                        walk(&e.path())
+                    } else {
+                        0
+                    }
+                })
+                .sum()
+        })
+    }
+    let shm = std::fs::read_dir("/dev/shm").map_or(0, |entries| {
+        entries
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with("iox2"))
+            .count()
+    });
+    shm + walk(std::path::Path::new("/tmp/iceoryx2"))
+}
+
+/// Removes the shared memory and files of every iceoryx2 node on this host whose process is
+/// gone (a SIGKILLed launcher's children, a crashed node): what `parta clean` runs, and the
+/// launcher before it starts a graph and after it stops one. Live nodes are not touched.
+pub fn clean_dead_nodes() -> Result<Cleaned, String> {
     use iceoryx2::prelude::*;
     iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Warn);
-    match NodeBuilder::new()
+    let files_before = iceoryx2_file_count();
+    // Creating a node already removes dead nodes' resources; the explicit pass reports what
+    // it could not remove.
+    let node = NodeBuilder::new()
         .config(&Config::default())
         .create::<crate::Ipc>()
-    {
-        Ok(node) => {
-            let state = node.try_cleanup_dead_nodes();
-            if state.cleanups > 0 {
-                info!(
-                    cleaned = state.cleanups,
-                    "removed resources of killed nodes"
-                );
-            }
-        }
-        Err(e) => warn!("could not check for dead nodes' resources: {e:?}"),
-    }
+        .map_err(|e| format!("{e:?}"))?;
+    let state = node.try_cleanup_dead_nodes();
+    drop(node);
+    Ok(Cleaned {
+        files_before,
+        files_after: iceoryx2_file_count(),
+        failed: state.failed_cleanups as usize,
+    })
 }

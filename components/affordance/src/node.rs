@@ -84,6 +84,25 @@ impl Default for AffordanceSettings {
     }
 }
 
+impl parta_runtime::NodeSettings for AffordanceSettings {
+    fn check(&self) -> Result<(), String> {
+        (|| {
+            positive_duration("report_every_s", self.report_every_s, 1.0)?;
+            positive_duration("deadline_ms", self.deadline_ms, 1e-3)?;
+            if !(self.extra_latency_ms.is_finite() && self.extra_latency_ms >= 0.0) {
+                return Err(SetupError::Setting {
+                    key: "extra_latency_ms",
+                    value: self.extra_latency_ms.to_string(),
+                    expected: "must be finite and >= 0",
+                });
+            }
+            parta_segmenter::positive_count("max_points", self.max_points)?;
+            parta_segmenter::check_weights_setting(self.weights.as_deref(), &self.perception)
+        })()
+        .map_err(|e| e.to_string())
+    }
+}
+
 /// Why the node could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {

@@ -40,6 +40,9 @@ enum Command {
         #[arg(long)]
         namespace: Option<String>,
     },
+    /// Remove the shared memory and files that dead parta processes left (a SIGKILLed
+    /// launcher's graph, a crashed node); live graphs are not touched.
+    Clean,
     /// Nodes of the runtime test graph (launch/runtime-test.toml).
     Probe {
         #[command(subcommand)]
@@ -119,6 +122,7 @@ pub fn main() -> ExitCode {
             check,
             namespace,
         } => launch_cmd::run(&file, check, namespace),
+        Command::Clean => launch_cmd::clean(),
         Command::Probe { node } => probe::run(node),
         Command::Render(args) => render::run(args),
         Command::Collect(args) => parta_collect::cli::run_collect(&args),

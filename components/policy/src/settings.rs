@@ -318,6 +318,12 @@ pub enum SettingsError {
     },
 }
 
+impl parta_runtime::NodeSettings for PolicySettings {
+    fn check(&self) -> Result<(), String> {
+        self.validate().map_err(|e| e.to_string())
+    }
+}
+
 impl PolicySettings {
     /// Checks every value; the error names the key.
     pub fn validate(&self) -> Result<(), SettingsError> {

@@ -69,6 +69,30 @@ pub fn load_perception(
     Ok((perception, path))
 }
 
+/// The checks of a node's weights settings that need no loading: the file is given and
+/// exists (resolved as [`resolve_path`] does), and the perception settings fit the wire.
+pub fn check_weights_setting(
+    weights: Option<&Path>,
+    config: &PerceptionConfig,
+) -> Result<(), SetupError> {
+    let path = resolve_path(weights.ok_or(SetupError::NoWeights)?);
+    if !path.is_file() {
+        return Err(SetupError::Setting {
+            key: "weights",
+            value: path.display().to_string(),
+            expected: "must be a weights file written by `parta train`",
+        });
+    }
+    if config.max_parts > parta_schemas::MAX_PARTS {
+        return Err(SetupError::Setting {
+            key: "perception.max_parts",
+            value: config.max_parts.to_string(),
+            expected: "must be at most MAX_PARTS (16): the wire carries no more",
+        });
+    }
+    Ok(())
+}
+
 /// A positive, finite period in seconds or milliseconds from a setting.
 pub fn positive_duration(
     key: &'static str,

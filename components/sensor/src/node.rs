@@ -101,6 +101,15 @@ impl SensorSettings {
     }
 }
 
+impl parta_runtime::NodeSettings for SensorSettings {
+    fn check(&self) -> Result<(), String> {
+        if !(self.report_every_s.is_finite() && self.report_every_s > 0.0) {
+            return Err(NodeError::ReportPeriod(self.report_every_s).to_string());
+        }
+        self.sensor_config().validate().map_err(|e| e.to_string())
+    }
+}
+
 /// Why the node could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {

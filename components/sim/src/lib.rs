@@ -69,10 +69,8 @@ pub enum SimError {
 }
 
 /// Runs the sim process: settings from the launcher, until SIGINT/SIGTERM.
-pub fn run_node() -> anyhow::Result<()> {
-    let rt = Runtime::builder("sim").create()?;
-    let settings: SimSettings = rt.settings()?;
-    let scene = Scene::build(&settings)?;
+pub fn run_node(rt: &Runtime, settings: &SimSettings) -> anyhow::Result<()> {
+    let scene = Scene::build(settings)?;
     info!(
         object = %scene.object_name,
         clock = ?settings.clock,
@@ -82,7 +80,7 @@ pub fn run_node() -> anyhow::Result<()> {
         height = settings.camera.height,
         "sim up"
     );
-    let result = run(&rt, &settings, scene)?;
+    let result = run(rt, settings, scene)?;
     info!("stopping: {result:?}");
     Ok(())
 }

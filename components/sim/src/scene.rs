@@ -150,6 +150,12 @@ fn invalid(field: &str, message: impl Into<String>) -> SimError {
     }
 }
 
+impl parta_runtime::NodeSettings for SimSettings {
+    fn check(&self) -> Result<(), String> {
+        self.validate().map_err(|e| e.to_string())
+    }
+}
+
 impl SimSettings {
     /// Checks every value; the error names the key.
     pub fn validate(&self) -> Result<(), SimError> {

@@ -243,6 +243,12 @@ pub enum SettingsError {
     Config(#[from] ConfigError),
 }
 
+impl parta_runtime::NodeSettings for TrajectorySettings {
+    fn check(&self) -> Result<(), String> {
+        self.motion_config().map(|_| ()).map_err(|e| e.to_string())
+    }
+}
+
 impl TrajectorySettings {
     /// The validated motion config these settings describe.
     pub fn motion_config(&self) -> Result<TrajectoryConfig, SettingsError> {

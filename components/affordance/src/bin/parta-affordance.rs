@@ -4,14 +4,16 @@
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     // SAFETY: first statement of main, no other thread yet.
     unsafe { parta_model::tuning::apply(parta_model::tuning::Workload::Networks) };
-    let _telemetry = parta_runtime::telemetry::init("affordance");
-    tracing::info!("{}", parta_model::tuning::describe());
-    let rt = parta_runtime::Runtime::builder("affordance").create()?;
-    let settings: parta_affordance::node::AffordanceSettings = rt.settings()?;
-    let report = parta_affordance::node::run(&rt, &settings, None)?;
-    parta_runtime::telemetry::write_report(&report)?;
-    Ok(())
+    parta_runtime::node_main(
+        "affordance",
+        |rt, settings: parta_affordance::node::AffordanceSettings| -> anyhow::Result<_> {
+            tracing::info!("{}", parta_model::tuning::describe());
+            let report = parta_affordance::node::run(rt, &settings, None)?;
+            parta_runtime::telemetry::write_report(&report)?;
+            Ok(std::process::ExitCode::SUCCESS)
+        },
+    )
 }

@@ -1,0 +1,153 @@
+//! A node's settings are checked with the node's own settings type before anything starts:
+//! `parta launch --check` asks every parta node binary (`--check-settings`), and a node
+//! started with wrong settings exits with the configuration-error code, which the supervisor
+//! does not restart.
+
+use std::io::Write;
+use std::process::Command;
+use std::time::Duration;
+
+use parta_e2e::{Launch, binary, unique_namespace, workspace_root};
+
+fn write_launch(name: &str, text: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("parta-settings-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::File::create(&path)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .expect("writing launch file");
+    path
+}
+
+/// Three nodes, each with one wrong setting: an unknown enum value (sim), a negative count
+/// (sensor), a value only the node's own check refuses (policy).
+const WRONG: &str = r#"[graph]
+name = "sim"
+
+[[node]]
+name = "sim"
+executable = "parta-sim"
+[node.settings]
+seed = 0
+clock = "lockstop"
+
+[[node]]
+name = "sensor"
+executable = "parta-sensor"
+[node.settings]
+points = -5
+
+[[node]]
+name = "policy"
+executable = "parta-policy"
+[node.settings]
+lockstep = true
+step_budget = 0
+"#;
+
+#[test]
+fn check_names_file_line_node_and_key_of_every_wrong_setting() {
+    let file = write_launch("wrong", WRONG);
+    let out = Command::new(binary("parta"))
+        .current_dir(workspace_root())
+        .args(["launch", "--check"])
+        .arg(&file)
+        .output()
+        .expect("parta launch --check");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let at = |line: usize| format!("{}:{line}: ", file.display());
+    let line_of = |needle: &str| {
+        stderr
+            .lines()
+            .find(|l| l.contains(needle))
+            .unwrap_or_else(|| panic!("no line with {needle:?} in:\n{stderr}"))
+            .to_owned()
+    };
+    let sim = line_of("node \"sim\"");
+    assert!(
+        sim.contains(&at(9)) && sim.contains("clock") && sim.contains("lockstop"),
+        "{sim}"
+    );
+    let sensor = line_of("node \"sensor\"");
+    assert!(
+        sensor.contains(&at(15)) && sensor.contains("points"),
+        "{sensor}"
+    );
+    let policy = line_of("node \"policy\"");
+    assert!(
+        policy.contains(&at(22)) && policy.contains("step_budget"),
+        "{policy}"
+    );
+    assert!(!stderr.contains("backtrace"), "{stderr}");
+
+    // The shipped graph passes, every node asked.
+    let out = Command::new(binary("parta"))
+        .current_dir(workspace_root())
+        .args(["launch", "--check", "launch/sim.toml"])
+        .output()
+        .expect("parta launch --check");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_node_with_wrong_settings_exits_with_the_config_code_once_and_is_not_restarted() {
+    let file = write_launch(
+        "not-restarted",
+        r#"[graph]
+name = "not-restarted"
+[graph.env]
+RUST_BACKTRACE = "1"
+
+[[node]]
+name = "sensor"
+executable = "parta-sensor"
+restart = "on-failure"
+max_restarts = 5
+backoff_ms = 10
+[node.settings]
+points = -5
+"#,
+    );
+    let mut launch = Launch::start(&file, &unique_namespace("not-restarted"));
+    let code = launch.finish(Duration::from_secs(20));
+    let transcript = launch.transcript();
+    assert_eq!(code, Some(1), "{transcript}");
+    assert!(transcript.contains("exit code 78"), "{transcript}");
+    assert!(transcript.contains("not restarted"), "{transcript}");
+    assert!(!transcript.contains("restarting"), "{transcript}");
+    let refusals = launch
+        .seen
+        .iter()
+        .filter(|l| l.starts_with("[sensor] error:") && l.contains("points"))
+        .count();
+    assert_eq!(refusals, 1, "one start, one line:\n{transcript}");
+    assert!(!transcript.contains("stack backtrace"), "{transcript}");
+}
+
+#[test]
+fn a_node_binary_checks_its_settings_alone_and_starts_nothing() {
+    let run = |settings: &str| {
+        Command::new(binary("parta-trajectory"))
+            .arg(parta_runtime::CHECK_SETTINGS_ARG)
+            .env("PARTA_SETTINGS", settings)
+            .env("PARTA_NODE_NAME", "trajectory")
+            .output()
+            .expect("parta-trajectory --check-settings")
+    };
+    let ok = run("control_rate_hz = 240.0");
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(String::from_utf8_lossy(&ok.stdout).contains("settings ok"));
+    let bad = run("control_rate_hz = -1.0");
+    assert_eq!(bad.status.code(), Some(78));
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(stderr.contains("control_rate_hz"), "{stderr}");
+}
