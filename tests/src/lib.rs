@@ -199,3 +199,47 @@ pub fn iceoryx2_files() -> Vec<String> {
 pub fn unique_namespace(test: &str) -> String {
     format!("parta-test/{test}-{}", std::process::id())
 }
+
+/// Writes `text` as `NAME.toml` in a temporary directory of this test process (`tag` keeps
+/// test binaries apart) and returns its path.
+pub fn write_launch(tag: &str, name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("parta-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, text).expect("writing launch file");
+    path
+}
+
+/// Creates iceoryx2's host-wide management segment (it lives as long as the host), so a
+/// snapshot taken after this compares only a graph's own files.
+pub fn warm_up_iceoryx2(test: &str) {
+    drop(
+        parta_runtime::Runtime::builder("snapshot-warmup")
+            .namespace(&unique_namespace(&format!("warmup-{test}")))
+            .create()
+            .expect("runtime"),
+    );
+}
+
+/// Launches `launch/runtime-test.toml` in its own namespace, waits until the sink has counted
+/// frames, and returns the launch with the pids of its two nodes (sink, source).
+pub fn runtime_test_graph_flowing(test: &str) -> (Launch, Vec<i32>) {
+    let mut launch = Launch::start("launch/runtime-test.toml".as_ref(), &unique_namespace(test));
+    let flowing = launch.wait_for(Duration::from_secs(20), |l| {
+        l.starts_with("[sink] camera/depth: frames=") && !l.contains("frames=0 ")
+    });
+    assert!(
+        flowing.is_some(),
+        "no frames reported:\n{}",
+        launch.transcript()
+    );
+    let pids = ["sink", "source"]
+        .iter()
+        .map(|node| {
+            launch
+                .pid_of(node, Duration::from_secs(5))
+                .unwrap_or_else(|| panic!("no pid logged for {node}:\n{}", launch.transcript()))
+        })
+        .collect();
+    (launch, pids)
+}

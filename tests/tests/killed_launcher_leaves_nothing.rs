@@ -5,34 +5,16 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use parta_e2e::{Launch, binary, iceoryx2_files, process_alive, unique_namespace, workspace_root};
+use parta_e2e::{
+    binary, iceoryx2_files, process_alive, runtime_test_graph_flowing, warm_up_iceoryx2,
+    workspace_root,
+};
 
 #[test]
 fn parta_clean_removes_what_a_sigkilled_launchers_graph_left() {
-    // iceoryx2's host-wide management segment lives as long as the host: create it first.
-    drop(
-        parta_runtime::Runtime::builder("snapshot-warmup")
-            .namespace(&unique_namespace("warmup-kill"))
-            .create()
-            .expect("runtime"),
-    );
+    warm_up_iceoryx2("sigkill");
     let before = iceoryx2_files();
-    let mut launch = Launch::start(
-        "launch/runtime-test.toml".as_ref(),
-        &unique_namespace("sigkill"),
-    );
-    let flowing = launch.wait_for(Duration::from_secs(20), |l| {
-        l.starts_with("[sink] camera/depth: frames=") && !l.contains("frames=0 ")
-    });
-    assert!(flowing.is_some(), "no frames:\n{}", launch.transcript());
-    let pids: Vec<i32> = ["sink", "source"]
-        .iter()
-        .map(|node| {
-            launch
-                .pid_of(node, Duration::from_secs(5))
-                .unwrap_or_else(|| panic!("no pid for {node}:\n{}", launch.transcript()))
-        })
-        .collect();
+    let (mut launch, pids) = runtime_test_graph_flowing("sigkill");
     assert_ne!(
         iceoryx2_files(),
         before,

@@ -3,20 +3,13 @@
 //! started with wrong settings exits with the configuration-error code, which the supervisor
 //! does not restart.
 
-use std::io::Write;
 use std::process::Command;
 use std::time::Duration;
 
 use parta_e2e::{Launch, binary, unique_namespace, workspace_root};
 
 fn write_launch(name: &str, text: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("parta-settings-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::File::create(&path)
-        .and_then(|mut f| f.write_all(text.as_bytes()))
-        .expect("writing launch file");
-    path
+    parta_e2e::write_launch("settings", name, text)
 }
 
 /// Three nodes, each with one wrong setting: an unknown enum value (sim), a negative count

@@ -4,40 +4,13 @@
 
 use std::time::Duration;
 
-use parta_e2e::{Launch, iceoryx2_files, process_alive, unique_namespace};
+use parta_e2e::{iceoryx2_files, process_alive, runtime_test_graph_flowing, warm_up_iceoryx2};
 
 #[test]
 fn sigint_stops_every_node_and_removes_shared_memory() {
-    // iceoryx2 keeps one host-wide management segment for as long as the host runs; create it
-    // before the "before" snapshot so only the graph's own files are compared.
-    drop(
-        parta_runtime::Runtime::builder("snapshot-warmup")
-            .namespace(&unique_namespace("warmup"))
-            .create()
-            .expect("runtime"),
-    );
+    warm_up_iceoryx2("sigint");
     let before = iceoryx2_files();
-
-    let mut launch = Launch::start(
-        "launch/runtime-test.toml".as_ref(),
-        &unique_namespace("sigint"),
-    );
-    let flowing = launch.wait_for(Duration::from_secs(20), |l| {
-        l.starts_with("[sink] camera/depth: frames=") && !l.contains("frames=0 ")
-    });
-    assert!(
-        flowing.is_some(),
-        "no frames reported:\n{}",
-        launch.transcript()
-    );
-    let pids: Vec<i32> = ["sink", "source"]
-        .iter()
-        .map(|node| {
-            launch
-                .pid_of(node, Duration::from_secs(5))
-                .unwrap_or_else(|| panic!("no pid logged for {node}:\n{}", launch.transcript()))
-        })
-        .collect();
+    let (mut launch, pids) = runtime_test_graph_flowing("sigint");
     assert!(pids.iter().all(|&p| process_alive(p)));
 
     launch.signal(libc::SIGINT);

@@ -1,19 +1,12 @@
 //! The supervisor with real child processes: restart on failure, give-up limits, stop-graph
 //! exits, killing what ignores SIGTERM.
 
-use std::io::Write;
 use std::time::{Duration, Instant};
 
 use parta_e2e::{Launch, process_alive, started_pid, unique_namespace};
 
 fn write_launch(name: &str, text: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("parta-e2e-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::File::create(&path)
-        .and_then(|mut f| f.write_all(text.as_bytes()))
-        .expect("writing launch file");
-    path
+    parta_e2e::write_launch("e2e", name, text)
 }
 
 #[test]

@@ -1,5 +1,6 @@
-//! `parta launch --check` through the real binary: every launch file in launch/ passes, and
-//! each kind of mistake is rejected with a message naming the file, line and field.
+//! `parta launch --check` through the real binary: every launch file in launch/ passes (with
+//! every parta node's settings), and each kind of mistake is rejected with a message naming
+//! the file, line and field.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -18,7 +19,10 @@ fn every_shipped_launch_file_validates() {
     for entry in std::fs::read_dir(launch_dir()).expect("launch/ exists") {
         let path = entry.expect("entry").path();
         if path.extension().is_some_and(|e| e == "toml") {
+            // From the repository root, as the README runs them: node settings such as the
+            // weights path are relative to the working directory.
             let out = parta()
+                .current_dir(launch_dir().join(".."))
                 .arg("launch")
                 .arg("--check")
                 .arg(&path)

@@ -20,7 +20,9 @@ use parta_schemas::PointAffordance;
 use tracing::debug;
 
 use crate::geometry::{Rotation, Vec3};
-use crate::opening::{Hinge, plane_basis, point_position};
+use crate::opening::{
+    EDGE_QUANTILE, Hinge, MIN_PART_POINTS, plane_basis, point_position, quantile,
+};
 use crate::progress::Articulation;
 use crate::settings::PolicySettings;
 
@@ -50,19 +52,11 @@ const FRONT_MARGIN_M: f64 = 0.1;
 const MIN_FRONT_POINTS: usize = 20;
 /// Cloud points tolerated in the pads' way down (depth noise on the panel's own top edge).
 pub const MAX_POINTS_IN_THE_WAY: usize = 2;
-/// Fewest points of the part itself.
-const MIN_OWN_POINTS: usize = 8;
-/// Share of the part's points allowed beyond each edge estimate.
-const EDGE_QUANTILE: f64 = 0.03;
 
 fn sorted_along(points: &[Vec3], axis: &Vec3) -> Vec<f64> {
     let mut v: Vec<f64> = points.iter().map(|p| p.dot(axis)).collect();
     v.sort_by(f64::total_cmp);
     v
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 fn normal_of(p: &PointAffordance) -> Vec3 {
@@ -140,7 +134,7 @@ pub fn hook(
         .filter(|p| p.instance == instance as i16)
         .map(point_position)
         .collect();
-    if own.len() < MIN_OWN_POINTS {
+    if own.len() < MIN_PART_POINTS {
         return None;
     }
     let up = Vec3::z();

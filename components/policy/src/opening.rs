@@ -82,9 +82,10 @@ fn instance_points(points: &[PointAffordance], instance: u16) -> Option<Vec<Vec3
 
 /// Share of a part's points allowed beyond each edge estimate: stray points of a neighbour
 /// that the segmentation gave the part do not move its edges.
-const EDGE_QUANTILE: f64 = 0.03;
+pub(crate) const EDGE_QUANTILE: f64 = 0.03;
 
-fn quantile(sorted: &[f64], q: f64) -> f64 {
+/// The `q` quantile (0..=1) of ascending `sorted` (nearest rank; not empty).
+pub(crate) fn quantile(sorted: &[f64], q: f64) -> f64 {
     let i = ((sorted.len() - 1) as f64 * q).round() as usize;
     sorted[i]
 }

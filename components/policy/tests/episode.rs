@@ -690,8 +690,14 @@ fn a_misspelled_setting_stops_the_node_naming_the_key() {
         .recv_timeout(Duration::from_secs(10))
         .expect("policy exits on a settings error");
     let status = policy.child.wait().expect("wait");
-    assert_eq!(status.code(), Some(1), "{stderr}");
+    // The configuration-error code, which the supervisor does not restart.
+    assert_eq!(
+        status.code(),
+        Some(i32::from(parta_runtime::CONFIG_ERROR_EXIT)),
+        "{stderr}"
+    );
     assert!(stderr.contains("step_budgt"), "{stderr}");
+    assert!(!stderr.contains("backtrace"), "{stderr}");
 }
 
 #[test]
