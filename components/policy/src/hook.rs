@@ -381,4 +381,99 @@ mod tests {
             "no points"
         );
     }
+
+    #[test]
+    fn the_front_around_a_part_is_the_median_normal_of_near_neighbours_facing_its_way() {
+        let turned = |deg: f64, length: f64| {
+            Rotation::from_axis_angle(&Vec3::z_axis(), deg.to_radians()) * Vec3::x() * length
+        };
+        // The part: a 0.2 m square around (0.5, 0, 0.6) facing +x; neighbours count within
+        // 0.1 √2 + 0.1 ≈ 0.24 m of its centroid.
+        let own: Vec<Vec3> = [
+            (-0.1, -0.1),
+            (0.1, -0.1),
+            (-0.1, 0.1),
+            (0.1, 0.1),
+            (0.0, 0.0),
+        ]
+        .iter()
+        .map(|&(y, z)| Vec3::new(0.5, y, 0.6 + z))
+        .collect();
+        let mut pts: Vec<_> = own
+            .iter()
+            .map(|p| point(*p, turned(20.0, 1.0), 0))
+            .collect();
+        let ring = |k: usize| {
+            let a = k as f64 * 0.3;
+            Vec3::new(0.5, 0.2 * a.cos(), 0.6 + 0.2 * a.sin())
+        };
+        // The front: 11 neighbours turned by 4°, 10 by 0°: the median is 4°.
+        for k in 0..21 {
+            let deg = if k % 2 == 0 { 4.0 } else { 0.0 };
+            pts.push(point(ring(k), turned(deg, 1.0), -1));
+        }
+        // Not the front: a side wall within reach (90°, or 55° with a longer normal), and a
+        // far patch facing the same way but turned 30°, 0.6 m away.
+        for k in 0..30 {
+            pts.push(point(ring(k), turned(90.0, 1.0), -1));
+            pts.push(point(ring(k), turned(55.0, 2.0), -1));
+            pts.push(point(
+                ring(k) + Vec3::new(0.0, 0.6, 0.0),
+                turned(30.0, 1.0),
+                2,
+            ));
+        }
+        let front = surrounding_front(&pts, 0, &own, &Vec3::x()).expect("a front");
+        assert!(
+            (front - turned(4.0, 1.0)).norm() < 1e-6,
+            "{front:?}: the median of the near front"
+        );
+        // Twenty front points are enough, nineteen are not.
+        let front_only = |n: usize| -> Vec<PointAffordance> {
+            (0..n).map(|k| point(ring(k), Vec3::x(), -1)).collect()
+        };
+        assert!(surrounding_front(&front_only(20), 0, &own, &Vec3::x()).is_some());
+        assert_eq!(
+            surrounding_front(&front_only(19), 0, &own, &Vec3::x()),
+            None
+        );
+    }
+
+    #[test]
+    fn points_in_the_way_are_those_in_the_pads_box_stretched_up_by_the_approach() {
+        let s = PolicySettings::default();
+        let [ex, ey, ez] = s.hook_pads_half_extents_m;
+        let rise = s.approach_standoff_m + s.push_clearance_m - s.push_contact_gap_m;
+        let tcp = Vec3::new(0.4, -0.2, 0.7);
+        let d = 1e-4;
+        let inside = [
+            Vec3::new(ex - d, 0.0, 0.0),
+            Vec3::new(-ex + d, 0.0, 0.0),
+            Vec3::new(0.0, ey - d, 0.0),
+            Vec3::new(0.0, -ey + d, 0.0),
+            Vec3::new(0.0, 0.0, -ez + d),
+            Vec3::new(0.0, 0.0, rise + ez - d),
+        ];
+        let outside = [
+            Vec3::new(ex + d, 0.0, 0.0),
+            Vec3::new(-ex - d, 0.0, 0.0),
+            Vec3::new(0.0, ey + d, 0.0),
+            Vec3::new(0.0, -ey - d, 0.0),
+            Vec3::new(0.0, 0.0, -ez - d),
+            Vec3::new(0.0, 0.0, rise + ez + d),
+        ];
+        // The frame turned a quarter about z: its x runs along world y.
+        let frame = Rotation::from_axis_angle(&Vec3::z_axis(), std::f64::consts::FRAC_PI_2);
+        let cloud = |local: &[Vec3]| -> Vec<PointAffordance> {
+            local
+                .iter()
+                .map(|l| point(tcp + frame * l, Vec3::x(), -1))
+                .collect()
+        };
+        assert_eq!(
+            points_in_the_way(&cloud(&inside), &tcp, &frame, &s),
+            inside.len()
+        );
+        assert_eq!(points_in_the_way(&cloud(&outside), &tcp, &frame, &s), 0);
+    }
 }
