@@ -87,8 +87,6 @@ impl Default for AffordanceSettings {
 impl parta_runtime::NodeSettings for AffordanceSettings {
     fn check(&self) -> Result<(), String> {
         (|| {
-            positive_duration("report_every_s", self.report_every_s, 1.0)?;
-            positive_duration("deadline_ms", self.deadline_ms, 1e-3)?;
             if !(self.extra_latency_ms.is_finite() && self.extra_latency_ms >= 0.0) {
                 return Err(SetupError::Setting {
                     key: "extra_latency_ms",
@@ -96,8 +94,11 @@ impl parta_runtime::NodeSettings for AffordanceSettings {
                     expected: "must be finite and >= 0",
                 });
             }
-            parta_segmenter::positive_count("max_points", self.max_points)?;
-            parta_segmenter::check_weights_setting(self.weights.as_deref(), &self.perception)
+            parta_segmenter::check_perception_node(
+                self.weights.as_deref(),
+                &self.perception,
+                (self.report_every_s, self.deadline_ms, self.max_points),
+            )
         })()
         .map_err(|e| e.to_string())
     }

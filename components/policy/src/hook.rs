@@ -21,7 +21,7 @@ use tracing::debug;
 
 use crate::geometry::{Rotation, Vec3};
 use crate::opening::{
-    EDGE_QUANTILE, Hinge, MIN_PART_POINTS, plane_basis, point_position, quantile,
+    EDGE_QUANTILE, Hinge, MIN_PART_POINTS, plane_basis, point_normal, point_position, quantile,
 };
 use crate::progress::Articulation;
 use crate::settings::PolicySettings;
@@ -59,10 +59,6 @@ fn sorted_along(points: &[Vec3], axis: &Vec3) -> Vec<f64> {
     v
 }
 
-fn normal_of(p: &PointAffordance) -> Vec3 {
-    Vec3::new(p.normal[0] as f64, p.normal[1] as f64, p.normal[2] as f64)
-}
-
 /// The unit normal of the front around `instance` (component-wise median of the normals of
 /// other points near it that face within [`FRONT_MIN_COS`] of `outward`), or `None` with fewer
 /// than [`MIN_FRONT_POINTS`] such points.
@@ -82,7 +78,7 @@ pub fn surrounding_front(
         .iter()
         .filter(|p| p.instance != instance as i16)
         .filter(|p| (point_position(p) - centroid).norm() <= reach)
-        .map(normal_of)
+        .map(point_normal)
         .filter(|n| n.dot(outward) >= FRONT_MIN_COS * n.norm())
         .collect();
     if normals.len() < MIN_FRONT_POINTS {
@@ -271,7 +267,7 @@ mod tests {
     use super::*;
 
     fn door_normal(pts: &[PointAffordance]) -> Vec3 {
-        normal_of(pts.iter().find(|p| p.instance == 0).unwrap())
+        point_normal(pts.iter().find(|p| p.instance == 0).unwrap())
     }
 
     #[test]
@@ -383,7 +379,7 @@ mod tests {
     }
 
     #[test]
-    fn the_front_around_a_part_is_the_median_normal_of_near_neighbours_facing_its_way() {
+    fn the_front_around_a_part_is_the_median_point_normal_near_neighbours_facing_its_way() {
         let turned = |deg: f64, length: f64| {
             Rotation::from_axis_angle(&Vec3::z_axis(), deg.to_radians()) * Vec3::x() * length
         };

@@ -67,6 +67,11 @@ pub(crate) fn point_position(p: &PointAffordance) -> Vec3 {
     )
 }
 
+/// A point's sensor normal as a vector.
+pub(crate) fn point_normal(p: &PointAffordance) -> Vec3 {
+    Vec3::new(p.normal[0] as f64, p.normal[1] as f64, p.normal[2] as f64)
+}
+
 /// Fewest points a part needs for its edges to mean anything.
 pub const MIN_PART_POINTS: usize = 8;
 

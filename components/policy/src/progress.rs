@@ -458,7 +458,7 @@ pub(crate) fn mean_normal(points: &[PointAffordance], i: usize) -> Option<Vec3> 
     let sum: Vec3 = points
         .iter()
         .filter(|p| p.instance == i as i16)
-        .map(|p| Vec3::new(p.normal[0] as f64, p.normal[1] as f64, p.normal[2] as f64))
+        .map(crate::opening::point_normal)
         .sum();
     let norm = sum.norm();
     (norm > 1e-9).then(|| sum / norm)

@@ -69,6 +69,19 @@ pub fn load_perception(
     Ok((perception, path))
 }
 
+/// The settings both perception nodes share, checked without loading anything: positive
+/// `report_every_s` (s), `deadline_ms` and `max_points`, and [`check_weights_setting`].
+pub fn check_perception_node(
+    weights: Option<&Path>,
+    config: &PerceptionConfig,
+    (report_every_s, deadline_ms, max_points): (f64, f64, usize),
+) -> Result<(), SetupError> {
+    positive_duration("report_every_s", report_every_s, 1.0)?;
+    positive_duration("deadline_ms", deadline_ms, 1e-3)?;
+    positive_count("max_points", max_points)?;
+    check_weights_setting(weights, config)
+}
+
 /// The checks of a node's weights settings that need no loading: the file is given and
 /// exists (resolved as [`resolve_path`] does), and the perception settings fit the wire.
 pub fn check_weights_setting(

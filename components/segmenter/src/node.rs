@@ -73,12 +73,11 @@ impl Default for SegmenterSettings {
 
 impl parta_runtime::NodeSettings for SegmenterSettings {
     fn check(&self) -> Result<(), String> {
-        (|| {
-            positive_duration("report_every_s", self.report_every_s, 1.0)?;
-            positive_duration("deadline_ms", self.deadline_ms, 1e-3)?;
-            crate::positive_count("max_points", self.max_points)?;
-            crate::check_weights_setting(self.weights.as_deref(), &self.perception)
-        })()
+        crate::check_perception_node(
+            self.weights.as_deref(),
+            &self.perception,
+            (self.report_every_s, self.deadline_ms, self.max_points),
+        )
         .map_err(|e| e.to_string())
     }
 }
