@@ -69,10 +69,10 @@ pub use error::RuntimeError;
 pub use iceoryx2::prelude::CallbackProgression;
 pub use iceoryx2::waitset::WaitSetRunResult;
 pub use latency::{LatencyRecorder, LatencySummary};
-pub use node::{Runtime, RuntimeBuilder, WaitSet, waitset};
+pub use node::{Runtime, RuntimeBuilder, WaitSet, run_waitset, waitset};
 pub use pubsub::{
-    Publisher, PublisherBuilder, ReceiveError, Received, SendError, Subscriber, SubscriberBuilder,
-    SubscriberStats, qos,
+    LATE_SUBSCRIBER_CHECK, Publisher, PublisherBuilder, ReceiveError, Received, SendError,
+    Subscriber, SubscriberBuilder, SubscriberStats, qos,
 };
 pub use settings::{CHECK_SETTINGS_ARG, CONFIG_ERROR_EXIT, NodeSettings, node_main};
 pub use ticker::Ticker;

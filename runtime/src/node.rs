@@ -1,13 +1,32 @@
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
 use parta_schemas::{Topic, names};
 use tracing::{debug, info};
 
 use crate::{Ipc, PublisherBuilder, RuntimeError, SubscriberBuilder};
 
 /// iceoryx2's WaitSet over parta's service flavour: attach subscribers' listeners
-/// (notifications, deadlines) and intervals, then wait. It returns on SIGINT/SIGTERM with
-/// `WaitSetRunResult::TerminationRequest` / `Interrupt`, which is how processes shut down.
+/// (notifications, deadlines) and intervals, then wait. It returns
+/// `WaitSetRunResult::TerminationRequest` once SIGINT/SIGTERM arrived, which is how processes
+/// shut down, and `WaitSetRunResult::Interrupt` when any signal cut a wait short (SIGCONT after
+/// a SIGSTOP, a debugger, a profiler), which is no reason to stop: wait again
+/// ([`run_waitset`] does), and a termination signal shows as `TerminationRequest` then.
 pub type WaitSet = iceoryx2::waitset::WaitSet<Ipc>;
+
+/// Runs `waitset`'s event loop until a termination request or the callback's
+/// `CallbackProgression::Stop`; a wait a signal merely interrupted is resumed. A node that was
+/// stopped (SIGSTOP) and continued goes on where it was.
+pub fn run_waitset(
+    waitset: &WaitSet,
+    mut on_event: impl FnMut(iceoryx2::waitset::WaitSetAttachmentId<Ipc>) -> CallbackProgression,
+) -> Result<WaitSetRunResult, iceoryx2::waitset::WaitSetRunError> {
+    loop {
+        match waitset.wait_and_process(&mut on_event)? {
+            WaitSetRunResult::Interrupt => continue,
+            done => return Ok(done),
+        }
+    }
+}
 
 /// Creates a WaitSet that reports termination requests instead of letting them kill the process.
 pub fn waitset() -> Result<WaitSet, RuntimeError> {

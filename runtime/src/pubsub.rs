@@ -11,12 +11,13 @@ use core::mem::MaybeUninit;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use parta_schemas::{Stamped, Topic, ValidationError};
-use tracing::debug;
+use tracing::{debug, warn};
 
 use iceoryx2::identifiers::UniquePublisherId;
 
@@ -105,7 +106,7 @@ fn open_services<T: Topic>(rt: &Runtime) -> Result<(DataService<T>, EventService
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(DEFAULT_QUEUE_DEPTH)
         .subscriber_max_borrowed_samples(MAX_BORROWED)
-        .history_size(0)
+        .history_size(usize::from(T::LATCHED))
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| RuntimeError::ipc("publish-subscribe service", &data_name, e))?;
@@ -120,6 +121,11 @@ fn open_services<T: Topic>(rt: &Runtime) -> Result<(DataService<T>, EventService
         .map_err(|e| RuntimeError::ipc("event service", &event_name, e))?;
     Ok((data, event))
 }
+
+/// How often a node whose publishers may go quiet calls
+/// [`Publisher::serve_late_subscribers`]: a restarted downstream node waits at most this long
+/// for the message it needs.
+pub const LATE_SUBSCRIBER_CHECK: std::time::Duration = std::time::Duration::from_millis(100);
 
 /// Configures a [`Publisher`].
 pub struct PublisherBuilder<'rt, T: Topic> {
@@ -163,6 +169,9 @@ impl<'rt, T: Topic> PublisherBuilder<'rt, T> {
         Ok(Publisher {
             inner,
             notifier,
+            data,
+            subscribers_served: 0,
+            late_error_logged: false,
             sequence: 0,
             max_len: self.max_len,
         })
@@ -174,6 +183,11 @@ impl<'rt, T: Topic> PublisherBuilder<'rt, T> {
 pub struct Publisher<T: Topic> {
     inner: iceoryx2::port::publisher::Publisher<Ipc, [T::Item], T::Header>,
     notifier: Notifier<Ipc>,
+    data: DataService<T>,
+    /// Fingerprint of the subscriber set [`serve_late_subscribers`](Publisher::serve_late_subscribers)
+    /// last served.
+    subscribers_served: u128,
+    late_error_logged: bool,
     sequence: u64,
     max_len: usize,
 }
@@ -187,6 +201,44 @@ impl<T: Topic> Publisher<T> {
     /// Sequence number the next message will carry.
     pub fn next_sequence(&self) -> u64 {
         self.sequence
+    }
+
+    /// Hands the newest message sent to subscribers that connected since ([`Topic::LATCHED`]
+    /// topics; others have no history to hand). iceoryx2 does this on every send; a publisher
+    /// that may go quiet while a peer restarts (lockstep's frozen scene: one frame, then
+    /// nothing) calls this on a timer ([`LATE_SUBSCRIBER_CHECK`]). Cheap when nothing changed:
+    /// one pass over the subscriber list in shared memory, no syscall, no allocation. Returns
+    /// true when the subscriber set changed and the history went out (and its subscribers were
+    /// woken). A failure is logged once per publisher (it would repeat on every timer tick)
+    /// and retried on the next call.
+    pub fn serve_late_subscribers(&mut self) -> bool {
+        if !T::LATCHED {
+            return false;
+        }
+        // Ids are unique per port, so a restart that replaced one subscriber by another between
+        // two calls still changes the fingerprint even though the count stays the same.
+        let mut fingerprint = 0u128;
+        self.data.dynamic_config().list_subscribers(|details| {
+            fingerprint =
+                fingerprint.wrapping_add(details.subscriber_id.value().rotate_left(7) ^ 0x9e37);
+            CallbackProgression::Continue
+        });
+        if fingerprint == self.subscribers_served {
+            return false;
+        }
+        if let Err(e) = self.inner.update_connections() {
+            if !self.late_error_logged {
+                self.late_error_logged = true;
+                warn!(topic = T::NAME, "cannot serve a late subscriber: {e:?}");
+            }
+            return false;
+        }
+        self.late_error_logged = false;
+        self.subscribers_served = fingerprint;
+        if let Err(e) = self.notifier.notify() {
+            debug!(topic = T::NAME, "notify failed: {e:?}");
+        }
+        true
     }
 
     /// Loans `len` uninitialised items of shared memory. Write them (`write_from_fn`,

@@ -85,6 +85,12 @@ pub trait Topic: 'static {
     /// Most publishers the topic's service accepts. Four covers one producer overlapping its
     /// restarted self plus tools; topics every node publishes (health) need one per node.
     const MAX_PUBLISHERS: usize = 4;
+    /// The publisher keeps its newest message for a subscriber that connects later (a node
+    /// restarted mid-episode). For the perception chain only: in lockstep the frozen scene is
+    /// shown by exactly one frame, and a node that died holding it must get it again from its
+    /// upstream, or the policy waits for a frame that never comes. Never for commands: a
+    /// restarted trajectory must not execute the goal before last again.
+    const LATCHED: bool = false;
     /// Topic-specific header, carried as iceoryx2's user header.
     type Header: Debug + Copy + Default + ZeroCopySend + Stamped + 'static;
     /// One element of the payload slice.

@@ -40,6 +40,7 @@ fn image(topic: &'static str, width: u32, height: u32, len: usize) -> Result<(),
 pub struct DepthTopic;
 impl Topic for DepthTopic {
     const NAME: &'static str = "camera/depth";
+    const LATCHED: bool = true;
     const DEFAULT_MAX_LEN: usize = MAX_DEPTH_PIXELS;
     type Header = DepthFrameHeader;
     type Item = f32;
@@ -61,6 +62,7 @@ impl Topic for DepthTopic {
 pub struct LabelTopic;
 impl Topic for LabelTopic {
     const NAME: &'static str = "camera/labels";
+    const LATCHED: bool = true;
     const DEFAULT_MAX_LEN: usize = MAX_DEPTH_PIXELS;
     type Header = LabelFrameHeader;
     type Item = u16;
@@ -75,6 +77,7 @@ impl Topic for LabelTopic {
 pub struct CloudTopic;
 impl Topic for CloudTopic {
     const NAME: &'static str = "perception/cloud";
+    const LATCHED: bool = true;
     const DEFAULT_MAX_LEN: usize = MAX_CLOUD_POINTS;
     type Header = CloudHeader;
     type Item = CloudPoint;
@@ -133,6 +136,7 @@ fn instance_index(
 pub struct PartsTopic;
 impl Topic for PartsTopic {
     const NAME: &'static str = "perception/parts";
+    const LATCHED: bool = true;
     const DEFAULT_MAX_LEN: usize = MAX_CLOUD_POINTS;
     type Header = PartsHeader;
     type Item = PointPart;
@@ -158,6 +162,7 @@ impl Topic for PartsTopic {
 pub struct AffordanceTopic;
 impl Topic for AffordanceTopic {
     const NAME: &'static str = "perception/affordance";
+    const LATCHED: bool = true;
     const DEFAULT_MAX_LEN: usize = MAX_CLOUD_POINTS;
     type Header = AffordanceHeader;
     type Item = PointAffordance;

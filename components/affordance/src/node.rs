@@ -37,7 +37,7 @@ use parta_runtime::{
     Runtime, RuntimeError, Subscriber,
 };
 use parta_schemas::topics::{AffordanceTopic, CloudTopic, PartsTopic};
-use parta_schemas::{PartsHeader, Topic};
+use parta_schemas::{PartsHeader, PointPart, Topic};
 use parta_segmenter::{SetupError, guarded, histogram, percentile_ms, positive_duration, wire};
 use serde::{Deserialize, Serialize};
 use tracing::{debug, error, info, warn};
@@ -188,6 +188,11 @@ struct Core {
     spare: Vec<CloudCopy>,
     cloud: CloudCopy,
     instances: Vec<i16>,
+    /// A parts message whose cloud has not arrived yet, and its payload.
+    waiting: Option<PartsHeader>,
+    waiting_payload: Vec<PointPart>,
+    /// Origin stamp of the newest cloud received: parts for an older one wait for nothing.
+    newest_cloud_origin_ns: u64,
     compute: Histogram<u64>,
     compute_interval: Histogram<u64>,
     report: NodeReport,
@@ -223,6 +228,8 @@ impl Core {
                     let m = cloud.header().message;
                     copy.sequence = m.sequence;
                     copy.origin_stamp_ns = m.origin_stamp_ns;
+                    self.newest_cloud_origin_ns =
+                        self.newest_cloud_origin_ns.max(m.origin_stamp_ns);
                     copy.positions.clear();
                     copy.normals.clear();
                     copy.positions.extend(points.iter().map(|p| p.position));
@@ -259,33 +266,72 @@ impl Core {
                 return;
             }
         };
-        let start = Instant::now();
         self.report.parts += 1;
         let header: PartsHeader = *msg.header();
+        if let Some(older) = self.waiting.take() {
+            self.unpaired(&older, "a newer parts message came first");
+        }
+        if self.pair_with_cloud(&header) {
+            self.compute(&header, msg.payload());
+        } else if header.message.origin_stamp_ns > self.newest_cloud_origin_ns {
+            // Its cloud may still come: a restarted node gets its upstreams' newest messages
+            // (latched topics) in whichever order their publishers get to it.
+            self.waiting_payload.clear();
+            self.waiting_payload.extend_from_slice(msg.payload());
+            self.waiting = Some(header);
+        } else {
+            self.unpaired(&header, "gone or never seen");
+        }
+    }
+
+    /// Pairs the parts message waiting for its cloud once that cloud arrived; drops it once a
+    /// newer cloud shows its own will not.
+    fn on_cloud_for_waiting_parts(&mut self) {
+        let Some(header) = self.waiting.take() else {
+            return;
+        };
+        if self.pair_with_cloud(&header) {
+            let payload = std::mem::take(&mut self.waiting_payload);
+            self.compute(&header, &payload);
+            self.waiting_payload = payload;
+        } else if self
+            .ring
+            .back()
+            .is_some_and(|c| c.origin_stamp_ns > header.message.origin_stamp_ns)
+        {
+            self.unpaired(&header, "a newer cloud came instead");
+        } else {
+            self.waiting = Some(header);
+        }
+    }
+
+    fn unpaired(&mut self, header: &PartsHeader, why: &str) {
+        self.report.unpaired += 1;
+        warn!(
+            cloud_sequence = header.cloud_sequence,
+            origin_stamp_ns = header.message.origin_stamp_ns,
+            ring = self.ring.len(),
+            total = self.report.unpaired,
+            "dropping parts: their cloud is not in the ring ({why})"
+        );
+    }
+
+    /// Moves the cloud `header`'s segmentation was computed on from the ring to `self.cloud`,
+    /// dropping the clouds before it (no parts are left to meet them: origin stamps are
+    /// monotonic across sensor restarts; sequences are not). False when it is not in the ring.
+    fn pair_with_cloud(&mut self, header: &PartsHeader) -> bool {
         let (cloud_sequence, origin) = (header.cloud_sequence, header.message.origin_stamp_ns);
         let Some(index) = self
             .ring
             .iter()
             .position(|c| c.sequence == cloud_sequence && c.origin_stamp_ns == origin)
         else {
-            self.report.unpaired += 1;
-            warn!(
-                cloud_sequence,
-                origin_stamp_ns = origin,
-                ring = self.ring.len(),
-                total = self.report.unpaired,
-                "dropping parts: their cloud is not in the ring (gone or never seen)"
-            );
-            return;
+            return false;
         };
         if let Some(paired) = self.ring.remove(index) {
             let previous = std::mem::replace(&mut self.cloud, paired);
             self.spare.push(previous);
         }
-        let seg = wire::decode(&header, msg.payload(), self.cloud.positions.len());
-        drop(msg);
-        // Clouds up to this one have no parts left to meet (origin stamps are monotonic across
-        // sensor restarts; sequences are not).
         while self
             .ring
             .front()
@@ -295,6 +341,15 @@ impl Core {
                 self.spare.push(old);
             }
         }
+        true
+    }
+
+    /// Affordance of the paired cloud (now `self.cloud`) and its segmentation.
+    fn compute(&mut self, header: &PartsHeader, payload: &[PointPart]) {
+        let start = Instant::now();
+        let (cloud_sequence, origin) = (header.cloud_sequence, header.message.origin_stamp_ns);
+        let header = *header;
+        let seg = wire::decode(&header, payload, self.cloud.positions.len());
         let seg = match seg {
             Ok(seg) => seg,
             Err(e) => {
@@ -470,6 +525,9 @@ pub fn run(
     let report_guard = waitset
         .attach_interval(report_every)
         .map_err(|e| ws_err(&e))?;
+    let late_guard = waitset
+        .attach_interval(parta_runtime::LATE_SUBSCRIBER_CHECK)
+        .map_err(|e| ws_err(&e))?;
     let mut core = Core {
         perception,
         deadline,
@@ -481,6 +539,9 @@ pub fn run(
         spare: Vec::with_capacity(CLOUD_RING + 1),
         cloud: CloudCopy::default(),
         instances: Vec::with_capacity(settings.max_points),
+        waiting: None,
+        waiting_payload: Vec::with_capacity(settings.max_points),
+        newest_cloud_origin_ns: 0,
         compute: histogram(),
         compute_interval: histogram(),
         report: NodeReport::default(),
@@ -500,24 +561,29 @@ pub fn run(
         "affordance: waiting for {}",
         rt.service_name(PartsTopic::NAME)
     );
-    let result = waitset
-        .wait_and_process(|id| {
-            if id.has_event_from(&cloud_guard) {
-                core.drain_clouds(&clouds);
-            }
-            if id.has_event_from(&parts_guard) {
-                core.on_parts(&parts, &clouds);
-            }
-            if id.has_event_from(&report_guard) {
-                core.summary(&parts, &clouds);
-            }
-            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-                CallbackProgression::Stop
-            } else {
-                CallbackProgression::Continue
-            }
-        })
-        .map_err(|e| ws_err(&e))?;
+    let result = parta_runtime::run_waitset(&waitset, |id| {
+        if id.has_event_from(&cloud_guard) {
+            core.drain_clouds(&clouds);
+            core.on_cloud_for_waiting_parts();
+        }
+        if id.has_event_from(&parts_guard) {
+            core.on_parts(&parts, &clouds);
+        }
+        if id.has_event_from(&report_guard) {
+            core.summary(&parts, &clouds);
+        }
+        if id.has_event_from(&late_guard) {
+            // A downstream node (re)started since gets the last result: in lockstep the
+            // frozen scene yields one, and nothing else would reach it.
+            core.out.serve_late_subscribers();
+        }
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    })
+    .map_err(|e| ws_err(&e))?;
     core.update_counters(&parts, &clouds);
     core.report.compute = LatencySummary::of(&core.compute);
     info!(?result, "affordance stopping: {}", core.report);

@@ -204,8 +204,9 @@ fn affordance_pairs_parts_with_their_cloud_and_drops_unpaired_parts() {
     }
     drop(out);
 
-    // Parts for a cloud never seen, and for cloud B's sequence with another origin stamp
-    // (a restarted sensor): each dropped with a log line; the node survives.
+    // Parts for a cloud never seen (older than the newest cloud: dropped at once), and for
+    // cloud B's sequence with a newer origin stamp (its cloud might still come, so it waits
+    // until the next parts message supersedes it): each dropped with a log line.
     let unpaired_logged = |node: &NodeProcess, n: usize| {
         poll_until("unpaired log line", WAIT, || {
             (node.stderr().matches("not in the ring").count() >= n).then_some(())
@@ -215,8 +216,14 @@ fn affordance_pairs_parts_with_their_cloud_and_drops_unpaired_parts() {
     up.parts(hb, &ib, 999, 43_000_000, 222);
     unpaired_logged(&node, 1);
     up.parts(hb, &ib, seq_b, 44_000_000, 222);
-    unpaired_logged(&node, 2);
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(
+        node.stderr().matches("not in the ring").count(),
+        1,
+        "parts newer than every cloud wait for theirs"
+    );
     up.parts(hb, &ib, seq_b, 43_000_000, 222);
+    unpaired_logged(&node, 2);
     let out = poll_until("affordance for B", WAIT, || {
         up.out.receive().expect("receive")
     });
@@ -243,11 +250,28 @@ fn affordance_pairs_parts_with_their_cloud_and_drops_unpaired_parts() {
     );
     drop(out);
 
+    // Parts that arrive before their cloud (a restarted affordance node is handed both
+    // upstreams' newest messages in either order) are computed once the cloud comes.
+    let seq_d = seq_c + 1;
+    up.parts(ha, &ia, seq_d, 90_000_000, 444);
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(
+        up.out.receive().expect("receive").is_none(),
+        "nothing before the cloud"
+    );
+    assert_eq!(up.cloud(&cloud_a, 90_000_000, 444), seq_d);
+    let out = poll_until("affordance for D", WAIT, || {
+        up.out.receive().expect("receive")
+    });
+    assert_eq!(out.header().cloud_sequence, seq_d);
+    assert_eq!(out.header().driver_time_ns, 444);
+    drop(out);
+
     wait_for_log(&node, "affordance summary");
     let (report, stderr): (NodeReport, String) = node.stop();
     println!("{report}");
-    assert_eq!(report.published, 3);
-    assert_eq!(report.oracle, 3);
+    assert_eq!(report.published, 4);
+    assert_eq!(report.oracle, 4);
     assert_eq!(report.unpaired, 3, "{report}");
     assert_eq!(report.skipped, 0, "{report}");
     assert!(stderr.contains("not in the ring"), "{stderr}");

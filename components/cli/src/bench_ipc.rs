@@ -641,7 +641,7 @@ pub fn run_peer(args: PeerArgs) -> anyhow::Result<ExitCode> {
                     let guard = waitset.attach_notification(subscriber.listener())?;
                     let mut failure = None;
                     let mut finished = false;
-                    waitset.wait_and_process(|id| {
+                    parta_runtime::run_waitset(&waitset, |id| {
                         if id.has_event_from(&guard) {
                             match on_sample(&subscriber) {
                                 Ok(true) => {
@@ -697,7 +697,7 @@ pub fn run_peer(args: PeerArgs) -> anyhow::Result<ExitCode> {
                     let waitset = parta_runtime::waitset()?;
                     let guard = waitset.attach_notification(&listener)?;
                     let mut failure = None;
-                    waitset.wait_and_process(|id| {
+                    parta_runtime::run_waitset(&waitset, |id| {
                         if id.has_event_from(&guard) {
                             let _ = listener.try_wait(|_| {});
                             match drain() {

@@ -112,7 +112,7 @@ fn source() -> anyhow::Result<ExitCode> {
         rt.service_name(DepthTopic::NAME)
     );
     let mut failure = None;
-    let result = waitset.wait_and_process(|id| {
+    let result = parta_runtime::run_waitset(&waitset, |id| {
         if id.has_event_from(&tick) {
             let exposure = now_ns();
             let sequence = publisher.next_sequence();
@@ -148,7 +148,7 @@ fn sink() -> anyhow::Result<ExitCode> {
         waitset.attach_interval(Duration::from_secs_f64(settings.report_every_s.max(0.05)))?;
     let mut valid_frames = 0u64;
     let mut corrupt_frames = 0u64;
-    let result = waitset.wait_and_process(|id| {
+    let result = parta_runtime::run_waitset(&waitset, |id| {
         if id.has_event_from(&frames_guard) {
             loop {
                 match subscriber.receive() {
@@ -163,7 +163,10 @@ fn sink() -> anyhow::Result<ExitCode> {
                             valid_frames += 1;
                         } else {
                             corrupt_frames += 1;
-                            warn!(sequence, "frame content does not match what the source wrote");
+                            warn!(
+                                sequence,
+                                "frame content does not match what the source wrote"
+                            );
                         }
                     }
                     Ok(None) => break,

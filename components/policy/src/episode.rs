@@ -288,10 +288,15 @@ impl State<'_> {
             if steps_spent >= s.step_budget {
                 return Ok((
                     Outcome::Failed,
-                    format!(
-                        "step budget of {} spent at progress {:?}",
-                        s.step_budget, self.progress
-                    ),
+                    match self.progress {
+                        Some(p) => {
+                            format!("step budget of {} spent at progress {p:.3}", s.step_budget)
+                        }
+                        None => format!(
+                            "step budget of {} spent with no progress perceived",
+                            s.step_budget
+                        ),
+                    },
                 ));
             }
             steps_spent += 1;

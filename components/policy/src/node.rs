@@ -113,6 +113,8 @@ struct Episode<'a> {
 
     robot: Option<RobotState>,
     robot_sequence: u64,
+    /// Driver times (before, after) of the first `robot/state` that went back in time.
+    driver_restarted: Option<(u64, u64)>,
     first_driver_ns: Option<u64>,
     statuses: VecDeque<MotionStatus>,
     /// The newest perception result not yet used (copied out of shared memory), kept only if
@@ -150,13 +152,21 @@ impl<'a> Episode<'a> {
             .waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
             .map_err(|e| Interrupt::Fatal(format!("waitset: {e:?}")))?;
-        if matches!(
-            result,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
+        // `Interrupt` is a signal cutting the wait short (SIGCONT after a SIGSTOP): no reason
+        // to end the episode; SIGINT/SIGTERM show as `TerminationRequest`.
+        if result == WaitSetRunResult::TerminationRequest {
             return Err(Interrupt::Terminated);
         }
         self.drain();
+        if let Some((before, after)) = self.driver_restarted {
+            // A driver that restarted (the sim: a fresh scene) is not the world the episode
+            // observed and moved; nothing learned about it holds any more.
+            return Err(Interrupt::Abort(format!(
+                "the driver restarted mid-episode (driver time went back from {:.3} s to {:.3} s)",
+                before as f64 * 1e-9,
+                after as f64 * 1e-9
+            )));
+        }
         let now = self.now();
         if now >= self.next_heartbeat_ns {
             self.next_heartbeat_ns = now + (self.s.heartbeat_period_s * 1e9) as u64;
@@ -180,6 +190,12 @@ impl<'a> Episode<'a> {
             match self.io.state.receive() {
                 Ok(Some(sample)) => {
                     if let Some(state) = sample.payload().first() {
+                        if let Some(previous) = &self.robot
+                            && state.driver_time_ns < previous.driver_time_ns
+                        {
+                            self.driver_restarted
+                                .get_or_insert((previous.driver_time_ns, state.driver_time_ns));
+                        }
                         self.first_driver_ns.get_or_insert(state.driver_time_ns);
                         self.robot = Some(*state);
                         self.robot_sequence += 1;
@@ -500,9 +516,7 @@ impl<'a> Episode<'a> {
                 .waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
             {
-                Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) | Err(_) => {
-                    return;
-                }
+                Ok(WaitSetRunResult::TerminationRequest) | Err(_) => return,
                 Ok(_) => self.drain(),
             }
         }
@@ -596,6 +610,7 @@ pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, No
         next_heartbeat_ns: started_ns,
         robot: None,
         robot_sequence: 0,
+        driver_restarted: None,
         first_driver_ns: None,
         statuses: VecDeque::new(),
         latest: None,

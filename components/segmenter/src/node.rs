@@ -368,6 +368,9 @@ pub fn run(
     let report_guard = waitset
         .attach_interval(report_every)
         .map_err(|e| ws_err(&e))?;
+    let late_guard = waitset
+        .attach_interval(parta_runtime::LATE_SUBSCRIBER_CHECK)
+        .map_err(|e| ws_err(&e))?;
     let mut core = Core {
         perception,
         oracle: settings.oracle,
@@ -400,21 +403,25 @@ pub fn run(
         "segmenter: waiting for {}",
         rt.service_name(CloudTopic::NAME)
     );
-    let result = waitset
-        .wait_and_process(|id| {
-            if id.has_event_from(&cloud_guard) {
-                core.on_cloud(&clouds);
-            }
-            if id.has_event_from(&report_guard) {
-                core.summary(&clouds);
-            }
-            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-                CallbackProgression::Stop
-            } else {
-                CallbackProgression::Continue
-            }
-        })
-        .map_err(|e| ws_err(&e))?;
+    let result = parta_runtime::run_waitset(&waitset, |id| {
+        if id.has_event_from(&cloud_guard) {
+            core.on_cloud(&clouds);
+        }
+        if id.has_event_from(&report_guard) {
+            core.summary(&clouds);
+        }
+        if id.has_event_from(&late_guard) {
+            // A downstream node (re)started since gets the last result: in lockstep the
+            // frozen scene yields one, and nothing else would reach it.
+            core.parts.serve_late_subscribers();
+        }
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    })
+    .map_err(|e| ws_err(&e))?;
     core.update_counters(&clouds);
     core.report.compute = LatencySummary::of(&core.compute);
     info!(?result, "segmenter stopping: {}", core.report);

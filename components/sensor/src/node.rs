@@ -348,6 +348,9 @@ pub fn run(
     let report_guard = waitset
         .attach_interval(Duration::from_secs_f64(settings.report_every_s))
         .map_err(|e| ws_err(&e))?;
+    let late_guard = waitset
+        .attach_interval(parta_runtime::LATE_SUBSCRIBER_CHECK)
+        .map_err(|e| ws_err(&e))?;
     let mut core = Core {
         sensor,
         clouds,
@@ -366,21 +369,25 @@ pub fn run(
         "sensor: waiting for {}",
         rt.service_name(DepthTopic::NAME)
     );
-    let result = waitset
-        .wait_and_process(|id| {
-            if id.has_event_from(&depth_guard) {
-                core.on_depth(&depth, &labels);
-            }
-            if id.has_event_from(&report_guard) {
-                core.summary(&depth, &labels);
-            }
-            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-                CallbackProgression::Stop
-            } else {
-                CallbackProgression::Continue
-            }
-        })
-        .map_err(|e| ws_err(&e))?;
+    let result = parta_runtime::run_waitset(&waitset, |id| {
+        if id.has_event_from(&depth_guard) {
+            core.on_depth(&depth, &labels);
+        }
+        if id.has_event_from(&report_guard) {
+            core.summary(&depth, &labels);
+        }
+        if id.has_event_from(&late_guard) {
+            // A downstream node (re)started since gets the last result: in lockstep the
+            // frozen scene yields one, and nothing else would reach it.
+            core.clouds.serve_late_subscribers();
+        }
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    })
+    .map_err(|e| ws_err(&e))?;
     core.update_counters(&depth, &labels);
     core.report.compute = LatencySummary::of(&core.compute);
     info!(?result, "sensor stopping: {}", core.report);

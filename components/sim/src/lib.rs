@@ -158,6 +158,15 @@ impl Core {
         self.publish_frame()
     }
 
+    /// Lockstep: gives a subscriber that connected since the last frame (a sensor restarted
+    /// while the scene is frozen) that frame; labels first, as in [`Self::publish_frame`].
+    fn serve_late_subscribers(&mut self) {
+        if let Some(labels) = &mut self.labels {
+            labels.serve_late_subscribers();
+        }
+        self.depth.serve_late_subscribers();
+    }
+
     /// Lockstep idle: publishes a frame of the current state unless the last frame already
     /// shows it, without moving the periodic schedule.
     fn publish_frame_if_stale(&mut self) -> Result<(), SimError> {
@@ -351,7 +360,7 @@ pub fn run(
                 })?;
             let mut clock_zero = Instant::now();
             let max_catch_up = settings.max_catch_up_steps.max(1) as u64;
-            waitset.wait_and_process(|id| {
+            parta_runtime::run_waitset(&waitset, |id| {
                 if !id.has_event_from(&tick) {
                     return CallbackProgression::Continue;
                 }
@@ -401,7 +410,7 @@ pub fn run(
                     detail: format!("{e:?}"),
                 })?;
             let mut stepped_since_heartbeat = false;
-            waitset.wait_and_process(|id| {
+            parta_runtime::run_waitset(&waitset, |id| {
                 let outcome = (|| -> Result<(), SimError> {
                     if id.has_event_from(&on_setpoint) {
                         loop {
@@ -425,6 +434,7 @@ pub fn run(
                         }
                     }
                     if id.has_event_from(&heartbeat) {
+                        core.serve_late_subscribers();
                         if !stepped_since_heartbeat {
                             // Idle: repeat the state (and, before the first step, the first
                             // frame) so peers that connected late can start. After steps, a

@@ -362,7 +362,7 @@ pub fn run_process_bench(
     let mut next_goal_ns = 0u64;
     let mut failed = None;
     let end_ns = |first: u64| first + (seconds * 1e9) as u64;
-    let result = waitset.wait_and_process(|id| {
+    let result = parta_runtime::run_waitset(&waitset, |id| {
         let now = now_ns();
         if id.has_event_from(&tick) {
             robot.driver_time_ns = now;

@@ -1245,10 +1245,8 @@ fn run_lockstep(
         let result = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
             .map_err(|e| NodeError::WaitSet(format!("{e:?}")))?;
-        if matches!(
-            result,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
+        // `Interrupt` only cut the wait short (SIGCONT after a SIGSTOP): wait again.
+        if result == WaitSetRunResult::TerminationRequest {
             return Ok("termination request");
         }
         if stop_requested(stop) {
