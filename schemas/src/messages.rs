@@ -672,5 +672,8 @@ pub fn wire_name(text: &str) -> [u8; WIRE_NAME_LEN] {
 /// Decodes a NUL-padded wire name.
 pub fn name_from_wire(bytes: &[u8; WIRE_NAME_LEN]) -> Result<&str, ValidationError> {
     let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
-    core::str::from_utf8(&bytes[..end]).map_err(|_| ValidationError::NotUtf8 { field: "name" })
+    core::str::from_utf8(&bytes[..end]).map_err(|_| ValidationError::NotUtf8 {
+        topic: "wire name",
+        field: "name",
+    })
 }

@@ -338,8 +338,9 @@ impl Topic for HealthTopic {
         validate::schema_version(T, header.message())?;
         one_item(T, items)?;
         validate::enum_value::<HealthKind>(T, "kind", items[0].kind)?;
-        name_from_wire(&items[0].node)?;
-        name_from_wire(&items[0].subject)?;
+        for (field, name) in [("node", &items[0].node), ("subject", &items[0].subject)] {
+            name_from_wire(name).map_err(|_| ValidationError::NotUtf8 { topic: T, field })?;
+        }
         Ok(())
     }
 }
@@ -709,6 +710,17 @@ mod tests {
             HealthTopic::validate(&header, &[health]),
             Err(ValidationError::UnknownEnum { field: "kind", .. })
         ));
+
+        // Found by tests/tests/fuzz.rs: the error named neither topic nor field.
+        let mut subject = wire_name("policy/perception");
+        subject[0] = 0xff;
+        let health = HealthReport {
+            subject,
+            kind: 0,
+            ..health
+        };
+        let e = HealthTopic::validate(&header, &[health]).expect_err("not UTF-8");
+        assert_eq!(e.to_string(), "health: subject is not valid UTF-8");
     }
 
     #[test]

@@ -69,8 +69,10 @@ pub enum ValidationError {
         value: u64,
     },
     /// A fixed-size name is not UTF-8.
-    #[error("{field} is not valid UTF-8")]
+    #[error("{topic}: {field} is not valid UTF-8")]
     NotUtf8 {
+        /// Topic (or "wire name" when decoded outside a topic's check).
+        topic: &'static str,
         /// Field.
         field: &'static str,
     },

@@ -189,7 +189,7 @@ impl ModelConfig {
         }
     }
 
-    fn validate(&self) -> Result<(), ModelError> {
+    pub(crate) fn validate(&self) -> Result<(), ModelError> {
         let widths = [
             self.in_channels,
             self.embed_channels,
@@ -205,9 +205,38 @@ impl ModelConfig {
                 "all widths and k must be > 0 and there must be an EdgeConv layer: {self:?}"
             )));
         }
+        // A corrupt or hostile configuration must not make the process allocate what it
+        // cannot (that aborts, it does not fail): every size bounded well above any model
+        // this crate trains.
+        if widths
+            .iter()
+            .chain(&self.edge_channels)
+            .any(|&w| w > MAX_WIDTH)
+            || self.edge_channels.len() > MAX_EDGE_LAYERS
+            || self.k > MAX_K
+        {
+            return Err(ModelError::InvalidConfig(format!(
+                "widths must be at most {MAX_WIDTH}, k at most {MAX_K}, EdgeConv layers at most \
+                 {MAX_EDGE_LAYERS}: {self:?}"
+            )));
+        }
+        if self.num_classes != PartClass::COUNT {
+            return Err(ModelError::InvalidConfig(format!(
+                "num_classes must be {} (the part classes of the wire schema), got {}",
+                PartClass::COUNT,
+                self.num_classes
+            )));
+        }
         Ok(())
     }
 }
+
+/// Largest channel width a model configuration may ask for.
+const MAX_WIDTH: usize = 4096;
+/// Largest neighbourhood a model configuration may ask for.
+const MAX_K: usize = 128;
+/// Most EdgeConv layers a model configuration may ask for.
+const MAX_EDGE_LAYERS: usize = 16;
 
 /// Fused EdgeConv: `relu(q(x_i) + max_j p(x_j))` over the kNN rows `j` of each point `i`.
 #[derive(Debug, Clone)]
@@ -664,6 +693,9 @@ impl Model {
                 found_version: meta.format_version,
             });
         }
+        meta.config.validate().map_err(|e| {
+            ModelError::InvalidConfig(format!("{}: config: {e}", sidecar.display()))
+        })?;
         let model = Self::new(meta.config, device, 0)?.with_gradients(false);
         model.load_weights(weights)?;
         Ok(model)
@@ -969,6 +1001,24 @@ mod tests {
             loaded.residual(&pts, &pa.score).expect("b"),
         );
         assert_eq!(max_abs_diff(&ra, &rb), 0.0);
+
+        // A configuration asking for more than any model needs (found by tests/tests/fuzz.rs:
+        // a width of 4294967296 aborted the process on allocation) is refused, naming the file.
+        let sidecar = Model::sidecar_path(&path);
+        let good_sidecar = std::fs::read_to_string(&sidecar).expect("sidecar");
+        let huge = good_sidecar.replacen(
+            &format!("\"embed_channels\": {}", cfg.embed_channels),
+            "\"embed_channels\": 4294967296",
+            1,
+        );
+        assert_ne!(huge, good_sidecar, "the sidecar names embed_channels");
+        std::fs::write(&sidecar, huge).expect("write");
+        let e = Model::load(&path, &dev).expect_err("huge width");
+        assert!(
+            e.to_string().contains("m.json") && e.to_string().contains("at most"),
+            "{e}"
+        );
+        std::fs::write(&sidecar, good_sidecar).expect("write");
 
         // Missing file.
         let missing = dir.join("none.safetensors");
