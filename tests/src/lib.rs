@@ -243,3 +243,87 @@ pub fn runtime_test_graph_flowing(test: &str) -> (Launch, Vec<i32>) {
         .collect();
     (launch, pids)
 }
+
+/// The main graph's launch file, which end-to-end tests edit as TOML.
+pub const SIM_LAUNCH_FILE: &str = "launch/sim.toml";
+
+/// The shipped weights (absolute path); panics with how to make them when they are missing.
+pub fn shipped_weights() -> PathBuf {
+    let path = workspace_root().join("weights/parta-small.safetensors");
+    assert!(
+        path.exists(),
+        "{} does not exist: these tests run the graph with the shipped weights (train them with \
+         `parta train --preset small --out weights/parta-small.safetensors`)",
+        path.display()
+    );
+    path
+}
+
+/// `launch/sim.toml` as TOML, with the weights made absolute (a test's working directory is
+/// not the repository root) and the policy's summary written to `summary`.
+pub fn sim_launch(summary: &Path) -> toml::Table {
+    let text =
+        std::fs::read_to_string(workspace_root().join(SIM_LAUNCH_FILE)).expect(SIM_LAUNCH_FILE);
+    let mut doc: toml::Table = toml::from_str(&text).expect("launch file TOML");
+    let weights = shipped_weights().display().to_string();
+    for node in ["segmenter", "affordance"] {
+        node_settings(&mut doc, node).insert("weights".into(), weights.clone().into());
+    }
+    node_settings(&mut doc, "policy")
+        .insert("summary_file".into(), summary.display().to_string().into());
+    doc
+}
+
+/// The `[[node]]` table named `name` of a launch document.
+pub fn launch_node<'a>(doc: &'a mut toml::Table, name: &str) -> &'a mut toml::Table {
+    doc["node"]
+        .as_array_mut()
+        .expect("[[node]]")
+        .iter_mut()
+        .filter_map(toml::Value::as_table_mut)
+        .find(|n| n.get("name").and_then(toml::Value::as_str) == Some(name))
+        .unwrap_or_else(|| panic!("the launch document has no node {name:?}"))
+}
+
+/// The `[node.settings]` table of node `name` (created when missing).
+pub fn node_settings<'a>(doc: &'a mut toml::Table, name: &str) -> &'a mut toml::Table {
+    launch_node(doc, name)
+        .entry("settings")
+        .or_insert_with(|| toml::Table::new().into())
+        .as_table_mut()
+        .expect("settings table")
+}
+
+/// A scratch file `name` in a directory of this test process (`tag` keeps test binaries
+/// apart); an old file of that name is removed.
+pub fn scratch_file(tag: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("parta-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("scratch dir");
+    let path = dir.join(name);
+    let _ = std::fs::remove_file(&path);
+    path
+}
+
+/// Writes a launch document as `NAME.toml` in this test process's scratch directory `tag`.
+pub fn write_launch_doc(tag: &str, doc: &toml::Table, name: &str) -> PathBuf {
+    let path = scratch_file(tag, &format!("{name}.toml"));
+    std::fs::write(&path, toml::to_string(doc).expect("TOML")).expect("writing the launch copy");
+    path
+}
+
+/// Turns a copy of `launch/sim.toml` into its realtime form: the sim paced by the wall clock,
+/// the trajectory cycling at 1 kHz on it, the policy judging freshness by driver time.
+pub fn make_realtime(doc: &mut toml::Table) {
+    node_settings(doc, "sim").insert("clock".into(), "realtime".into());
+    let t = node_settings(doc, "trajectory");
+    t.insert("clock".into(), "realtime".into());
+    t.insert("control_rate_hz".into(), 1000.0.into());
+    // 2 cores shared by six processes: brake after 25 late cycles, not the default 3.
+    t.insert("max_late_cycles".into(), 25.into());
+    t.insert("robot_state_timeout_ms".into(), 500.0.into());
+    let p = node_settings(doc, "policy");
+    p.insert("lockstep".into(), false.into());
+    // Motions take seconds; a gripper that never comes to rest against a handle (seen in
+    // realtime) fails its step after this instead of holding the episode for the default 120 s.
+    p.insert("motion_deadline_s".into(), 10.0.into());
+}

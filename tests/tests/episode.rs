@@ -9,7 +9,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
-use parta_e2e::{Launch, unique_namespace, workspace_root};
+use parta_e2e::{Launch, unique_namespace};
 use parta_runtime::{ReceiveError, Runtime};
 use parta_schemas::topics::{
     HealthTopic, MotionStatusTopic, ObjectStateTopic, RobotSetpointTopic, RobotStateTopic,
@@ -28,7 +28,6 @@ fn one_graph_at_a_time() -> std::sync::MutexGuard<'static, ()> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-const LAUNCH_FILE: &str = "launch/sim.toml";
 /// Longest wall time of one lockstep episode on a loaded 2-core machine.
 const EPISODE_TIMEOUT: Duration = Duration::from_secs(240);
 /// The trajectory node's default linear limit per axis (m/s); the launch file keeps it.
@@ -39,62 +38,24 @@ const STATE_SPEED_TOLERANCE: f64 = 0.05;
 /// The policy's `rest_speed`: slower than this is at rest.
 const REST_SPEED: f64 = 0.01;
 
-fn weights() -> PathBuf {
-    let path = workspace_root().join("weights/parta-small.safetensors");
-    assert!(
-        path.exists(),
-        "{} does not exist: these tests run the graph with the shipped weights (train them with \
-         `parta train --preset small --out weights/parta-small.safetensors`)",
-        path.display()
-    );
-    path
-}
-
-/// `launch/sim.toml` as TOML, with the weights made absolute (the test's working directory is
-/// not the repository root) and the policy's summary written to `summary`.
 fn base_launch(summary: &Path) -> toml::Table {
-    let text = std::fs::read_to_string(workspace_root().join(LAUNCH_FILE)).expect(LAUNCH_FILE);
-    let mut doc: toml::Table = toml::from_str(&text).expect("launch file TOML");
-    let weights = weights().display().to_string();
-    for node in ["segmenter", "affordance"] {
-        settings(&mut doc, node).insert("weights".into(), weights.clone().into());
-    }
-    settings(&mut doc, "policy")
-        .insert("summary_file".into(), summary.display().to_string().into());
-    doc
+    parta_e2e::sim_launch(summary)
 }
 
 fn node<'a>(doc: &'a mut toml::Table, name: &str) -> &'a mut toml::Table {
-    doc["node"]
-        .as_array_mut()
-        .expect("[[node]]")
-        .iter_mut()
-        .filter_map(toml::Value::as_table_mut)
-        .find(|n| n.get("name").and_then(toml::Value::as_str) == Some(name))
-        .unwrap_or_else(|| panic!("{LAUNCH_FILE} has no node {name:?}"))
+    parta_e2e::launch_node(doc, name)
 }
 
 fn settings<'a>(doc: &'a mut toml::Table, name: &str) -> &'a mut toml::Table {
-    node(doc, name)
-        .entry("settings")
-        .or_insert_with(|| toml::Table::new().into())
-        .as_table_mut()
-        .expect("settings table")
+    parta_e2e::node_settings(doc, name)
 }
 
-/// A scratch file for this test process.
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("parta-e2e-episode-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("scratch dir");
-    let path = dir.join(name);
-    let _ = std::fs::remove_file(&path);
-    path
+    parta_e2e::scratch_file("e2e-episode", name)
 }
 
 fn write_launch(doc: &toml::Table, name: &str) -> PathBuf {
-    let path = scratch(&format!("{name}.toml"));
-    std::fs::write(&path, toml::to_string(doc).expect("TOML")).expect("writing the launch copy");
-    path
+    parta_e2e::write_launch_doc("e2e-episode", doc, name)
 }
 
 fn target_open_fraction(doc: &mut toml::Table) -> f64 {

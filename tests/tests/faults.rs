@@ -1,0 +1,583 @@
+//! Fault injection on the launched main graph (`launch/sim.toml`, a smaller camera and a
+//! 3-step budget): every process × {SIGKILL, SIGSTOP for 2 s, killed again and again},
+//! in lockstep and in realtime. Each case states what must happen and asserts it; every case
+//! also asserts the graph ended on its own, no process of it is left, and `/dev/shm` holds
+//! the files it held before. The table (fault, expected, observed, time to recover) is
+//! printed whether the rows hold or not, and docs/reliability.md keeps a copy.
+//!
+//! The fault lands mid-episode: when the policy starts its second step. In lockstep a
+//! perception node is killed at the worst moment: stopped during the step's motion and killed
+//! once the scene froze, so it dies holding the frozen scene's only frame.
+//!
+//! The file check compares host-wide listings: nothing else may start or stop iceoryx2 nodes
+//! on the host while this runs (cargo runs test binaries one at a time; the two tables take
+//! turns).
+
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use parta_e2e::{
+    Launch, iceoryx2_files, launch_node, make_realtime, node_settings, process_alive, scratch_file,
+    sim_launch, started_pid, unique_namespace, warm_up_iceoryx2, write_launch_doc,
+};
+
+/// Each case runs six processes; on a 2-core machine graphs must not overlap.
+static ONE_GRAPH_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+const NODES: [&str; 6] = [
+    "sim",
+    "sensor",
+    "segmenter",
+    "affordance",
+    "policy",
+    "trajectory",
+];
+/// Stateless stages: restarted on failure, and what they hold is handed to them again.
+const PERCEPTION: [&str; 3] = ["sensor", "segmenter", "affordance"];
+/// Restart budget of every restartable node in these graphs.
+const MAX_RESTARTS: u32 = 2;
+const BACKOFF: Duration = Duration::from_millis(100);
+const STOP_FOR: Duration = Duration::from_secs(2);
+/// Longest a faulted episode may take on a loaded 2-core machine before it counts as hung.
+const GRAPH_TIMEOUT: Duration = Duration::from_secs(180);
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Clock {
+    Lockstep,
+    Realtime,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fault {
+    Kill,
+    Stop,
+    KillRepeatedly,
+}
+
+impl Fault {
+    fn describe(self) -> String {
+        match self {
+            Fault::Kill => "SIGKILL".into(),
+            Fault::Stop => format!("SIGSTOP {} s, SIGCONT", STOP_FOR.as_secs()),
+            Fault::KillRepeatedly => format!("SIGKILL × {} (each restart)", MAX_RESTARTS + 1),
+        }
+    }
+}
+
+/// The fault graph: the main graph with a 400×400 camera (a quarter of the rendering), three
+/// steps, a short perception deadline (a lost frame shows as an abort in seconds, not
+/// minutes) and a restart budget of two.
+fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
+    let mut doc = sim_launch(summary);
+    let camera = node_settings(&mut doc, "sim")
+        .get_mut("camera")
+        .and_then(toml::Value::as_table_mut)
+        .expect("sim camera settings");
+    camera.insert("width".into(), 400.into());
+    camera.insert("height".into(), 400.into());
+    let policy = node_settings(&mut doc, "policy");
+    policy.insert("step_budget".into(), 3.into());
+    policy.insert("perception_deadline_s".into(), 15.0.into());
+    policy.insert("episode_deadline_s".into(), 150.0.into());
+    for node in ["sim", "sensor", "segmenter", "affordance"] {
+        let n = launch_node(&mut doc, node);
+        n.insert("max_restarts".into(), i64::from(MAX_RESTARTS).into());
+        n.insert("backoff_ms".into(), (BACKOFF.as_millis() as i64).into());
+    }
+    if clock == Clock::Realtime {
+        make_realtime(&mut doc);
+    }
+    doc
+}
+
+/// What one case did.
+struct Observed {
+    exit: Option<i32>,
+    summary: Option<serde_json::Value>,
+    launch: Launch,
+    /// Injection → the graph running its episode again (the next step, or the node back).
+    recovered_after: Option<Duration>,
+    /// Injection → the launcher's exit.
+    ended_after: Duration,
+    /// Pids started by the launcher that are still alive after it exited.
+    orphans: Vec<i32>,
+    /// iceoryx2 files present after the case that were not there before it.
+    leftover: Vec<String>,
+    kills: u32,
+}
+
+impl Observed {
+    fn restarts(&self, node: &str) -> usize {
+        self.launcher_lines()
+            .filter(|l| l.contains("restarting") && l.contains(&format!("node={node} ")))
+            .count()
+    }
+
+    fn launcher_lines(&self) -> impl Iterator<Item = &str> {
+        self.launch
+            .seen
+            .iter()
+            .map(String::as_str)
+            .filter(|l| !l.starts_with('['))
+    }
+
+    fn graph_reason(&self) -> String {
+        self.launcher_lines()
+            .find(|l| l.contains("graph stopped"))
+            .unwrap_or("(no \"graph stopped\" line)")
+            .to_owned()
+    }
+
+    fn policy_reason(&self) -> String {
+        self.summary
+            .as_ref()
+            .and_then(|s| s["reason"].as_str())
+            .unwrap_or("(no summary)")
+            .to_owned()
+    }
+
+    fn outcome(&self) -> String {
+        self.summary
+            .as_ref()
+            .and_then(|s| s["outcome"].as_str())
+            .unwrap_or("none")
+            .to_owned()
+    }
+
+    /// The steps as decided: part, primitive, point and result, without timings.
+    fn decisions(&self) -> Vec<String> {
+        decisions(self.summary.as_ref())
+    }
+}
+
+fn decisions(summary: Option<&serde_json::Value>) -> Vec<String> {
+    summary
+        .and_then(|s| s["step_records"].as_array())
+        .map(|steps| {
+            steps
+                .iter()
+                .map(|s| {
+                    format!(
+                        "{} {} {} #{} {}",
+                        s["index"], s["instance"], s["primitive"], s["point_index"], s["result"]
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn pid(launch: &mut Launch, node: &str) -> i32 {
+    launch
+        .pid_of(node, Duration::from_secs(10))
+        .unwrap_or_else(|| panic!("no pid logged for {node}:\n{}", launch.transcript()))
+}
+
+fn signal(pid: i32, signal: i32) {
+    // SAFETY: a plain syscall on a process this test's graph started.
+    unsafe { libc::kill(pid, signal) };
+}
+
+fn acting(step: u32) -> impl Fn(&str) -> bool {
+    let marker = format!("acting step={step} ");
+    move |l: &str| l.starts_with("[policy]") && l.contains(&marker)
+}
+
+/// Runs one case: launches the fault graph, injects `fault` into `node` (none for the
+/// baseline) when the policy starts step 2, and waits for the graph to end.
+fn run_case(clock: Clock, node: Option<&str>, fault: Fault) -> Observed {
+    let tag = format!("faults-{clock:?}-{}-{fault:?}", node.unwrap_or("baseline")).to_lowercase();
+    let summary = scratch_file("e2e-faults", &format!("{tag}.json"));
+    let file = write_launch_doc("e2e-faults", &fault_graph(clock, &summary), &tag);
+    warm_up_iceoryx2(&tag);
+    let files_before = iceoryx2_files();
+    let mut launch = Launch::start(&file, &unique_namespace(&tag));
+    let step2 = launch.wait_for(GRAPH_TIMEOUT, acting(2));
+    assert!(
+        step2.is_some(),
+        "{tag}: the episode never reached step 2:\n{}",
+        launch.transcript()
+    );
+    let injected = Instant::now();
+    let mut kills = 0;
+    let mut recovered_after = None;
+    if let Some(node) = node {
+        let target = pid(&mut launch, node);
+        match fault {
+            Fault::Stop => {
+                signal(target, libc::SIGSTOP);
+                std::thread::sleep(STOP_FOR);
+                signal(target, libc::SIGCONT);
+                if launch.wait_for(GRAPH_TIMEOUT, acting(3)).is_some() {
+                    recovered_after = Some(injected.elapsed());
+                }
+            }
+            Fault::Kill if clock == Clock::Lockstep && PERCEPTION.contains(&node) => {
+                // Killed holding the frozen scene's only frame: stopped during the motion,
+                // killed once the trajectory froze the sim and no further goal followed.
+                signal(target, libc::SIGSTOP);
+                loop {
+                    let froze = launch.wait_for(GRAPH_TIMEOUT, |l| {
+                        l.starts_with("[trajectory]") && l.contains("settled, freezing")
+                    });
+                    assert!(
+                        froze.is_some(),
+                        "{tag}: no freeze:\n{}",
+                        launch.transcript()
+                    );
+                    let resumed = launch.wait_for(Duration::from_millis(1500), |l| {
+                        l.starts_with("[trajectory]") && l.contains("goal accepted")
+                    });
+                    if resumed.is_none() {
+                        break;
+                    }
+                }
+                signal(target, libc::SIGKILL);
+                kills = 1;
+                let killed = Instant::now();
+                if launch.wait_for(GRAPH_TIMEOUT, acting(3)).is_some() {
+                    recovered_after = Some(killed.elapsed());
+                }
+            }
+            Fault::Kill => {
+                signal(target, libc::SIGKILL);
+                kills = 1;
+                let back = launch.wait_for(Duration::from_secs(10), |l| {
+                    started_pid(l, node).is_some_and(|p| p != target)
+                });
+                if back.is_some() {
+                    recovered_after = Some(injected.elapsed());
+                }
+            }
+            Fault::KillRepeatedly => {
+                let mut target = target;
+                loop {
+                    signal(target, libc::SIGKILL);
+                    kills += 1;
+                    let next = launch.wait_for(Duration::from_secs(10), |l| {
+                        started_pid(l, node).is_some_and(|p| p != target)
+                            || l.contains("graph stopped")
+                    });
+                    match next.as_deref().and_then(|l| started_pid(l, node)) {
+                        Some(restarted) => {
+                            target = restarted;
+                            // Up and running before the next kill (weights loaded, ports
+                            // made), so each kill is a crash of a working node.
+                            std::thread::sleep(Duration::from_millis(500));
+                        }
+                        None => break,
+                    }
+                }
+            }
+        }
+    }
+    let exit = launch.finish(GRAPH_TIMEOUT);
+    let ended_after = injected.elapsed();
+    let orphans = launch
+        .seen
+        .iter()
+        .filter_map(|l| NODES.iter().find_map(|n| started_pid(l, n)))
+        .filter(|&p| process_alive(p))
+        .collect();
+    let files_after = iceoryx2_files();
+    let leftover = files_after
+        .into_iter()
+        .filter(|f| !files_before.contains(f))
+        .collect();
+    let summary = std::fs::read_to_string(&summary)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    Observed {
+        exit,
+        summary,
+        launch,
+        recovered_after,
+        ended_after,
+        orphans,
+        leftover,
+        kills,
+    }
+}
+
+/// One row: what must happen, checked against what did.
+struct Row {
+    fault: String,
+    expected: String,
+    observed: String,
+    recovery: String,
+    failures: Vec<String>,
+}
+
+fn check(failures: &mut Vec<String>, holds: bool, what: impl Into<String>) {
+    if !holds {
+        failures.push(what.into());
+    }
+}
+
+/// What the run without faults did: its decisions and the launcher's exit code.
+struct Baseline {
+    decisions: Vec<String>,
+    exit: Option<i32>,
+}
+
+fn judge(clock: Clock, node: &str, fault: Fault, o: &Observed, baseline: &Baseline) -> Row {
+    let mut f = Vec::new();
+    check(
+        &mut f,
+        o.ended_after < GRAPH_TIMEOUT,
+        format!("the graph did not end within {GRAPH_TIMEOUT:?}"),
+    );
+    check(
+        &mut f,
+        o.orphans.is_empty(),
+        format!("processes left: {:?}", o.orphans),
+    );
+    check(
+        &mut f,
+        o.leftover.is_empty(),
+        format!("iceoryx2 files left: {:?}", o.leftover),
+    );
+    check(
+        &mut f,
+        o.summary.is_some(),
+        "the policy wrote no summary (it must end its episode with a reason)",
+    );
+    let restarts = o.restarts(node);
+    let gave_up = o
+        .launcher_lines()
+        .any(|l| l.contains("gave up") && l.contains(&format!("node={node} ")));
+    let same = o.decisions() == baseline.decisions;
+    let check_as_without_the_fault = |f: &mut Vec<String>, o: &Observed, b: &Baseline| {
+        check(f, same, "decisions differ from the run without the fault");
+        check(
+            f,
+            o.exit == b.exit,
+            format!("exit {:?}, without the fault {:?}", o.exit, b.exit),
+        );
+    };
+    let check_graph_failed = |f: &mut Vec<String>, o: &Observed| {
+        check(
+            f,
+            o.exit == Some(1),
+            format!("exit {:?}, expected 1", o.exit),
+        );
+        check(
+            f,
+            o.ended_after < Duration::from_secs(20),
+            "the graph took more than 20 s to end",
+        );
+    };
+    let expected;
+    match (fault, node) {
+        (Fault::Stop, _) => {
+            check(&mut f, restarts == 0, format!("{restarts} restarts"));
+            if clock == Clock::Lockstep {
+                expected = "nothing is restarted; the episode goes on with the same decisions \
+                            as without the fault (lockstep waits for the stalled process)"
+                    .to_owned();
+                check_as_without_the_fault(&mut f, o, baseline);
+            } else {
+                expected = "nothing is restarted; the episode ends with an outcome and a reason"
+                    .to_owned();
+            }
+        }
+        (Fault::Kill, n) if PERCEPTION.contains(&n) => {
+            check(
+                &mut f,
+                restarts == 1,
+                format!("{restarts} restarts, expected 1"),
+            );
+            if clock == Clock::Lockstep {
+                expected = "restarted once; the restarted node gets the frame it died holding \
+                            from its upstream (latched topics) and the episode goes on with the \
+                            same decisions"
+                    .to_owned();
+                check_as_without_the_fault(&mut f, o, baseline);
+            } else {
+                expected = "restarted once; frames flow again and the episode ends with an \
+                            outcome and a reason, never a perception-deadline abort"
+                    .to_owned();
+                check(
+                    &mut f,
+                    !o.policy_reason().contains("perception deadline"),
+                    "the policy waited for perception past its deadline",
+                );
+            }
+        }
+        (Fault::KillRepeatedly, n) if PERCEPTION.contains(&n) => {
+            expected = format!(
+                "restarted {MAX_RESTARTS} times with backoff, then the supervisor gives up and \
+                 stops the graph (status failure, reason naming the node)"
+            );
+            check(
+                &mut f,
+                restarts == MAX_RESTARTS as usize,
+                format!("{restarts} restarts, expected {MAX_RESTARTS}"),
+            );
+            check(&mut f, gave_up, "no \"gave up\" line");
+            check(
+                &mut f,
+                o.exit == Some(1),
+                format!("exit {:?}, expected 1", o.exit),
+            );
+            check(
+                &mut f,
+                o.graph_reason().contains(&format!("node \"{n}\"")),
+                "the graph's reason does not name the node",
+            );
+        }
+        (Fault::Kill | Fault::KillRepeatedly, "sim") => {
+            expected = "restarted (a fresh scene); the policy aborts the episode at the new \
+                        driver's first state (driver time went back) and the graph ends"
+                .to_owned();
+            check(
+                &mut f,
+                o.policy_reason().contains("driver restarted")
+                    || (fault == Fault::KillRepeatedly && gave_up),
+                "the policy did not end the episode on the driver restart",
+            );
+            check_graph_failed(&mut f, o);
+        }
+        (_, n) => {
+            // policy, trajectory: restart = never, on_exit = stop-graph.
+            expected = format!(
+                "not restarted (restart = never): the supervisor stops the graph, status \
+                 failure, reason naming {n}; {}{}",
+                if n == "policy" {
+                    "the trajectory brakes a running motion (asserted in tests/tests/episode.rs)"
+                } else {
+                    "the policy ends its episode with a reason"
+                },
+                if fault == Fault::KillRepeatedly {
+                    "; nothing is left to kill a second time"
+                } else {
+                    ""
+                }
+            );
+            check(&mut f, restarts == 0, format!("{restarts} restarts"));
+            check_graph_failed(&mut f, o);
+            check(
+                &mut f,
+                o.graph_reason().contains(n) && o.graph_reason().contains("signal 9"),
+                "the graph's reason does not name the killed node",
+            );
+            if n == "policy" {
+                // The policy's summary dies with it.
+                f.retain(|e| !e.starts_with("the policy wrote no summary"));
+            }
+        }
+    }
+    let observed = format!(
+        "{} kill(s), {} restart(s){}; {}; exit {}; episode {}: {}{}",
+        o.kills,
+        restarts,
+        if gave_up { ", gave up" } else { "" },
+        if same {
+            "same decisions"
+        } else {
+            "other decisions"
+        },
+        o.exit.map_or("none".into(), |c| c.to_string()),
+        o.outcome(),
+        o.policy_reason(),
+        if o.orphans.is_empty() && o.leftover.is_empty() {
+            "; nothing left behind"
+        } else {
+            "; LEFT BEHIND"
+        }
+    );
+    Row {
+        fault: format!("{node}: {}", fault.describe()),
+        expected,
+        observed,
+        recovery: match o.recovered_after {
+            Some(d) => format!("{:.1} s", d.as_secs_f64()),
+            None => format!("ended after {:.1} s", o.ended_after.as_secs_f64()),
+        },
+        failures: f,
+    }
+}
+
+fn fault_table(clock: Clock) {
+    let _one = ONE_GRAPH_AT_A_TIME
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    let baseline_run = run_case(clock, None, Fault::Kill);
+    let baseline = Baseline {
+        decisions: baseline_run.decisions(),
+        exit: baseline_run.exit,
+    };
+    assert!(
+        !baseline.decisions.is_empty(),
+        "the run without faults decided nothing:\n{}",
+        baseline_run.launch.transcript()
+    );
+    drop(baseline_run);
+    let mut rows = Vec::new();
+    let mut transcripts = Vec::new();
+    for node in NODES {
+        let never_restarted = matches!(node, "policy" | "trajectory");
+        for fault in [Fault::Kill, Fault::Stop, Fault::KillRepeatedly] {
+            if fault == Fault::KillRepeatedly && never_restarted {
+                // restart = never: the first kill ends the graph, so this row is judged on
+                // the SIGKILL run.
+                continue;
+            }
+            let o = run_case(clock, Some(node), fault);
+            let mut judged = vec![judge(clock, node, fault, &o, &baseline)];
+            if fault == Fault::Kill && never_restarted {
+                let mut again = judge(clock, node, Fault::KillRepeatedly, &o, &baseline);
+                again.observed = format!("(the SIGKILL run) {}", again.observed);
+                judged.push(again);
+            }
+            if judged.iter().any(|r| !r.failures.is_empty()) {
+                transcripts.push((judged[0].fault.clone(), o.launch.transcript()));
+            }
+            rows.extend(judged);
+        }
+    }
+    println!("\n### {clock:?}\n");
+    println!("| fault | expected | observed | time to recover | holds |");
+    println!("|---|---|---|---|---|");
+    for r in &rows {
+        println!(
+            "| {} | {} | {} | {} | {} |",
+            r.fault,
+            r.expected,
+            r.observed,
+            r.recovery,
+            if r.failures.is_empty() {
+                "yes".to_owned()
+            } else {
+                format!("**no**: {}", r.failures.join("; "))
+            }
+        );
+    }
+    let failed: Vec<_> = rows.iter().filter(|r| !r.failures.is_empty()).collect();
+    if !failed.is_empty() {
+        for (fault, transcript) in &transcripts {
+            eprintln!("===== {fault}\n{transcript}");
+        }
+        panic!(
+            "{} of {} rows do not hold: {}",
+            failed.len(),
+            rows.len(),
+            failed
+                .iter()
+                .map(|r| format!("{} ({})", r.fault, r.failures.join("; ")))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        );
+    }
+}
+
+#[test]
+fn fault_table_lockstep_every_process_killed_stopped_and_killed_repeatedly() {
+    fault_table(Clock::Lockstep);
+}
+
+#[test]
+fn fault_table_realtime_every_process_killed_stopped_and_killed_repeatedly() {
+    fault_table(Clock::Realtime);
+}
