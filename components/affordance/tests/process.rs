@@ -267,12 +267,28 @@ fn affordance_pairs_parts_with_their_cloud_and_drops_unpaired_parts() {
     assert_eq!(out.header().driver_time_ns, 444);
     drop(out);
 
+    // Parts waiting for a cloud that a newer cloud overtook: their own will not come.
+    let seq_e = seq_d + 1;
+    up.parts(ha, &ia, seq_e, 95_000_000, 555);
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(node.stderr().matches("not in the ring").count(), 3);
+    // The sequence the parts named, but a later capture: not their cloud.
+    assert_eq!(up.cloud(&cloud_a, 99_000_000, 666), seq_e);
+    unpaired_logged(&node, 4);
+    assert!(
+        node.stderr().contains("a newer cloud came instead"),
+        "{}",
+        node.stderr()
+    );
+    assert!(up.out.receive().expect("receive").is_none());
+
     wait_for_log(&node, "affordance summary");
     let (report, stderr): (NodeReport, String) = node.stop();
     println!("{report}");
+    assert_eq!(report.parts, 8, "every parts message counted: {report}");
     assert_eq!(report.published, 4);
     assert_eq!(report.oracle, 4);
-    assert_eq!(report.unpaired, 3, "{report}");
+    assert_eq!(report.unpaired, 4, "{report}");
     assert_eq!(report.skipped, 0, "{report}");
     assert!(stderr.contains("not in the ring"), "{stderr}");
     assert!(stderr.contains("affordance summary"), "{stderr}");
