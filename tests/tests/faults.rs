@@ -1,8 +1,8 @@
-//! Fault injection on the launched main graph (`launch/sim.toml`, a smaller camera and a
-//! 3-step budget): every process × {SIGKILL, SIGSTOP for 2 s, killed again and again},
-//! in lockstep and in realtime. Each case states what must happen and asserts it; every case
-//! also asserts the graph ended on its own, no process of it is left, and `/dev/shm` holds
-//! the files it held before. The table (fault, expected, observed, time to recover) is
+//! Fault injection on the launched main graph (`launch/sim.toml`, a smaller camera, a 3-step
+//! budget, 2 in realtime): every process × {SIGKILL, SIGSTOP for 2 s, killed again and
+//! again}, in lockstep and in realtime. Each case states what must happen and asserts it;
+//! every case also asserts the graph ended on its own, no process of it is left, and
+//! `/dev/shm` holds the files it held before. The table (fault, expected, observed, time to recover) is
 //! printed whether the rows hold or not, and docs/reliability.md keeps a copy.
 //!
 //! The fault lands mid-episode: when the policy starts its second step. In lockstep a
@@ -66,7 +66,7 @@ impl Fault {
 }
 
 /// The fault graph: the main graph with a 400×400 camera (a quarter of the rendering), three
-/// steps, a short perception deadline (a lost frame shows as an abort in seconds, not
+/// steps (two in realtime), a short perception deadline (a lost frame shows as an abort in seconds, not
 /// minutes) and a restart budget of two.
 fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
     let mut doc = sim_launch(summary);
@@ -87,6 +87,10 @@ fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
     }
     if clock == Clock::Realtime {
         make_realtime(&mut doc);
+        // The fault lands at step 2 and the rows ask only for an episode that ends with an
+        // outcome: the step after it would add wall time (realtime motions take seconds), not
+        // information.
+        node_settings(&mut doc, "policy").insert("step_budget".into(), 2.into());
     }
     doc
 }
