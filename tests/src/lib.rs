@@ -327,3 +327,16 @@ pub fn make_realtime(doc: &mut toml::Table) {
     // realtime) fails its step after this instead of holding the episode for the default 120 s.
     p.insert("motion_deadline_s".into(), 10.0.into());
 }
+
+/// A count from the environment variable `name` (how long or how many times a bounded test
+/// runs), `default` when unset. A value that is not a number stops the test naming the
+/// variable, rather than silently running the default.
+pub fn env_count(name: &str, default: u64) -> u64 {
+    match std::env::var(name) {
+        Err(_) => default,
+        Ok(v) => v
+            .trim()
+            .parse()
+            .unwrap_or_else(|e| panic!("{name}={v:?} is not a whole number: {e}")),
+    }
+}

@@ -23,11 +23,7 @@ use proptest::test_runner::{Config, TestCaseError, TestRunner};
 const HANG: Duration = Duration::from_secs(20);
 
 fn scale() -> u32 {
-    std::env::var("PARTA_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1)
-        .max(1)
+    parta_e2e::env_count("PARTA_FUZZ_CASES", 1).clamp(1, u64::from(u32::MAX)) as u32
 }
 
 /// Runs `test` on `cases × PARTA_FUZZ_CASES` inputs drawn from `strategy`; `test` says

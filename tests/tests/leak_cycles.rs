@@ -16,10 +16,7 @@ use parta_e2e::{
 static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn cycles() -> usize {
-    std::env::var("PARTA_LEAK_CYCLES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(10)
+    parta_e2e::env_count("PARTA_LEAK_CYCLES", 10) as usize
 }
 
 fn all_dead(pids: &[i32]) -> bool {

@@ -22,10 +22,7 @@ const WARM_UP: Duration = Duration::from_secs(30);
 const SAMPLE_EVERY: Duration = Duration::from_secs(5);
 
 fn soak_seconds() -> u64 {
-    std::env::var("PARTA_SOAK_S")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(120)
+    parta_e2e::env_count("PARTA_SOAK_S", 120)
 }
 
 /// Resident set size of `pid` in kB.
