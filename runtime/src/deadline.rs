@@ -12,6 +12,7 @@ use crate::{Publisher, Runtime, RuntimeError, now_ns};
 pub struct HealthReporter {
     publisher: Publisher<HealthTopic>,
     node: [u8; parta_schemas::WIRE_NAME_LEN],
+    clock: parta_schemas::GraphClock,
 }
 
 impl HealthReporter {
@@ -20,6 +21,7 @@ impl HealthReporter {
         Ok(Self {
             publisher: rt.publisher::<HealthTopic>().create()?,
             node: wire_name(rt.name()),
+            clock: rt.clock(),
         })
     }
 
@@ -28,6 +30,7 @@ impl HealthReporter {
             node: self.node,
             subject: wire_name(subject),
             kind: kind as u8,
+            clock: self.clock as u8,
             deadline_misses: misses,
             invalid_messages: invalid,
             pid: std::process::id(),
@@ -48,16 +51,22 @@ pub struct DeadlineMonitor {
     health: Option<HealthReporter>,
     misses: u64,
     invalid: u64,
+    last_heartbeat: Option<std::time::Instant>,
 }
 
 impl DeadlineMonitor {
-    /// A monitor that reports through `health` (or only logs, when `None`).
+    /// A monitor that reports through `health` (or only logs, when `None`). With a reporter
+    /// it announces the node at once (a heartbeat: the node's name, pid and clock), so an
+    /// observer learns of every node that started, also of one that never beats again.
     pub fn new(health: Option<HealthReporter>) -> Self {
-        Self {
+        let mut monitor = Self {
             health,
             misses: 0,
             invalid: 0,
-        }
+            last_heartbeat: None,
+        };
+        monitor.heartbeat();
+        monitor
     }
 
     /// Records that `subject` (a topic or stage) missed `deadline`.
@@ -88,8 +97,17 @@ impl DeadlineMonitor {
     /// Publishes a heartbeat with the running counters.
     pub fn heartbeat(&mut self) {
         let (misses, invalid) = (self.misses, self.invalid);
+        self.last_heartbeat = Some(std::time::Instant::now());
         if let Some(health) = &mut self.health {
             health.publish(HealthKind::Heartbeat, "", misses, invalid);
+        }
+    }
+
+    /// Publishes a heartbeat if the last one is `period` old: for loops that wake often and
+    /// keep no report timer of their own.
+    pub fn heartbeat_every(&mut self, period: Duration) {
+        if self.last_heartbeat.is_none_or(|t| t.elapsed() >= period) {
+            self.heartbeat();
         }
     }
 

@@ -19,6 +19,15 @@ pub enum RuntimeError {
         /// iceoryx2's error, formatted.
         detail: String,
     },
+    /// A WaitSet could not be created, attach something, or wait.
+    #[error("waitset: {what}: {source}")]
+    WaitSet {
+        /// What was attached or done ("waiting", a topic name, "an interval").
+        what: &'static str,
+        /// iceoryx2's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// The settings handed over by the launcher could not be parsed.
     #[error("settings of node {node:?} (env {env}): {detail}")]
     Settings {

@@ -23,6 +23,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use parta_schemas::GraphClock;
 use serde::Deserialize;
 use toml::Spanned;
 
@@ -78,6 +79,7 @@ struct RawGraph {
     name: Spanned<String>,
     namespace: Option<Spanned<String>>,
     shutdown_timeout_ms: Option<Spanned<i64>>,
+    clock: Option<Spanned<String>>,
     #[serde(default)]
     env: BTreeMap<String, String>,
     #[serde(default)]
@@ -143,6 +145,9 @@ pub struct LaunchFile {
     pub namespace: String,
     /// Total time a shutdown may take before what is left is killed (default 5 s).
     pub shutdown_timeout: Duration,
+    /// What paces the graph (`clock = "lockstep" | "realtime"`, default realtime), handed to
+    /// every node in `PARTA_CLOCK`.
+    pub clock: GraphClock,
     /// Environment for every node.
     pub env: BTreeMap<String, String>,
     /// Graph-wide settings, handed to every process in `PARTA_GRAPH_SETTINGS`.
@@ -150,6 +155,9 @@ pub struct LaunchFile {
     /// Nodes in start order (dependencies first, then file order).
     pub nodes: Vec<NodeSpec>,
 }
+
+/// The node-settings key no node may use: the graph's clock is set once, in `[graph]`.
+pub const CLOCK_KEY: &str = "clock";
 
 /// Environment variable carrying graph-wide settings (TOML) to every node.
 pub const GRAPH_SETTINGS_ENV: &str = "PARTA_GRAPH_SETTINGS";
@@ -250,6 +258,14 @@ impl LaunchFile {
             Duration::from_secs(5),
         )?;
 
+        let clock = match &graph.clock {
+            None => GraphClock::Realtime,
+            Some(text) => text
+                .get_ref()
+                .parse()
+                .map_err(|m| at.error(Some(text.span()), "graph.clock", m))?,
+        };
+
         if raw.node.is_empty() {
             return Err(at.error(Some(raw.graph.span()), "node", "the graph has no [[node]]"));
         }
@@ -290,6 +306,13 @@ impl LaunchFile {
                     ),
                 )
             })?;
+            if node.settings.contains_key(CLOCK_KEY) {
+                return Err(at.error(
+                    Some(spanned.span()),
+                    &field("settings.clock"),
+                    "the clock is the graph's, one for every node: set `clock` in [graph]",
+                ));
+            }
             let max_restarts = match &node.max_restarts {
                 None => 5,
                 Some(v) if *v.get_ref() < 0 || *v.get_ref() > u32::MAX as i64 => {
@@ -349,6 +372,7 @@ impl LaunchFile {
             name,
             namespace,
             shutdown_timeout,
+            clock,
             env: graph.env.clone(),
             settings: graph.settings.clone(),
             nodes,
@@ -492,6 +516,7 @@ rate_hz = 30
         assert_eq!(source.max_restarts, 3);
         assert_eq!(source.backoff, Duration::from_millis(50));
         assert_eq!(source.settings["rate_hz"].as_integer(), Some(30));
+        assert_eq!(graph.clock, GraphClock::Realtime, "the default clock");
         assert!(source.executable.ends_with("sh"));
         assert_eq!(graph.nodes[1].restart, RestartPolicy::Never);
     }
@@ -567,6 +592,15 @@ rate_hz = 30
             "graph.namespace"
         );
         assert_eq!(error_of("[graph]\nname = \"t\"\n").field, "node");
+        let lockstep = GOOD.replace("name = \"t\"", "name = \"t\"\nclock = \"lockstep\"");
+        assert_eq!(parse(&lockstep).expect("valid").clock, GraphClock::Lockstep);
+        let typo = error_of(&GOOD.replace("name = \"t\"", "name = \"t\"\nclock = \"lockstop\""));
+        assert_eq!((typo.field.as_str(), typo.line), ("graph.clock", 4));
+        assert!(typo.message.contains("\"lockstop\""), "{typo}");
+        let per_node =
+            error_of(&GOOD.replace("rate_hz = 30", "rate_hz = 30\nclock = \"lockstep\""));
+        assert_eq!(per_node.field, "node[1].settings.clock");
+        assert!(per_node.message.contains("[graph]"), "{per_node}");
         assert_eq!(error_of("[graph]\n").field, "name");
         assert_eq!(error_of("[graph\nname=1").field, "syntax");
         assert_eq!(

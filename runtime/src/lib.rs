@@ -7,9 +7,12 @@
 //! - [`Publisher`] / [`Subscriber`]: typed, zero-copy publish-subscribe over a
 //!   [`Topic`](parta_schemas::Topic), stamping headers on send, validating and recording per-hop
 //!   and end-to-end latency on receive, and waking subscribers through iceoryx2 events;
-//! - [`WaitSet`]: event-driven waiting with deadlines and intervals (never busy polling), which
-//!   also returns on SIGINT/SIGTERM so every process shuts down gracefully; [`Ticker`] for
-//!   control loops that need sub-millisecond periods;
+//! - [`EventLoop`]: event-driven waiting on subscribers, deadlines and intervals (never busy
+//!   polling), which also returns on SIGINT/SIGTERM so every process shuts down gracefully;
+//!   [`Ticker`] for control loops that need sub-millisecond periods;
+//! - [`kit`], the node kit: [`EventLoop`] (the WaitSet every node waits on),
+//!   [`FrameTimer`], [`SendLatch`], and [`Subscriber::next_valid`] /
+//!   [`Subscriber::newest_valid`], which count invalid messages on `health`;
 //! - [`DeadlineMonitor`] and [`HealthReporter`]: count missed deadlines, log them and publish
 //!   them on the `health` service;
 //! - [`telemetry`]: tracing setup (env filter, optional Chrome/Perfetto trace file);
@@ -31,21 +34,19 @@
 //!
 //! publisher.publish_copy(Default::default(), &[RobotState::default()], parta_runtime::now_ns())?;
 //!
-//! let waitset = parta_runtime::waitset()?;
-//! let guard = waitset.attach_notification(subscriber.listener())?;
+//! let events = parta_runtime::EventLoop::new()?;
+//! let on_state = events.on_message(&subscriber)?;
+//! let mut monitor = parta_runtime::DeadlineMonitor::new(None);
 //! let mut received = 0;
-//! waitset.wait_and_process_once_with_timeout(
-//!     |id| {
-//!         if id.has_event_from(&guard) {
-//!             while let Ok(Some(sample)) = subscriber.receive() {
-//!                 assert_eq!(sample.payload().len(), 1);
-//!                 received += 1;
-//!             }
+//! events.run(None, |woken| {
+//!     if woken.by(&on_state) {
+//!         while let Some(sample) = subscriber.next_valid(&mut monitor) {
+//!             assert_eq!(sample.payload().len(), 1);
+//!             received += 1;
 //!         }
-//!         parta_runtime::CallbackProgression::Continue
-//!     },
-//!     std::time::Duration::from_secs(1),
-//! )?;
+//!     }
+//!     parta_runtime::CallbackProgression::Stop
+//! })?;
 //! assert_eq!(received, 1);
 //! # Ok(())
 //! # }
@@ -54,6 +55,7 @@
 mod clock;
 mod deadline;
 mod error;
+pub mod kit;
 pub mod latency;
 pub mod launch;
 mod node;
@@ -68,8 +70,9 @@ pub use deadline::{DeadlineMonitor, HealthReporter};
 pub use error::RuntimeError;
 pub use iceoryx2::prelude::CallbackProgression;
 pub use iceoryx2::waitset::WaitSetRunResult;
+pub use kit::{EventLoop, FrameTimer, SendLatch, Stopped, Waited, Wake, Woken};
 pub use latency::{LatencyRecorder, LatencySummary};
-pub use node::{Runtime, RuntimeBuilder, WaitSet, run_waitset, waitset};
+pub use node::{Runtime, RuntimeBuilder, clock_from_env};
 pub use pubsub::{
     LATE_SUBSCRIBER_CHECK, Publisher, PublisherBuilder, ReceiveError, Received, SendError,
     Subscriber, SubscriberBuilder, SubscriberStats, qos,

@@ -1,39 +1,17 @@
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
-use parta_schemas::{Topic, names};
+use parta_schemas::{GraphClock, Topic, names};
 use tracing::{debug, info};
 
 use crate::{Ipc, PublisherBuilder, RuntimeError, SubscriberBuilder};
 
-/// iceoryx2's WaitSet over parta's service flavour: attach subscribers' listeners
-/// (notifications, deadlines) and intervals, then wait. It returns
-/// `WaitSetRunResult::TerminationRequest` once SIGINT/SIGTERM arrived, which is how processes
-/// shut down, and `WaitSetRunResult::Interrupt` when any signal cut a wait short (SIGCONT after
-/// a SIGSTOP, a debugger, a profiler), which is no reason to stop: wait again
-/// ([`run_waitset`] does), and a termination signal shows as `TerminationRequest` then.
-pub type WaitSet = iceoryx2::waitset::WaitSet<Ipc>;
-
-/// Runs `waitset`'s event loop until a termination request or the callback's
-/// `CallbackProgression::Stop`; a wait a signal merely interrupted is resumed. A node that was
-/// stopped (SIGSTOP) and continued goes on where it was.
-pub fn run_waitset(
-    waitset: &WaitSet,
-    mut on_event: impl FnMut(iceoryx2::waitset::WaitSetAttachmentId<Ipc>) -> CallbackProgression,
-) -> Result<WaitSetRunResult, iceoryx2::waitset::WaitSetRunError> {
-    loop {
-        match waitset.wait_and_process(&mut on_event)? {
-            WaitSetRunResult::Interrupt => continue,
-            done => return Ok(done),
-        }
+/// The graph clock `$PARTA_CLOCK` names; realtime when it is unset (a node started by hand
+/// next to hardware).
+pub fn clock_from_env() -> Result<GraphClock, String> {
+    match std::env::var(names::CLOCK_ENV) {
+        Ok(text) => text.parse(),
+        Err(std::env::VarError::NotPresent) => Ok(GraphClock::Realtime),
+        Err(e) => Err(e.to_string()),
     }
-}
-
-/// Creates a WaitSet that reports termination requests instead of letting them kill the process.
-pub fn waitset() -> Result<WaitSet, RuntimeError> {
-    WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
-        .create::<Ipc>()
-        .map_err(|e| RuntimeError::ipc("waitset", "", e))
 }
 
 /// One parta process's connection to the graph: an iceoryx2 node plus the graph namespace.
@@ -42,15 +20,17 @@ pub struct Runtime {
     namespace: String,
     name: String,
     settings: toml::Table,
+    clock: GraphClock,
 }
 
 /// Configures a [`Runtime`]. Defaults come from the environment the launcher sets
-/// (`PARTA_NAMESPACE`, `PARTA_NODE_NAME`, `PARTA_SETTINGS`), so a process started by
-/// `parta launch` and one started by hand with the same variables behave alike.
+/// (`PARTA_NAMESPACE`, `PARTA_NODE_NAME`, `PARTA_SETTINGS`, `PARTA_CLOCK`), so a process
+/// started by `parta launch` and one started by hand with the same variables behave alike.
 pub struct RuntimeBuilder {
     name: String,
     namespace: Option<String>,
     settings: Option<String>,
+    clock: Option<GraphClock>,
 }
 
 impl RuntimeBuilder {
@@ -63,6 +43,12 @@ impl RuntimeBuilder {
     /// Overrides the settings (TOML text; default: `$PARTA_SETTINGS`, else empty).
     pub fn settings(mut self, toml_text: &str) -> Self {
         self.settings = Some(toml_text.to_owned());
+        self
+    }
+
+    /// Overrides the graph clock (default: `$PARTA_CLOCK`, else realtime).
+    pub fn clock(mut self, clock: GraphClock) -> Self {
+        self.clock = Some(clock);
         self
     }
 
@@ -88,6 +74,15 @@ impl RuntimeBuilder {
                 detail: e.to_string(),
             })?;
 
+        let clock = match self.clock {
+            Some(clock) => clock,
+            None => clock_from_env().map_err(|detail| RuntimeError::Settings {
+                node: name.clone(),
+                env: names::CLOCK_ENV,
+                detail,
+            })?,
+        };
+
         iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Warn);
         let node_name = NodeName::new(&name).map_err(|e| RuntimeError::InvalidName {
             name: name.clone(),
@@ -109,12 +104,13 @@ impl RuntimeBuilder {
                 "removed resources of dead nodes"
             );
         }
-        debug!(%name, %namespace, "runtime up");
+        debug!(%name, %namespace, clock = clock.as_str(), "runtime up");
         Ok(Runtime {
             node,
             namespace,
             name,
             settings,
+            clock,
         })
     }
 }
@@ -126,7 +122,13 @@ impl Runtime {
             name: name.to_owned(),
             namespace: None,
             settings: None,
+            clock: None,
         }
+    }
+
+    /// The graph's clock: what paces this node (see [`GraphClock`]).
+    pub fn clock(&self) -> GraphClock {
+        self.clock
     }
 
     /// The node's name.

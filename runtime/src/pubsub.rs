@@ -2,7 +2,7 @@
 //!
 //! A topic is two iceoryx2 services: publish-subscribe `{ns}/{topic}` carrying
 //! `[T::Item]` with `T::Header` as user header, and event `{ns}/{topic}/~event`, which the
-//! publisher notifies after each send so subscribers sleep in a [`WaitSet`](crate::WaitSet)
+//! publisher notifies after each send so subscribers sleep in a [`EventLoop`](crate::EventLoop)
 //! instead of polling. The subscriber reads the publisher's shared memory in place: nothing on
 //! the way copies or serializes the payload.
 
@@ -17,11 +17,11 @@ use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use parta_schemas::{Stamped, Topic, ValidationError};
-use tracing::{debug, warn};
+use tracing::{debug, error, warn};
 
 use iceoryx2::identifiers::UniquePublisherId;
 
-use crate::{Ipc, LatencyRecorder, LatencySummary, Runtime, RuntimeError, now_ns};
+use crate::{DeadlineMonitor, Ipc, LatencyRecorder, LatencySummary, Runtime, RuntimeError, now_ns};
 
 /// Service settings every parta topic is created with (one place, so raw iceoryx2 peers such
 /// as `parta bench ipc` can match them).
@@ -369,12 +369,45 @@ impl<'rt, T: Topic> SubscriberBuilder<'rt, T> {
             .map_err(|e| RuntimeError::ipc("subscriber", &name, e))?;
         Ok(Subscriber {
             inner,
+            data,
+            publishers: Cell::new(PublisherPids::default()),
             listener,
             newest_only: self.newest_only,
             latency: RefCell::new(LatencyRecorder::new()),
             counters: Cell::new(Counters::default()),
         })
     }
+}
+
+/// Publishers whose processes [`Subscriber::live_publishers`] checks.
+const TRACKED_PUBLISHERS: usize = 8;
+
+/// The processes of a topic's registered publishers, as last read.
+#[derive(Clone, Copy)]
+struct PublisherPids {
+    /// The registered count when the pids were read (`usize::MAX`: never read).
+    registered: usize,
+    pids: [i32; TRACKED_PUBLISHERS],
+    tracked: usize,
+}
+
+impl Default for PublisherPids {
+    fn default() -> Self {
+        Self {
+            registered: usize::MAX,
+            pids: [0; TRACKED_PUBLISHERS],
+            tracked: 0,
+        }
+    }
+}
+
+fn process_alive(pid: i32) -> bool {
+    if pid <= 0 {
+        return false;
+    }
+    // SAFETY: signal 0 performs only the existence and permission check.
+    let rc = unsafe { libc::kill(pid, 0) };
+    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
 }
 
 /// A received, validated message. Holding it keeps the publisher's memory borrowed; drop it
@@ -435,6 +468,9 @@ struct Counters {
 /// its listener stays attached; the counters live in cells (single-threaded, never a lock).
 pub struct Subscriber<T: Topic> {
     inner: iceoryx2::port::subscriber::Subscriber<Ipc, [T::Item], T::Header>,
+    /// The service, for its publisher list ([`Subscriber::live_publishers`]).
+    data: DataService<T>,
+    publishers: Cell<PublisherPids>,
     /// None for polling subscribers (see [`SubscriberBuilder::polling`]).
     listener: Option<Listener<Ipc>>,
     /// See [`SubscriberBuilder::newest_only`].
@@ -444,7 +480,7 @@ pub struct Subscriber<T: Topic> {
 }
 
 impl<T: Topic> Subscriber<T> {
-    /// The listener to attach to a [`WaitSet`](crate::WaitSet) (as notification or deadline).
+    /// The listener to attach to a [`EventLoop`](crate::EventLoop) (as notification or deadline).
     ///
     /// # Panics
     /// For a subscriber built with [`SubscriberBuilder::polling`], which has none: attaching
@@ -541,6 +577,91 @@ impl<T: Topic> Subscriber<T> {
             (None, Some(e)) => Err(e),
             (None, None) => Ok(None),
         }
+    }
+
+    /// The next queued valid message: invalid ones are dropped, counted on `monitor` (and so
+    /// on `health`) and skipped. Only a transport failure is returned.
+    pub fn try_next_valid(
+        &self,
+        monitor: &mut DeadlineMonitor,
+    ) -> Result<Option<Received<T>>, ReceiveError> {
+        loop {
+            match self.receive() {
+                Err(ReceiveError::Invalid(e)) => monitor.invalid_message(T::NAME, &e),
+                other => return other,
+            }
+        }
+    }
+
+    /// [`try_next_valid`](Self::try_next_valid) for loops that drain a queue
+    /// (`while let Some(m) = sub.next_valid(&mut monitor)`): a transport failure is logged and
+    /// ends the drain; the next wake tries again.
+    pub fn next_valid(&self, monitor: &mut DeadlineMonitor) -> Option<Received<T>> {
+        self.try_next_valid(monitor).unwrap_or_else(|e| {
+            error!(topic = T::NAME, "{e}");
+            None
+        })
+    }
+
+    /// The newest queued valid message, older ones skipped (as [`receive_latest`]) and invalid
+    /// ones counted on `monitor`; a transport failure is logged.
+    ///
+    /// [`receive_latest`]: Self::receive_latest
+    pub fn newest_valid(&self, monitor: &mut DeadlineMonitor) -> Option<Received<T>> {
+        loop {
+            match self.receive_latest() {
+                Ok(newest) => return newest,
+                // The invalid one is gone from the queue; a valid one may be behind it.
+                Err(ReceiveError::Invalid(e)) => monitor.invalid_message(T::NAME, &e),
+                Err(e) => {
+                    error!(topic = T::NAME, "{e}");
+                    return None;
+                }
+            }
+        }
+    }
+
+    /// How many processes that publish on this topic are alive. A publisher whose process
+    /// was killed stays registered until someone cleans up dead nodes (the supervisor at
+    /// graph stop, or a node that starts), so the registered count alone overstates it; each
+    /// registered publisher's process (its pid is in iceoryx2's node id) is checked with
+    /// `kill(pid, 0)`, one syscall without allocation. The pids are re-read (iceoryx2's
+    /// snapshot allocates) only when the registered count changed since the last call, or
+    /// when none of the known ones is alive.
+    ///
+    /// Limits: a killed process not yet reaped by its parent (a zombie) counts as alive; pids
+    /// are this host's, as iceoryx2 is host-local; at most 8 are tracked.
+    pub fn live_publishers(&self) -> usize {
+        let count = self.data.dynamic_config().number_of_publishers();
+        let live = self.live_tracked_publishers(count, false);
+        if live == 0 && count > 0 {
+            // A publisher may have been replaced between two looks (a restart: the dead one
+            // cleaned up, a new one registered, the count unchanged): read the pids again.
+            return self.live_tracked_publishers(count, true);
+        }
+        live
+    }
+
+    fn live_tracked_publishers(&self, count: usize, reread: bool) -> usize {
+        let mut watch = self.publishers.get();
+        if reread || count != watch.registered {
+            watch.registered = count;
+            watch.tracked = 0;
+            self.data.dynamic_config().list_publishers(|details| {
+                if let Ok(pid) = details.node_id.pid::<Ipc>()
+                    && watch.tracked < watch.pids.len()
+                {
+                    watch.pids[watch.tracked] = pid.value();
+                    watch.tracked += 1;
+                }
+                CallbackProgression::Continue
+            });
+            self.publishers.set(watch);
+        }
+        watch.pids[..watch.tracked]
+            .iter()
+            .filter(|&&pid| process_alive(pid))
+            .count()
     }
 
     /// Counters and latency so far.

@@ -90,6 +90,11 @@ where
             }
         };
     }
+    if let Err(e) = crate::clock_from_env() {
+        // The graph's clock is configuration too: a typo there must not restart the node.
+        eprintln!("error: node {node:?}: {}: {e}", names::CLOCK_ENV);
+        return ExitCode::from(CONFIG_ERROR_EXIT);
+    }
     let _telemetry = crate::telemetry::init(name);
     let settings = match checked {
         Ok(settings) => settings,

@@ -276,6 +276,7 @@ impl Supervisor {
             .envs(&spec.env)
             .env(names::NAMESPACE_ENV, &self.namespace)
             .env(names::NODE_NAME_ENV, &spec.name)
+            .env(names::CLOCK_ENV, self.graph.clock.as_str())
             .env(
                 names::SETTINGS_ENV,
                 toml::to_string(&spec.settings).unwrap_or_default(),

@@ -8,19 +8,21 @@
 //!
 //! ```
 //! let ticker = parta_runtime::Ticker::new(std::time::Duration::from_millis(1)).unwrap();
-//! let waitset = parta_runtime::waitset().unwrap();
-//! let guard = waitset.attach_notification(&ticker).unwrap();
+//! let events = parta_runtime::EventLoop::new().unwrap();
+//! let tick = events.on_ticker(&ticker).unwrap();
 //! let mut ticks = 0;
-//! while ticks < 3 {
-//!     waitset
-//!         .wait_and_process_once(|id| {
-//!             if id.has_event_from(&guard) {
-//!                 ticks += ticker.take_expirations();
-//!             }
+//! events
+//!     .run(None, |woken| {
+//!         if woken.by(&tick) {
+//!             ticks += ticker.take_expirations();
+//!         }
+//!         if ticks >= 3 {
+//!             parta_runtime::CallbackProgression::Stop
+//!         } else {
 //!             parta_runtime::CallbackProgression::Continue
-//!         })
-//!         .unwrap();
-//! }
+//!         }
+//!     })
+//!     .unwrap();
 //! ```
 
 use std::time::Duration;

@@ -255,38 +255,73 @@ fn waitset_wakes_on_data_and_reports_missed_deadlines() {
     let rt = runtime("deadline");
     let mut publisher = rt.publisher::<RobotStateTopic>().create().expect("pub");
     let subscriber = rt.subscriber::<RobotStateTopic>().create().expect("sub");
-    let waitset = parta_runtime::waitset().expect("waitset");
-    let guard = waitset
-        .attach_deadline(subscriber.listener(), Duration::from_millis(30))
+    let events = parta_runtime::EventLoop::new().expect("event loop");
+    let states = events
+        .on_message_within(&subscriber, Duration::from_millis(30))
         .expect("attach");
+    let give_up = events.every(Duration::from_secs(2)).expect("attach");
 
-    let (mut woke_with_data, mut missed) = (false, false);
     publisher
         .publish_copy(PlainHeader::default(), &[RobotState::default()], now_ns())
         .expect("send");
-    waitset
-        .wait_and_process_once_with_timeout(
-            |id| {
-                woke_with_data |= id.has_event_from(&guard);
-                CallbackProgression::Continue
-            },
-            Duration::from_secs(1),
-        )
-        .expect("wait");
-    assert!(woke_with_data);
-    assert!(subscriber.receive().expect("ok").is_some());
-    assert!(subscriber.receive().expect("ok").is_none());
+    let mut seen = Vec::new();
+    let mut monitor = parta_runtime::DeadlineMonitor::new(None);
+    let stopped = events
+        .run(None, |woken| {
+            if woken.by(&states) {
+                while subscriber.next_valid(&mut monitor).is_some() {
+                    seen.push("data");
+                }
+            }
+            if woken.missed(&states) {
+                seen.push("missed");
+                return CallbackProgression::Stop;
+            }
+            if woken.by(&give_up) {
+                seen.push("gave up");
+                return CallbackProgression::Stop;
+            }
+            CallbackProgression::Continue
+        })
+        .expect("run");
+    assert_eq!(stopped, parta_runtime::Stopped::ByHandler);
+    assert_eq!(
+        seen,
+        ["data", "missed"],
+        "the message, then the deadline with nothing"
+    );
+}
 
-    waitset
-        .wait_and_process_once_with_timeout(
-            |id| {
-                missed |= id.has_missed_deadline(&guard);
-                CallbackProgression::Continue
-            },
-            Duration::from_secs(1),
-        )
-        .expect("wait");
-    assert!(missed, "no deadline miss reported with nothing published");
+#[test]
+fn event_loop_stops_on_the_stop_flag_and_names_its_topic_in_errors() {
+    let rt = runtime("stop-flag");
+    let subscriber = rt.subscriber::<RobotStateTopic>().create().expect("sub");
+    let events = parta_runtime::EventLoop::new().expect("event loop");
+    let _states = events.on_message(&subscriber).expect("attach");
+    let tick = events.every(Duration::from_millis(5)).expect("attach");
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let mut ticks = 0;
+    let stopped = events
+        .run(Some(&stop), |woken| {
+            if woken.by(&tick) {
+                ticks += 1;
+                if ticks == 3 {
+                    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .expect("run");
+    assert_eq!((stopped, ticks), (parta_runtime::Stopped::StopFlag, 3));
+    // The same subscriber twice is refused, naming the topic.
+    let e = events
+        .on_message(&subscriber)
+        .err()
+        .expect("attached twice");
+    assert!(
+        e.to_string().contains("robot/state"),
+        "the error names the topic: {e}"
+    );
 }
 
 #[test]

@@ -593,6 +593,54 @@ pub struct PartJointState {
     pub velocity: f64,
 }
 
+/// What paces a graph; one per graph (the launch file's `[graph] clock`), handed to every
+/// node by the launcher (`PARTA_CLOCK`) and reported by every node on `health`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u8)]
+pub enum GraphClock {
+    /// The wall clock: the driver runs at its own rate (real robots, the sim in realtime).
+    #[default]
+    Realtime = 1,
+    /// The driver steps only when a setpoint arrives; the trajectory paces the graph and
+    /// freezes the scene between motions, so episodes are deterministic (sim only).
+    Lockstep = 2,
+}
+
+impl GraphClock {
+    /// The name in launch files and `PARTA_CLOCK`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            GraphClock::Realtime => "realtime",
+            GraphClock::Lockstep => "lockstep",
+        }
+    }
+}
+
+impl core::str::FromStr for GraphClock {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "realtime" => Ok(GraphClock::Realtime),
+            "lockstep" => Ok(GraphClock::Lockstep),
+            other => Err(format!(
+                "unknown clock {other:?}: expected \"lockstep\" or \"realtime\""
+            )),
+        }
+    }
+}
+
+impl TryFrom<u8> for GraphClock {
+    type Error = u8;
+    fn try_from(value: u8) -> Result<Self, u8> {
+        match value {
+            1 => Ok(Self::Realtime),
+            2 => Ok(Self::Lockstep),
+            other => Err(other),
+        }
+    }
+}
+
 /// What a [`HealthReport`] reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u8)]
@@ -627,8 +675,10 @@ pub struct HealthReport {
     pub subject: [u8; WIRE_NAME_LEN],
     /// [`HealthKind`] as `u8`.
     pub kind: u8,
+    /// The clock the node runs on: [`GraphClock`] as `u8`.
+    pub clock: u8,
     /// Reserved, always 0.
-    pub reserved: [u8; 7],
+    pub reserved: [u8; 6],
     /// Deadline misses counted by this node since it started.
     pub deadline_misses: u64,
     /// Invalid messages dropped by this node since it started.

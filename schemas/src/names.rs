@@ -7,6 +7,9 @@ pub const NAMESPACE_ENV: &str = "PARTA_NAMESPACE";
 pub const NODE_NAME_ENV: &str = "PARTA_NODE_NAME";
 /// The environment variable through which the launcher hands a process its settings (TOML).
 pub const SETTINGS_ENV: &str = "PARTA_SETTINGS";
+/// The environment variable through which the launcher hands every process the graph's
+/// clock (`lockstep` or `realtime`, the launch file's `[graph] clock`).
+pub const CLOCK_ENV: &str = "PARTA_CLOCK";
 /// Namespace used when none is given.
 pub const DEFAULT_NAMESPACE: &str = "parta";
 

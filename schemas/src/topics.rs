@@ -338,6 +338,7 @@ impl Topic for HealthTopic {
         validate::schema_version(T, header.message())?;
         one_item(T, items)?;
         validate::enum_value::<HealthKind>(T, "kind", items[0].kind)?;
+        validate::enum_value::<GraphClock>(T, "clock", items[0].clock)?;
         for (field, name) in [("node", &items[0].node), ("subject", &items[0].subject)] {
             name_from_wire(name).map_err(|_| ValidationError::NotUtf8 { topic: T, field })?;
         }
@@ -704,6 +705,7 @@ mod tests {
         let health = HealthReport {
             node: wire_name("sensor"),
             kind: 7,
+            clock: GraphClock::Realtime as u8,
             ..Default::default()
         };
         assert!(matches!(
@@ -721,6 +723,21 @@ mod tests {
         };
         let e = HealthTopic::validate(&header, &[health]).expect_err("not UTF-8");
         assert_eq!(e.to_string(), "health: subject is not valid UTF-8");
+
+        let health = HealthReport {
+            subject: wire_name("policy/perception"),
+            clock: 0,
+            ..health
+        };
+        assert!(matches!(
+            HealthTopic::validate(&header, &[health]),
+            Err(ValidationError::UnknownEnum { field: "clock", .. })
+        ));
+        let lockstep = HealthReport {
+            clock: GraphClock::Lockstep as u8,
+            ..health
+        };
+        assert_eq!(HealthTopic::validate(&header, &[lockstep]), Ok(()));
     }
 
     #[test]

@@ -311,18 +311,19 @@ pub fn write_launch_doc(tag: &str, doc: &toml::Table, name: &str) -> PathBuf {
     path
 }
 
-/// Turns a copy of `launch/sim.toml` into its realtime form: the sim paced by the wall clock,
-/// the trajectory cycling at 1 kHz on it, the policy judging freshness by driver time.
+/// Turns a copy of `launch/sim.toml` into its realtime form (`[graph] clock = "realtime"`): the
+/// sim paced by the wall clock, the trajectory cycling at its default 1 kHz on it, the policy
+/// judging freshness by driver time.
 pub fn make_realtime(doc: &mut toml::Table) {
-    node_settings(doc, "sim").insert("clock".into(), "realtime".into());
+    doc.get_mut("graph")
+        .and_then(toml::Value::as_table_mut)
+        .expect("a [graph] table")
+        .insert("clock".into(), "realtime".into());
     let t = node_settings(doc, "trajectory");
-    t.insert("clock".into(), "realtime".into());
-    t.insert("control_rate_hz".into(), 1000.0.into());
     // 2 cores shared by six processes: brake after 25 late cycles, not the default 3.
     t.insert("max_late_cycles".into(), 25.into());
     t.insert("robot_state_timeout_ms".into(), 500.0.into());
     let p = node_settings(doc, "policy");
-    p.insert("lockstep".into(), false.into());
     // Motions take seconds; a gripper that never comes to rest against a handle (seen in
     // realtime) fails its step after this instead of holding the episode for the default 120 s.
     p.insert("motion_deadline_s".into(), 10.0.into());

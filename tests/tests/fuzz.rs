@@ -375,6 +375,7 @@ fn every_topic_fuzzed_through_a_real_publisher_is_valid_or_rejected_naming_the_t
     let report = HealthReport {
         node: wire_name("policy"),
         subject: wire_name("policy/perception"),
+        clock: parta_schemas::GraphClock::Lockstep as u8,
         ..Default::default()
     };
     tried += fuzz_topic::<HealthTopic>(&rt, 500, (plain, vec![report]));
@@ -384,7 +385,7 @@ fn every_topic_fuzzed_through_a_real_publisher_is_valid_or_rejected_naming_the_t
 
 #[test]
 fn hostile_motion_goals_are_refused_or_followed_inside_the_limits() {
-    use parta_trajectory::{
+    use parta_motion::{
         CycleInput, Goal, GripperPose, MotionGenerator, Setpoint, TrajectoryConfig, Waypoint,
     };
     let config = TrajectoryConfig::default();
@@ -493,7 +494,7 @@ fn hostile_motion_goals_are_refused_or_followed_inside_the_limits() {
                     config.workspace.contains(&sp.position, 1e-9),
                     "left the workspace: {sp:?}"
                 );
-                if progress.state != parta_trajectory::MotionState::Moving {
+                if progress.state != parta_motion::MotionState::Moving {
                     break;
                 }
             }

@@ -22,7 +22,8 @@ name = "sim"
 executable = "parta-sim"
 [node.settings]
 seed = 0
-clock = "lockstop"
+[node.settings.object]
+split = "tset"
 
 [[node]]
 name = "sensor"
@@ -34,9 +35,70 @@ points = -5
 name = "policy"
 executable = "parta-policy"
 [node.settings]
-lockstep = true
 step_budget = 0
 "#;
+
+/// `parta launch --check FILE` run on `text`: exit code, stdout, stderr.
+fn check(name: &str, text: &str) -> (Option<i32>, String, String) {
+    let file = write_launch(name, text);
+    let out = Command::new(binary("parta"))
+        .current_dir(workspace_root())
+        .args(["launch", "--check"])
+        .arg(&file)
+        .output()
+        .expect("parta launch --check");
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (out.status.code(), text(&out.stdout), text(&out.stderr))
+}
+
+#[test]
+fn the_clock_is_the_graphs_and_a_lockstep_rate_follows_from_the_sim() {
+    // A node that sets a clock of its own is refused at that node.
+    let per_node = "[graph]\nname = \"c\"\nclock = \"lockstep\"\n\n[[node]]\nname = \"sim\"\n\
+                    executable = \"parta-sim\"\n[node.settings]\nclock = \"realtime\"\n";
+    let (code, _, stderr) = check("clock-per-node", per_node);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("node[0].settings.clock") && stderr.contains("[graph]"),
+        "{stderr}"
+    );
+
+    // A lockstep trajectory at 1 kHz beside a sim that steps at 240 Hz: refused at the key.
+    let graph = |trajectory: &str| {
+        format!(
+            "[graph]\nname = \"c\"\nclock = \"lockstep\"\n\n[[node]]\nname = \"sim\"\n\
+             executable = \"parta-sim\"\n[node.settings]\nphysics_hz = 240\n\n[[node]]\n\
+             name = \"trajectory\"\nexecutable = \"parta-trajectory\"\n[node.settings]\n\
+             {trajectory}\n"
+        )
+    };
+    let (code, _, stderr) = check("clock-rate", &graph("control_rate_hz = 1000"));
+    assert_eq!(code, Some(2), "{stderr}");
+    let line = stderr
+        .lines()
+        .find(|l| l.contains("node \"trajectory\""))
+        .unwrap_or_else(|| panic!("no trajectory line in {stderr}"));
+    assert!(
+        line.contains(":15: ") && line.contains("control_rate_hz = 1000") && line.contains("240"),
+        "{line}"
+    );
+    // Left out, it is derived (and the trajectory's own check, which needs it in lockstep,
+    // passes).
+    let (code, stdout, stderr) = check("clock-derived", &graph("lockstep_settle_s = 0.3"));
+    assert_eq!(code, Some(0), "{stderr}");
+    assert!(stdout.contains("clock lockstep"), "{stdout}");
+    // A trajectory started in lockstep without the rate (by hand, not by `parta launch`) is
+    // refused by its own check, naming the key.
+    let out = Command::new(binary("parta-trajectory"))
+        .arg(parta_runtime::CHECK_SETTINGS_ARG)
+        .env(parta_schemas::names::SETTINGS_ENV, "")
+        .env(parta_schemas::names::CLOCK_ENV, "lockstep")
+        .output()
+        .expect("parta-trajectory --check-settings");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{stderr}");
+    assert!(stderr.contains("control_rate_hz"), "{stderr}");
+}
 
 #[test]
 fn check_names_file_line_node_and_key_of_every_wrong_setting() {
@@ -59,12 +121,12 @@ fn check_names_file_line_node_and_key_of_every_wrong_setting() {
     };
     let sim = line_of("node \"sim\"");
     assert!(
-        sim.contains(&at(9)) && sim.contains("clock") && sim.contains("lockstop"),
+        sim.contains(&at(10)) && sim.contains("split") && sim.contains("tset"),
         "{sim}"
     );
     let sensor = line_of("node \"sensor\"");
     assert!(
-        sensor.contains(&at(15)) && sensor.contains("points"),
+        sensor.contains(&at(16)) && sensor.contains("points"),
         "{sensor}"
     );
     let policy = line_of("node \"policy\"");

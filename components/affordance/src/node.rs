@@ -14,7 +14,7 @@
 //!   the same sequence (`cloud_sequence`) **and** origin stamp (a restarted sensor restarts its
 //!   sequence). Unpaired parts (the cloud left the ring, or never came) are dropped, counted
 //!   and logged. A pair becomes a [`Segmentation`](parta_model::infer::Segmentation)
-//!   ([`parta_segmenter::wire::decode`]), then [`Perception::affordance`] runs and the result is
+//!   ([`parta_model::wire::decode`]), then [`Perception::affordance`] runs and the result is
 //!   published: origin stamp, `cloud_sequence`, `driver_time_ns` and `oracle` carried; per part
 //!   its better primitive with that primitive's part score and best point; per point the
 //!   cloud's position and normal and its better primitive's scores and direction.
@@ -27,18 +27,19 @@
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use hdrhistogram::Histogram;
 use parta_model::infer::{AffordanceMap, CloudView, Perception, PerceptionConfig};
+use parta_model::setup::{SetupError, guarded, positive_duration};
+use parta_model::wire;
+use parta_runtime::kit::quantile_ms;
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, HealthReporter, LatencySummary, Publisher, ReceiveError,
-    Runtime, RuntimeError, Subscriber,
+    CallbackProgression, DeadlineMonitor, EventLoop, FrameTimer, HealthReporter, LatencySummary,
+    Publisher, Runtime, RuntimeError, SendLatch, Subscriber,
 };
 use parta_schemas::topics::{AffordanceTopic, CloudTopic, PartsTopic};
 use parta_schemas::{PartsHeader, PointPart, Topic};
-use parta_segmenter::{SetupError, guarded, histogram, percentile_ms, positive_duration, wire};
 use serde::{Deserialize, Serialize};
 use tracing::{debug, error, info, warn};
 
@@ -47,14 +48,14 @@ use tracing::{debug, error, info, warn};
 pub const CLOUD_RING: usize = 16;
 
 /// Default of [`AffordanceSettings::max_points`].
-pub const DEFAULT_MAX_POINTS: usize = parta_segmenter::node::DEFAULT_MAX_POINTS;
+pub const DEFAULT_MAX_POINTS: usize = parta_model::setup::DEFAULT_MAX_POINTS;
 
 /// Settings of the `parta-affordance` node (launch file `[node.settings]`, TOML).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AffordanceSettings {
     /// Weights file written by `parta train`. Required; relative paths are resolved against
-    /// the working directory (see [`parta_segmenter::resolve_path`]).
+    /// the working directory (see [`parta_model::setup::resolve_path`]).
     pub weights: Option<PathBuf>,
     /// Non-learned settings of the inference API. Default [`PerceptionConfig::default`].
     pub perception: PerceptionConfig,
@@ -86,21 +87,30 @@ impl Default for AffordanceSettings {
 
 impl parta_runtime::NodeSettings for AffordanceSettings {
     fn check(&self) -> Result<(), String> {
-        (|| {
-            if !(self.extra_latency_ms.is_finite() && self.extra_latency_ms >= 0.0) {
-                return Err(SetupError::Setting {
-                    key: "extra_latency_ms",
-                    value: self.extra_latency_ms.to_string(),
-                    expected: "must be finite and >= 0",
-                });
-            }
-            parta_segmenter::check_perception_node(
-                self.weights.as_deref(),
-                &self.perception,
-                (self.report_every_s, self.deadline_ms, self.max_points),
-            )
-        })()
-        .map_err(|e| e.to_string())
+        self.extra_latency()
+            .and_then(|_| {
+                parta_model::setup::check_perception_node(
+                    self.weights.as_deref(),
+                    &self.perception,
+                    (self.report_every_s, self.deadline_ms, self.max_points),
+                )
+            })
+            .map_err(|e| e.to_string())
+    }
+}
+
+impl AffordanceSettings {
+    fn extra_latency(&self) -> Result<Duration, SetupError> {
+        let ms = self.extra_latency_ms;
+        if ms.is_finite() && ms >= 0.0 {
+            Ok(Duration::from_secs_f64(ms * 1e-3))
+        } else {
+            Err(SetupError::Setting {
+                key: "extra_latency_ms",
+                value: ms.to_string(),
+                expected: "must be finite and >= 0",
+            })
+        }
     }
 }
 
@@ -113,9 +123,6 @@ pub enum NodeError {
     /// Weights or settings are unusable.
     #[error(transparent)]
     Setup(#[from] SetupError),
-    /// The WaitSet could not attach or wait.
-    #[error("waitset: {0}")]
-    WaitSet(String),
 }
 
 /// What one run of the node did; returned when it stops (and written to `$PARTA_REPORT_FILE`
@@ -178,7 +185,6 @@ struct CloudCopy {
 
 struct Core {
     perception: Perception,
-    deadline: Duration,
     extra_latency: Duration,
     max_points: usize,
     out: Publisher<AffordanceTopic>,
@@ -193,56 +199,44 @@ struct Core {
     waiting_payload: Vec<PointPart>,
     /// Origin stamp of the newest cloud received: parts for an older one wait for nothing.
     newest_cloud_origin_ns: u64,
-    compute: Histogram<u64>,
-    compute_interval: Histogram<u64>,
+    frames: FrameTimer,
+    sends: SendLatch,
     report: NodeReport,
-    send_error_logged: bool,
 }
 
 impl Core {
     fn drain_clouds(&mut self, clouds: &Subscriber<CloudTopic>) {
-        loop {
-            match clouds.receive() {
-                Ok(Some(cloud)) => {
-                    let points = cloud.payload();
-                    if points.len() > self.max_points {
-                        let reason = format!(
-                            "{} points exceed max_points {}",
-                            points.len(),
-                            self.max_points
-                        );
-                        self.report.dropped += 1;
-                        error!(
-                            sequence = cloud.header().message.sequence,
-                            "dropping cloud: {reason}"
-                        );
-                        self.monitor.invalid_message(CloudTopic::NAME, &reason);
-                        continue;
-                    }
-                    if self.ring.len() == CLOUD_RING
-                        && let Some(old) = self.ring.pop_front()
-                    {
-                        self.spare.push(old);
-                    }
-                    let mut copy = self.spare.pop().unwrap_or_default();
-                    let m = cloud.header().message;
-                    copy.sequence = m.sequence;
-                    copy.origin_stamp_ns = m.origin_stamp_ns;
-                    self.newest_cloud_origin_ns =
-                        self.newest_cloud_origin_ns.max(m.origin_stamp_ns);
-                    copy.positions.clear();
-                    copy.normals.clear();
-                    copy.positions.extend(points.iter().map(|p| p.position));
-                    copy.normals.extend(points.iter().map(|p| p.normal));
-                    self.ring.push_back(copy);
-                }
-                Ok(None) => break,
-                Err(ReceiveError::Invalid(e)) => self.monitor.invalid_message(CloudTopic::NAME, &e),
-                Err(e) => {
-                    error!("{e}");
-                    break;
-                }
+        while let Some(cloud) = clouds.next_valid(&mut self.monitor) {
+            let points = cloud.payload();
+            if points.len() > self.max_points {
+                let reason = format!(
+                    "{} points exceed max_points {}",
+                    points.len(),
+                    self.max_points
+                );
+                self.report.dropped += 1;
+                error!(
+                    sequence = cloud.header().message.sequence,
+                    "dropping cloud: {reason}"
+                );
+                self.monitor.invalid_message(CloudTopic::NAME, &reason);
+                continue;
             }
+            if self.ring.len() == CLOUD_RING
+                && let Some(old) = self.ring.pop_front()
+            {
+                self.spare.push(old);
+            }
+            let mut copy = self.spare.pop().unwrap_or_default();
+            let m = cloud.header().message;
+            copy.sequence = m.sequence;
+            copy.origin_stamp_ns = m.origin_stamp_ns;
+            self.newest_cloud_origin_ns = self.newest_cloud_origin_ns.max(m.origin_stamp_ns);
+            copy.positions.clear();
+            copy.normals.clear();
+            copy.positions.extend(points.iter().map(|p| p.position));
+            copy.normals.extend(points.iter().map(|p| p.normal));
+            self.ring.push_back(copy);
         }
     }
 
@@ -254,17 +248,8 @@ impl Core {
 
     fn on_parts(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
         self.drain_clouds(clouds);
-        let msg = match parts.receive_latest() {
-            Ok(Some(msg)) => msg,
-            Ok(None) => return,
-            Err(ReceiveError::Invalid(e)) => {
-                self.monitor.invalid_message(PartsTopic::NAME, &e);
-                return;
-            }
-            Err(e) => {
-                error!("{e}");
-                return;
-            }
+        let Some(msg) = parts.newest_valid(&mut self.monitor) else {
+            return;
         };
         self.report.parts += 1;
         let header: PartsHeader = *msg.header();
@@ -388,23 +373,16 @@ impl Core {
             std::thread::sleep(self.extra_latency);
         }
         self.publish(&header, &map, origin);
-        let elapsed = start.elapsed();
-        let elapsed_ns = (elapsed.as_nanos() as u64).max(1);
-        self.compute.saturating_record(elapsed_ns);
-        self.compute_interval.saturating_record(elapsed_ns);
+        let elapsed = self.frames.finish(start, &mut self.monitor);
         debug!(
             cloud_sequence,
             points = self.cloud.positions.len(),
             parts = seg.parts.len(),
             oracle = header.oracle != 0,
             model_ms = model_ns as f64 * 1e-6,
-            compute_ms = elapsed_ns as f64 * 1e-6,
+            compute_ms = elapsed.as_secs_f64() * 1e3,
             "affordance"
         );
-        if elapsed > self.deadline {
-            self.report.deadline_misses += 1;
-            self.monitor.missed(AffordanceTopic::NAME, self.deadline);
-        }
     }
 
     fn publish(&mut self, parts: &PartsHeader, map: &AffordanceMap, origin: u64) {
@@ -434,18 +412,11 @@ impl Core {
             Ok(Ok(_)) => {
                 self.report.published += 1;
                 self.report.oracle += (parts.oracle != 0) as u64;
-                self.send_error_logged = false;
+                self.sends.sent();
             }
-            Err(e) => {
-                self.report.send_failures += 1;
-                if !self.send_error_logged {
-                    error!(
-                        cloud_sequence = parts.cloud_sequence,
-                        "affordance not published: {e}"
-                    );
-                    self.send_error_logged = true;
-                }
-            }
+            Err(e) => self
+                .sends
+                .failed(AffordanceTopic::NAME, parts.cloud_sequence, &e),
         }
     }
 
@@ -454,11 +425,13 @@ impl Core {
         self.report.invalid = p.invalid + c.invalid;
         self.report.skipped = p.skipped;
         self.report.lost = p.lost + c.lost;
+        self.report.deadline_misses = self.frames.misses();
+        self.report.send_failures = self.sends.failures();
     }
 
     fn summary(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
         self.update_counters(parts, clouds);
-        let h = &self.compute_interval;
+        let h = self.frames.interval();
         let r = &self.report;
         info!(
             parts = r.parts,
@@ -470,10 +443,10 @@ impl Core {
             skipped = r.skipped,
             lost = r.lost,
             deadline_misses = r.deadline_misses,
-            compute_p50_ms = percentile_ms(h, 0.5),
-            compute_p90_ms = percentile_ms(h, 0.9),
-            compute_p99_ms = percentile_ms(h, 0.99),
-            compute_max_ms = percentile_ms(h, 1.0),
+            compute_p50_ms = quantile_ms(h, 0.5),
+            compute_p90_ms = quantile_ms(h, 0.9),
+            compute_p99_ms = quantile_ms(h, 0.99),
+            compute_max_ms = quantile_ms(h, 1.0),
             "{}",
             if r.oracle > 0 {
                 "affordance summary (incl. ORACLE segmentations)"
@@ -481,7 +454,7 @@ impl Core {
                 "affordance summary"
             }
         );
-        self.compute_interval.reset();
+        self.frames.next_interval();
         self.monitor.heartbeat();
     }
 }
@@ -495,18 +468,10 @@ pub fn run(
 ) -> Result<NodeReport, NodeError> {
     let report_every = positive_duration("report_every_s", settings.report_every_s, 1.0)?;
     let deadline = positive_duration("deadline_ms", settings.deadline_ms, 1e-3)?;
-    let extra = settings.extra_latency_ms;
-    if !(extra.is_finite() && extra >= 0.0) {
-        return Err(SetupError::Setting {
-            key: "extra_latency_ms",
-            value: extra.to_string(),
-            expected: "must be finite and >= 0",
-        }
-        .into());
-    }
-    parta_segmenter::positive_count("max_points", settings.max_points)?;
+    let extra_latency = settings.extra_latency()?;
+    parta_model::setup::positive_count("max_points", settings.max_points)?;
     let (perception, weights) =
-        parta_segmenter::load_perception(settings.weights.as_deref(), &settings.perception)?;
+        parta_model::setup::load_perception(settings.weights.as_deref(), &settings.perception)?;
     let clouds = rt.subscriber::<CloudTopic>().newest_only().create()?;
     let parts = rt.subscriber::<PartsTopic>().newest_only().create()?;
     let out = rt
@@ -514,24 +479,14 @@ pub fn run(
         .max_len(settings.max_points)
         .create()?;
     let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
-    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
-    let waitset = parta_runtime::waitset()?;
-    let cloud_guard = waitset
-        .attach_notification(clouds.listener())
-        .map_err(|e| ws_err(&e))?;
-    let parts_guard = waitset
-        .attach_notification(parts.listener())
-        .map_err(|e| ws_err(&e))?;
-    let report_guard = waitset
-        .attach_interval(report_every)
-        .map_err(|e| ws_err(&e))?;
-    let late_guard = waitset
-        .attach_interval(parta_runtime::LATE_SUBSCRIBER_CHECK)
-        .map_err(|e| ws_err(&e))?;
+    let events = EventLoop::new()?;
+    let on_cloud = events.on_message(&clouds)?;
+    let on_parts = events.on_message(&parts)?;
+    let on_report = events.every(report_every)?;
+    let on_late_check = events.every(parta_runtime::LATE_SUBSCRIBER_CHECK)?;
     let mut core = Core {
         perception,
-        deadline,
-        extra_latency: Duration::from_secs_f64(extra * 1e-3),
+        extra_latency,
         max_points: settings.max_points,
         out,
         monitor,
@@ -542,14 +497,13 @@ pub fn run(
         waiting: None,
         waiting_payload: Vec::with_capacity(settings.max_points),
         newest_cloud_origin_ns: 0,
-        compute: histogram(),
-        compute_interval: histogram(),
+        frames: FrameTimer::new(AffordanceTopic::NAME, deadline),
+        sends: SendLatch::default(),
         report: NodeReport::default(),
-        send_error_logged: false,
     };
-    if extra > 0.0 {
+    if !extra_latency.is_zero() {
         warn!(
-            extra_latency_ms = extra,
+            extra_latency_ms = settings.extra_latency_ms,
             deadline_ms = settings.deadline_ms,
             "fault injection: every result is delayed by extra_latency_ms"
         );
@@ -561,31 +515,29 @@ pub fn run(
         "affordance: waiting for {}",
         rt.service_name(PartsTopic::NAME)
     );
-    let result = parta_runtime::run_waitset(&waitset, |id| {
-        if id.has_event_from(&cloud_guard) {
+    let stopped = events.run(stop, |woken| {
+        if woken.by(&on_cloud) {
             core.drain_clouds(&clouds);
             core.on_cloud_for_waiting_parts();
         }
-        if id.has_event_from(&parts_guard) {
+        if woken.by(&on_parts) {
             core.on_parts(&parts, &clouds);
         }
-        if id.has_event_from(&report_guard) {
+        if woken.by(&on_report) {
             core.summary(&parts, &clouds);
         }
-        if id.has_event_from(&late_guard) {
+        if woken.by(&on_late_check) {
             // A downstream node (re)started since gets the last result: in lockstep the
             // frozen scene yields one, and nothing else would reach it.
             core.out.serve_late_subscribers();
         }
-        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
-    })
-    .map_err(|e| ws_err(&e))?;
+        CallbackProgression::Continue
+    })?;
     core.update_counters(&parts, &clouds);
-    core.report.compute = LatencySummary::of(&core.compute);
-    info!(?result, "affordance stopping: {}", core.report);
+    core.report.compute = core.frames.summary();
+    info!(
+        stopped = stopped.as_str(),
+        "affordance stopping: {}", core.report
+    );
     Ok(core.report)
 }

@@ -637,12 +637,12 @@ pub fn run_peer(args: PeerArgs) -> anyhow::Result<ExitCode> {
             match args.mode {
                 WaitMode::Busy => while !on_sample(&subscriber)? {},
                 WaitMode::Event => {
-                    let waitset = parta_runtime::waitset()?;
-                    let guard = waitset.attach_notification(subscriber.listener())?;
+                    let events = parta_runtime::EventLoop::new()?;
+                    let on_message = events.on_message(&subscriber)?;
                     let mut failure = None;
                     let mut finished = false;
-                    parta_runtime::run_waitset(&waitset, |id| {
-                        if id.has_event_from(&guard) {
+                    events.run(None, |woken| {
+                        if woken.by(&on_message) {
                             match on_sample(&subscriber) {
                                 Ok(true) => {
                                     finished = true;
@@ -694,10 +694,14 @@ pub fn run_peer(args: PeerArgs) -> anyhow::Result<ExitCode> {
             match args.mode {
                 WaitMode::Busy => while !drain()? {},
                 WaitMode::Event => {
-                    let waitset = parta_runtime::waitset()?;
+                    // Raw iceoryx2 all through, the WaitSet too: the baseline parta is
+                    // compared with.
+                    let waitset = iceoryx2::prelude::WaitSetBuilder::new()
+                        .create::<parta_runtime::Ipc>()
+                        .map_err(|e| anyhow::anyhow!("raw waitset: {e:?}"))?;
                     let guard = waitset.attach_notification(&listener)?;
                     let mut failure = None;
-                    parta_runtime::run_waitset(&waitset, |id| {
+                    waitset.wait_and_process(|id| {
                         if id.has_event_from(&guard) {
                             let _ = listener.try_wait(|_| {});
                             match drain() {

@@ -27,7 +27,7 @@ pub fn run(args: TrajectoryBenchArgs) -> anyhow::Result<ExitCode> {
         "parta-trajectory not found beside the parta binary or on PATH (build the workspace)",
     )?;
     let settings = TrajectorySettings {
-        control_rate_hz: args.rate_hz,
+        control_rate_hz: Some(args.rate_hz),
         realtime_priority: args.realtime_priority,
         ..TrajectorySettings::default()
     };

@@ -15,9 +15,10 @@ use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
+use parta_runtime::launch::CLOCK_KEY;
 use parta_runtime::{ReceiveError, Runtime};
-use parta_schemas::topics::ObjectStateTopic;
-use parta_schemas::{JointKind, PartClass};
+use parta_schemas::topics::{HealthTopic, ObjectStateTopic};
+use parta_schemas::{GraphClock, JointKind, PartClass};
 use serde::Serialize;
 use serde_json::Value;
 
@@ -121,7 +122,8 @@ pub struct EpisodesArgs {
     /// Segment with the sim's labels (the segmenter's `oracle = true`).
     #[arg(long)]
     pub oracle: bool,
-    /// Override the clock of the sim and the trajectory node.
+    /// The graph's clock for this evaluation (`[graph] clock`, handed to every node; the
+    /// trajectory's rate follows from it). Default: the launch file's.
     #[arg(long, value_enum)]
     pub clock: Option<ClockArg>,
     /// Write the episodes and totals as JSON here.
@@ -222,6 +224,9 @@ pub struct Truth {
     /// [`SERIES_STEP`] (not written out; [`Truth::at`] reads it).
     #[serde(skip)]
     pub series: Vec<(u64, f64)>,
+    /// The clock each node reported on `health` (node name → `lockstep` / `realtime`), so a
+    /// report shows what paced every process, not what its launch file asked for.
+    pub node_clocks: BTreeMap<String, String>,
 }
 
 /// Resolution of [`Truth::series`] (fraction of the range).
@@ -292,9 +297,10 @@ fn record(
             .create()?;
         // Polling: the sim publishes every physics step; wake-ups would cost it a syscall each.
         let sub = rt.subscriber::<ObjectStateTopic>().polling().create()?;
-        Ok((rt, sub))
+        let health = rt.subscriber::<HealthTopic>().polling().create()?;
+        Ok((rt, sub, health))
     })();
-    let (_rt, sub) = match setup {
+    let (_rt, sub, health) = match setup {
         Ok(v) => {
             let _ = ready.send(Ok(()));
             v
@@ -308,6 +314,7 @@ fn record(
     let mut order: Vec<u16> = Vec::new();
     let mut messages = 0u64;
     let mut series = Vec::new();
+    let mut node_clocks = BTreeMap::new();
     loop {
         let stopping = stop.load(Ordering::Acquire);
         loop {
@@ -363,6 +370,14 @@ fn record(
                 Err(e) => return Err(e.into()),
             }
         }
+        while let Ok(Some(report)) = health.receive() {
+            let report = report.payload()[0];
+            let clock = GraphClock::try_from(report.clock)
+                .map_or_else(|v| format!("clock {v}"), |c| c.as_str().to_owned());
+            if let Ok(node) = parta_schemas::name_from_wire(&report.node) {
+                node_clocks.insert(node.to_owned(), clock);
+            }
+        }
         if stopping {
             break;
         }
@@ -375,6 +390,7 @@ fn record(
         messages,
         lost: sub.stats().lost,
         series,
+        node_clocks,
     })
 }
 
@@ -446,7 +462,7 @@ fn episode_launch(
             }
         }
     }
-    let physics_steps = {
+    {
         let sim = settings_of(&mut doc, "parta-sim")?;
         sim.insert("seed".into(), toml::Value::Integer(plan.seed as i64));
         let object = table_in(sim, "object")?;
@@ -455,35 +471,16 @@ fn episode_launch(
         object.insert("category".into(), plan.category.name().into());
         object.insert("split".into(), launch.split.into());
         object.insert("seed".into(), toml::Value::Integer(plan.seed as i64));
-        if let Some(clock) = launch.clock {
-            sim.insert(
-                "clock".into(),
-                match clock {
-                    ClockArg::Lockstep => "lockstep",
-                    ClockArg::Realtime => "realtime",
-                }
-                .into(),
-            );
-        }
-        let physics_hz = sim
-            .get("physics_hz")
-            .and_then(|v| v.as_float().or(v.as_integer().map(|i| i as f64)))
-            .unwrap_or(240.0);
-        let steps = sim
-            .get("steps_per_setpoint")
-            .and_then(toml::Value::as_integer)
-            .unwrap_or(1)
-            .max(1) as f64;
-        physics_hz / steps
-    };
+    }
     if let Some(clock) = launch.clock {
-        let trajectory = settings_of(&mut doc, "parta-trajectory")?;
-        let (name, rate) = match clock {
-            ClockArg::Lockstep => ("lockstep", physics_steps),
-            ClockArg::Realtime => ("realtime", 1000.0),
+        // One clock for the graph; every node gets it from the launcher. The trajectory's rate
+        // follows from it (`graph_rules`): derived in lockstep, 1 kHz in realtime.
+        let clock = match clock {
+            ClockArg::Lockstep => GraphClock::Lockstep,
+            ClockArg::Realtime => GraphClock::Realtime,
         };
-        trajectory.insert("clock".into(), name.into());
-        trajectory.insert("control_rate_hz".into(), rate.into());
+        table_in(&mut doc, "graph")?.insert(CLOCK_KEY.into(), clock.as_str().into());
+        settings_of(&mut doc, "parta-trajectory")?.remove("control_rate_hz");
     }
     if launch.oracle {
         settings_of(&mut doc, "parta-segmenter")?.insert("oracle".into(), true.into());
@@ -1019,12 +1016,13 @@ mod tests {
     const BASE: &str = r#"
 [graph]
 name = "t"
+clock = "realtime"
 
 [[node]]
 name = "sim"
 executable = "parta-sim"
 [node.settings]
-clock = "lockstep"
+camera_hz = 5
 physics_hz = 480
 steps_per_setpoint = 2
 
@@ -1064,14 +1062,14 @@ executable = "parta-policy"
         let sim = settings_of(&mut doc, "parta-sim").unwrap();
         assert_eq!(sim["physics_hz"].as_integer(), Some(960));
         assert_eq!(sim["note"].as_str(), Some("a b"));
-        assert_eq!(sim["clock"].as_str(), Some("lockstep"), "the rest stays");
+        assert_eq!(sim["camera_hz"].as_integer(), Some(5), "the rest stays");
         assert_eq!(sim["object"]["category"].as_str(), Some("safe"));
         for (bad, says) in [
             ("sim.physics_hz", "NODE.KEY=VALUE"),
             ("physics_hz=1", "NODE.KEY before"),
             ("nosuch.key=1", "no node named \"nosuch\""),
-            ("sim.clock=lock step", "not a TOML value"),
-            ("sim.clock.x=1", "not a table"),
+            ("sim.camera_hz=5 Hz", "not a TOML value"),
+            ("sim.camera_hz.x=1", "not a table"),
         ] {
             let e = apply_setting(&mut doc, bad).unwrap_err().to_string();
             assert!(e.contains(says) && e.contains("--set"), "{bad}: {e}");
@@ -1106,8 +1104,16 @@ executable = "parta-policy"
         assert_eq!(sim["object"]["category"].as_str(), Some("microwave"));
         assert_eq!(sim["object"]["split"].as_str(), Some("test"));
         assert_eq!(sim["object"]["seed"].as_integer(), Some(17));
+        assert_eq!(
+            doc["graph"]["clock"].as_str(),
+            Some("lockstep"),
+            "the graph's clock"
+        );
         let traj = settings_of(&mut doc, "parta-trajectory").unwrap().clone();
-        assert_eq!(traj["control_rate_hz"].as_float(), Some(240.0));
+        assert!(
+            !traj.contains_key("control_rate_hz"),
+            "the launcher derives the lockstep rate"
+        );
         assert_eq!(
             settings_of(&mut doc, "parta-segmenter").unwrap()["oracle"].as_bool(),
             Some(true)

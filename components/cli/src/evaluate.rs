@@ -349,7 +349,7 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
     use crate::methods;
     let mut set = methods::method_overrides(method);
     set.extend(args.set.iter().cloned());
-    let (doc, base) = methods::launch_document(&args.launch, &set)?;
+    let (doc, mut base) = methods::launch_document(&args.launch, &set)?;
     base.check_lockstep()
         .with_context(|| args.launch.display().to_string())?;
     let (splits, categories) = splits_and_categories(args);

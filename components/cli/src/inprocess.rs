@@ -24,9 +24,13 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use parta_model::infer::{CloudView, Perception};
+use parta_motion::{
+    CycleInput, Goal, GoalError, MAX_WAYPOINTS, MotionGenerator, MotionState, Setpoint,
+};
 use parta_policy::PolicySettings;
 use parta_policy::episode::{GoalEnd, Interrupt, Link, Observation};
 use parta_policy::geometry::GoalPlan;
+use parta_schemas::GraphClock;
 use parta_schemas::topics::{AffordanceTopic, MotionGoalTopic, PartsTopic};
 use parta_schemas::{
     CloudPoint, LabelFrameHeader, MessageHeader, MotionGoalHeader, MotionReason, MotionStatus,
@@ -34,9 +38,7 @@ use parta_schemas::{
 };
 use parta_sim::{Scene, SimSettings};
 use parta_trajectory::node::{NO_DEADLINE_S, TrajectorySettings, at_rest};
-use parta_trajectory::{
-    CycleInput, Goal, GoalError, MAX_WAYPOINTS, MotionGenerator, MotionState, Setpoint, wire,
-};
+use parta_trajectory::wire;
 use parta_world::World;
 use serde::de::DeserializeOwned;
 use tracing::{debug, warn};
@@ -61,6 +63,8 @@ pub struct GraphSettings {
     pub trajectory: TrajectorySettings,
     /// `parta-policy`.
     pub policy: PolicySettings,
+    /// The graph's clock (`[graph] clock`).
+    pub clock: GraphClock,
 }
 
 fn node_settings<T: DeserializeOwned>(
@@ -93,42 +97,46 @@ fn node_settings<T: DeserializeOwned>(
 impl GraphSettings {
     /// Reads every node's settings from a launch document (`file` names it in errors).
     pub fn from_document(doc: &toml::Table, file: &Path) -> Result<Self> {
+        let clock = match doc
+            .get("graph")
+            .and_then(|g| g.get(parta_runtime::launch::CLOCK_KEY))
+        {
+            None => GraphClock::Realtime,
+            Some(v) => v
+                .as_str()
+                .ok_or_else(|| anyhow!("{}: graph.clock is not a string", file.display()))?
+                .parse()
+                .map_err(|e: String| anyhow!("{}: graph.clock: {e}", file.display()))?,
+        };
+        let mut policy: PolicySettings = node_settings(doc, "parta-policy", file)?;
+        policy.lockstep = clock == GraphClock::Lockstep;
         Ok(Self {
+            clock,
+            policy,
             sim: node_settings(doc, "parta-sim", file)?,
             sensor: node_settings(doc, "parta-sensor", file)?,
             segmenter: node_settings(doc, "parta-segmenter", file)?,
             affordance: node_settings(doc, "parta-affordance", file)?,
             trajectory: node_settings(doc, "parta-trajectory", file)?,
-            policy: node_settings(doc, "parta-policy", file)?,
         })
     }
 
-    /// Checks what a lockstep episode in one process needs: both clocks lockstep, the
-    /// trajectory's cycle one setpoint's worth of physics, the policy in lockstep.
-    pub fn check_lockstep(&self) -> Result<()> {
-        use parta_sim::Clock as SimClock;
-        use parta_trajectory::node::Clock as TrajectoryClock;
-        if self.sim.clock != SimClock::Lockstep
-            || self.trajectory.clock != TrajectoryClock::Lockstep
-            || !self.policy.lockstep
-        {
-            bail!(
-                "in-process episodes run the lockstep clock: set the sim's and the trajectory's \
-                 clock = \"lockstep\" and the policy's lockstep = true"
-            );
+    /// Checks what a lockstep episode in one process needs: the graph's clock lockstep, the
+    /// trajectory's cycle one setpoint's worth of physics ([`crate::graph_rules`]: derived
+    /// when the file leaves it out), and valid policy and trajectory settings.
+    pub fn check_lockstep(&mut self) -> Result<()> {
+        if self.clock != GraphClock::Lockstep {
+            bail!("in-process episodes run the lockstep clock: set [graph] clock = \"lockstep\"");
         }
-        let step = self.sim.steps_per_setpoint.max(1) as f64 / self.sim.physics_hz;
-        let cycle = 1.0 / self.trajectory.control_rate_hz;
-        if ((step - cycle) / cycle).abs() > 0.01 {
-            bail!(
-                "trajectory control_rate_hz = {} does not match the sim's physics_hz / \
-                 steps_per_setpoint = {}",
-                self.trajectory.control_rate_hz,
-                1.0 / step
-            );
-        }
+        self.policy.lockstep = true;
+        self.trajectory.control_rate_hz = crate::graph_rules::trajectory_rate(
+            self.clock,
+            &self.sim,
+            self.trajectory.control_rate_hz,
+        )
+        .map_err(|e| anyhow!("trajectory: {e}"))?;
         self.policy.validate()?;
-        self.trajectory.motion_config()?;
+        self.trajectory.motion_config(self.clock)?;
         Ok(())
     }
 }
@@ -144,7 +152,7 @@ fn load(
     weights: Option<&Path>,
     config: &parta_model::infer::PerceptionConfig,
 ) -> Result<Perception> {
-    let (perception, _) = parta_segmenter::load_perception(weights, config)?;
+    let (perception, _) = parta_model::setup::load_perception(weights, config)?;
     Ok(perception)
 }
 
@@ -220,14 +228,16 @@ pub struct InProcess<'m> {
 impl<'m> InProcess<'m> {
     /// The graph of `settings` (checked with [`GraphSettings::check_lockstep`]) on `models`.
     pub fn new(settings: &GraphSettings, models: &'m Models) -> Result<Self> {
+        let mut settings = settings.clone();
         settings.check_lockstep()?;
+        let settings = &settings;
         let scene = Scene::build(&settings.sim)?;
         let Scene { world, camera, .. } = scene;
         let sensor = Sensor::new(settings.sensor.sensor_config())?;
         let dt = 1.0 / settings.sim.physics_hz;
         let state = parta_sim::robot_state(&world, 0);
         let generator = MotionGenerator::new(
-            settings.trajectory.motion_config()?,
+            settings.trajectory.motion_config(settings.clock)?,
             &wire::pose_from_state(&state),
         )
         .map_err(|e| anyhow!("motion generator at the start pose: {e}"))?;
@@ -438,9 +448,9 @@ impl<'m> InProcess<'m> {
                 return None;
             }
             let ids: Vec<u16> = self.cloud.iter().map(|p| p.label).collect();
-            parta_segmenter::guarded(|| models.segmenter.segment_with_labels(view, &ids))
+            parta_model::setup::guarded(|| models.segmenter.segment_with_labels(view, &ids))
         } else {
-            parta_segmenter::guarded(|| models.segmenter.segment(view))
+            parta_model::setup::guarded(|| models.segmenter.segment(view))
         };
         let seg = match seg {
             Ok(seg) => seg,
@@ -450,23 +460,23 @@ impl<'m> InProcess<'m> {
             }
         };
         let mut parts_header =
-            parta_segmenter::wire::parts_header(&seg, self.sequence, t, models.oracle);
+            parta_model::wire::parts_header(&seg, self.sequence, t, models.oracle);
         parts_header.message = MessageHeader::new(self.sequence, 0, 0);
         let items: Vec<PointPart> = (0..positions.len())
-            .map(|i| parta_segmenter::wire::point_part(&seg, i))
+            .map(|i| parta_model::wire::point_part(&seg, i))
             .collect();
         if let Err(e) = PartsTopic::validate(&parts_header, &items) {
             warn!("segmenter: model output is invalid: {e}");
             return None;
         }
-        let seg = match parta_segmenter::wire::decode(&parts_header, &items, positions.len()) {
+        let seg = match parta_model::wire::decode(&parts_header, &items, positions.len()) {
             Ok(seg) => seg,
             Err(e) => {
                 warn!("affordance: dropping parts: {e}");
                 return None;
             }
         };
-        let map = match parta_segmenter::guarded(|| models.affordance.affordance(view, &seg)) {
+        let map = match parta_model::setup::guarded(|| models.affordance.affordance(view, &seg)) {
             Ok(map) => map,
             Err(e) => {
                 warn!("affordance: dropping frame: {e}");
@@ -797,11 +807,16 @@ mod tests {
     fn in_process_episodes_need_the_lockstep_clock_and_matching_rates() {
         let mut s = settings();
         s.check_lockstep().unwrap();
-        s.trajectory.control_rate_hz = 1000.0;
+        assert_eq!(
+            s.trajectory.control_rate_hz,
+            Some(s.sim.physics_hz),
+            "derived from the sim"
+        );
+        s.trajectory.control_rate_hz = Some(1000.0);
         let e = s.check_lockstep().unwrap_err().to_string();
         assert!(e.contains("control_rate_hz"), "{e}");
         let mut s = settings();
-        s.policy.lockstep = false;
+        s.clock = GraphClock::Realtime;
         assert!(
             s.check_lockstep()
                 .unwrap_err()

@@ -6,13 +6,20 @@ use parta_runtime::launch::LaunchFile;
 use parta_runtime::supervisor::{Supervisor, SupervisorOptions};
 
 pub fn run(file: &Path, check: bool, namespace: Option<String>) -> anyhow::Result<ExitCode> {
-    let graph = match LaunchFile::load(file) {
+    let mut graph = match LaunchFile::load(file) {
         Ok(graph) => graph,
         Err(e) => {
             eprintln!("error: {e}");
             return Ok(ExitCode::from(2));
         }
     };
+    if let Err(reason) = crate::graph_rules::apply(&mut graph) {
+        let text = std::fs::read_to_string(file).unwrap_or_default();
+        let name = reason.split('"').nth(1).unwrap_or_default();
+        let line = node_line(&text, name, &reason);
+        eprintln!("error: {}:{line}: {reason}", file.display());
+        return Ok(ExitCode::from(2));
+    }
     if check {
         let text = std::fs::read_to_string(file).unwrap_or_default();
         let problems = check_node_settings(&graph, &text);
@@ -23,9 +30,10 @@ pub fn run(file: &Path, check: bool, namespace: Option<String>) -> anyhow::Resul
             return Ok(ExitCode::from(2));
         }
         println!(
-            "{}: ok, graph {:?}, {} nodes in start order: {}",
+            "{}: ok, graph {:?}, clock {}, {} nodes in start order: {}",
             file.display(),
             graph.name,
+            graph.clock.as_str(),
             graph.nodes.len(),
             graph
                 .nodes
@@ -104,6 +112,7 @@ fn check_node_settings(graph: &LaunchFile, text: &str) -> Vec<String> {
                 toml::to_string(&node.settings).unwrap_or_default(),
             )
             .env(parta_schemas::names::NODE_NAME_ENV, &node.name)
+            .env(parta_schemas::names::CLOCK_ENV, graph.clock.as_str())
             .stdin(std::process::Stdio::null())
             .output();
         let reason = match out {

@@ -6,6 +6,7 @@ mod bench_trajectory;
 mod chart;
 mod episodes;
 mod evaluate;
+pub mod graph_rules;
 pub mod inprocess;
 mod launch_cmd;
 mod methods;

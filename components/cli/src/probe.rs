@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Subcommand;
-use parta_runtime::{CallbackProgression, DeadlineMonitor, HealthReporter, Runtime, now_ns};
+use parta_runtime::{
+    CallbackProgression, DeadlineMonitor, EventLoop, HealthReporter, Runtime, now_ns,
+};
 use parta_schemas::Topic;
 use parta_schemas::topics::DepthTopic;
 use parta_schemas::{DepthFrameHeader, Intrinsics, Pose};
@@ -90,8 +92,8 @@ fn source() -> anyhow::Result<ExitCode> {
     );
     let pixels = settings.width as usize * settings.height as usize;
     let mut publisher = rt.publisher::<DepthTopic>().max_len(pixels).create()?;
-    let waitset = parta_runtime::waitset()?;
-    let tick = waitset.attach_interval(Duration::from_secs_f64(1.0 / settings.rate_hz))?;
+    let events = EventLoop::new()?;
+    let tick = events.every(Duration::from_secs_f64(1.0 / settings.rate_hz))?;
     let header = DepthFrameHeader {
         width: settings.width,
         height: settings.height,
@@ -112,8 +114,8 @@ fn source() -> anyhow::Result<ExitCode> {
         rt.service_name(DepthTopic::NAME)
     );
     let mut failure = None;
-    let result = parta_runtime::run_waitset(&waitset, |id| {
-        if id.has_event_from(&tick) {
+    let stopped = events.run(None, |woken| {
+        if woken.by(&tick) {
             let exposure = now_ns();
             let sequence = publisher.next_sequence();
             let sent = publisher.loan_uninit(pixels).and_then(|mut sample| {
@@ -131,7 +133,7 @@ fn source() -> anyhow::Result<ExitCode> {
     if let Some(e) = failure {
         return Err(e).context("publishing a frame");
     }
-    info!("stopping: {result:?}");
+    info!("stopping: {}", stopped.as_str());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -141,45 +143,38 @@ fn sink() -> anyhow::Result<ExitCode> {
     let settings: SinkSettings = rt.settings()?;
     let subscriber = rt.subscriber::<DepthTopic>().create()?;
     let mut monitor = DeadlineMonitor::new(Some(HealthReporter::new(&rt)?));
-    let waitset = parta_runtime::waitset()?;
+    let events = EventLoop::new()?;
     let deadline = Duration::from_millis(settings.deadline_ms.max(1));
-    let frames_guard = waitset.attach_deadline(subscriber.listener(), deadline)?;
-    let report =
-        waitset.attach_interval(Duration::from_secs_f64(settings.report_every_s.max(0.05)))?;
+    let frames = events.on_message_within(&subscriber, deadline)?;
+    let report = events.every(Duration::from_secs_f64(settings.report_every_s.max(0.05)))?;
     let mut valid_frames = 0u64;
     let mut corrupt_frames = 0u64;
-    let result = parta_runtime::run_waitset(&waitset, |id| {
-        if id.has_event_from(&frames_guard) {
-            loop {
-                match subscriber.receive() {
-                    Ok(Some(frame)) => {
-                        let sequence = frame.header().message.sequence;
-                        let intact = frame
-                            .payload()
-                            .iter()
-                            .enumerate()
-                            .all(|(i, &d)| d == probe_depth(sequence, i));
-                        if intact {
-                            valid_frames += 1;
-                        } else {
-                            corrupt_frames += 1;
-                            warn!(
-                                sequence,
-                                "frame content does not match what the source wrote"
-                            );
-                        }
-                    }
-                    Ok(None) => break,
-                    Err(e) => monitor.invalid_message(DepthTopic::NAME, &e),
+    let stopped = events.run(None, |woken| {
+        if woken.by(&frames) {
+            while let Some(frame) = subscriber.next_valid(&mut monitor) {
+                let sequence = frame.header().message.sequence;
+                let intact = frame
+                    .payload()
+                    .iter()
+                    .enumerate()
+                    .all(|(i, &d)| d == probe_depth(sequence, i));
+                if intact {
+                    valid_frames += 1;
+                } else {
+                    corrupt_frames += 1;
+                    warn!(
+                        sequence,
+                        "frame content does not match what the source wrote"
+                    );
                 }
             }
             if settings.frames > 0 && valid_frames >= settings.frames {
                 return CallbackProgression::Stop;
             }
-        } else if id.has_missed_deadline(&frames_guard) {
+        } else if woken.missed(&frames) {
             monitor.missed(DepthTopic::NAME, deadline);
         }
-        if id.has_event_from(&report) {
+        if woken.by(&report) {
             let stats = subscriber.stats();
             println!(
                 "camera/depth: frames={valid_frames} corrupt={corrupt_frames} lost={} invalid={} deadline_misses={} | hop {} | end-to-end {}",
@@ -201,7 +196,7 @@ fn sink() -> anyhow::Result<ExitCode> {
         stats.invalid,
         monitor.misses()
     );
-    info!("stopping: {result:?}");
+    info!("stopping: {}", stopped.as_str());
     Ok(if corrupt_frames == 0 {
         ExitCode::SUCCESS
     } else {

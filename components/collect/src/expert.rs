@@ -25,9 +25,7 @@
 //! Success is the task's: the part open by at least [`ExpertConfig::success_fraction`] of its
 //! range at the end (after the release), not merely at some moment.
 
-use parta_trajectory::{
-    CycleInput, Goal, MotionGenerator, MotionState, Setpoint, TrajectoryConfig,
-};
+use parta_motion::{CycleInput, Goal, MotionGenerator, MotionState, Setpoint, TrajectoryConfig};
 use parta_world::{GripperLink, JointKind, ObjectSpec, PartClass, Pose, Rotation, Vector, World};
 use serde::{Deserialize, Serialize};
 
@@ -279,7 +277,7 @@ impl Driver {
     fn run(
         &mut self,
         world: &mut World,
-        waypoints: &[parta_trajectory::Waypoint],
+        waypoints: &[parta_motion::Waypoint],
         mut watch: impl FnMut(&World),
     ) -> GoalEnd {
         self.goal_id += 1;
@@ -317,10 +315,10 @@ impl Driver {
     }
 }
 
-fn waypoint(p: &Pose, fingers: f64, speed_scaling: f64) -> parta_trajectory::Waypoint {
+fn waypoint(p: &Pose, fingers: f64, speed_scaling: f64) -> parta_motion::Waypoint {
     let t = p.translation;
     let q = p.rotation;
-    parta_trajectory::Waypoint {
+    parta_motion::Waypoint {
         position: [t.x as f64, t.y as f64, t.z as f64],
         orientation: [q.x as f64, q.y as f64, q.z as f64, q.w as f64],
         fingers: [fingers, fingers],
@@ -351,7 +349,7 @@ fn world_joint(world: &World, link: usize) -> Option<(JointKind, Vector, Vector,
 
 /// The tool poses that carry a grasp at `grasp` with the part from joint position `q_from` to
 /// `q_to`: one for a drawer, one per [`ExpertConfig::arc_step_rad`] along a door's arc (at
-/// most [`parta_trajectory::MAX_WAYPOINTS`] − 2, leaving room for the release).
+/// most [`parta_motion::MAX_WAYPOINTS`] − 2, leaving room for the release).
 fn carry_path(
     grasp: &Pose,
     joint: (JointKind, Vector, Vector),
@@ -369,7 +367,7 @@ fn carry_path(
         }
         JointKind::Revolute => {
             let span = q_to - q_from;
-            let max_steps = parta_trajectory::MAX_WAYPOINTS - 2;
+            let max_steps = parta_motion::MAX_WAYPOINTS - 2;
             let steps = ((span / cfg.arc_step_rad).ceil() as usize).clamp(1, max_steps);
             (1..=steps)
                 .map(|k| {

@@ -356,7 +356,7 @@ fn sample_points(
                 .collect()
         })
         .collect();
-    let mut rng = Rng::new(mix_seed(&[seed, scene as u64, tag::POINTS]));
+    let mut rng = Rng::new_mixed(mix_seed(&[seed, scene as u64, tag::POINTS]));
     let mut out = Vec::with_capacity(points);
     while out.len() < points && pools.iter().any(|p| !p.is_empty()) {
         for pool in pools.iter_mut() {

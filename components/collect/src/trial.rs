@@ -21,7 +21,7 @@
 //!   reach the point, then [`TrialConfig::push_distance`] along the direction.
 //!
 //! Every motion is a goal of waypoints for the graph's own motion generator
-//! ([`parta_trajectory::MotionGenerator`], cycle time = the world's `dt`), whose setpoint feeds
+//! ([`parta_motion::MotionGenerator`], cycle time = the world's `dt`), whose setpoint feeds
 //! [`World::set_gripper_target`] each physics step: the data describe the motions the graph
 //! executes.
 //!
@@ -40,7 +40,7 @@
 //! by [`TrialConfig::blocked_lag`] while the part has not opened half the threshold); the
 //! motion ended [`TrialConfig::settle_time`] ago; or [`TrialConfig::max_time`] ran out.
 
-use parta_trajectory::{
+use parta_motion::{
     CycleInput, Goal, GripperPose, MotionGenerator, MotionState, Setpoint, TrajectoryConfig,
 };
 use parta_world::rng::Rng;
@@ -387,12 +387,12 @@ pub(crate) fn gripper_pose(p: &Pose, fingers: f64) -> GripperPose {
     }
 }
 
-fn waypoint(p: Vector, q: Rotation, fingers: f64) -> parta_trajectory::Waypoint {
-    parta_trajectory::Waypoint {
+fn waypoint(p: Vector, q: Rotation, fingers: f64) -> parta_motion::Waypoint {
+    parta_motion::Waypoint {
         position: [p.x as f64, p.y as f64, p.z as f64],
         orientation: [q.x as f64, q.y as f64, q.z as f64, q.w as f64],
         fingers: [fingers, fingers],
-        ..parta_trajectory::Waypoint::default()
+        ..parta_motion::Waypoint::default()
     }
 }
 
@@ -428,7 +428,7 @@ pub fn run_trial_in(mut world: World, cfg: &TrialConfig, t: &TrialSpec) -> Resul
         link_of[a.id as usize] = (a.link, a.joint.is_some());
     }
 
-    let mut rng = Rng::new(t.seed);
+    let mut rng = Rng::new_mixed(t.seed);
     let roll = (2.0 * rng.unit() - 1.0) * cfg.roll_jitter_deg.to_radians();
     let depth_jitter = (2.0 * rng.unit() - 1.0) * cfg.depth_jitter;
     let n = t.normal.normalize();
@@ -473,7 +473,7 @@ pub fn run_trial_in(mut world: World, cfg: &TrialConfig, t: &TrialSpec) -> Resul
     let mut generator = match MotionGenerator::new(tcfg, &gripper_pose(&start_pose, start_fingers))
     {
         Ok(g) => g,
-        Err(parta_trajectory::InitError::State(_)) => {
+        Err(parta_motion::InitError::State(_)) => {
             return Ok(TrialOutcome::ended(TrialStatus::Unplannable));
         }
         Err(e) => return Err(CollectError::Trajectory(e.to_string())),

@@ -54,12 +54,13 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use hdrhistogram::Histogram;
+use parta_runtime::kit::histogram;
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, HealthReporter, LatencySummary, Publisher, ReceiveError,
-    Runtime, RuntimeError, Subscriber, WaitSet, WaitSetRunResult,
+    DeadlineMonitor, EventLoop, HealthReporter, LatencySummary, Publisher, Runtime, RuntimeError,
+    Subscriber, Waited,
 };
 use parta_schemas::topics::{AffordanceTopic, MotionGoalTopic, MotionStatusTopic, RobotStateTopic};
-use parta_schemas::{MotionGoalHeader, MotionState, MotionStatus, RobotState, Topic};
+use parta_schemas::{GraphClock, MotionGoalHeader, MotionState, MotionStatus, RobotState};
 use tracing::{debug, error, info, warn};
 
 use crate::deadline::{Clock, Deadline, MonotonicClock, Stage};
@@ -79,13 +80,6 @@ pub enum NodeError {
     /// The settings are invalid.
     #[error(transparent)]
     Settings(#[from] SettingsError),
-    /// The WaitSet could not attach or wait.
-    #[error("waitset: {0}")]
-    WaitSet(String),
-}
-
-fn histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 600_000_000_000, 3).expect("constant histogram bounds are valid")
 }
 
 fn speed(v: &[f64; 3]) -> f64 {
@@ -93,7 +87,7 @@ fn speed(v: &[f64; 3]) -> f64 {
 }
 
 struct Ports<'a> {
-    waitset: &'a WaitSet,
+    events: &'a EventLoop,
     affordance: &'a Subscriber<AffordanceTopic>,
     status: &'a Subscriber<MotionStatusTopic>,
     state: &'a Subscriber<RobotStateTopic>,
@@ -147,14 +141,14 @@ impl<'a> Episode<'a> {
             .min(to_heartbeat)
             .min(self.episode_deadline.remaining(&self.clock))
             .max(Duration::from_millis(1));
-        let result = self
+        // A signal that only cut the wait short (SIGCONT after a SIGSTOP) is no reason to end
+        // the episode; SIGINT/SIGTERM are.
+        let waited = self
             .io
-            .waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            .map_err(|e| Interrupt::Fatal(format!("waitset: {e:?}")))?;
-        // `Interrupt` is a signal cutting the wait short (SIGCONT after a SIGSTOP): no reason
-        // to end the episode; SIGINT/SIGTERM show as `TerminationRequest`.
-        if result == WaitSetRunResult::TerminationRequest {
+            .events
+            .wait_once(timeout)
+            .map_err(|e| Interrupt::Fatal(e.to_string()))?;
+        if waited == Waited::TerminationRequest {
             return Err(Interrupt::Terminated);
         }
         self.drain();
@@ -186,94 +180,57 @@ impl<'a> Episode<'a> {
     }
 
     fn drain(&mut self) {
-        loop {
-            match self.io.state.receive() {
-                Ok(Some(sample)) => {
-                    if let Some(state) = sample.payload().first() {
-                        if let Some(previous) = &self.robot
-                            && state.driver_time_ns < previous.driver_time_ns
-                        {
-                            self.driver_restarted
-                                .get_or_insert((previous.driver_time_ns, state.driver_time_ns));
-                        }
-                        self.first_driver_ns.get_or_insert(state.driver_time_ns);
-                        self.robot = Some(*state);
-                        self.robot_sequence += 1;
-                    }
+        while let Some(sample) = self.io.state.next_valid(&mut self.io.monitor) {
+            if let Some(state) = sample.payload().first() {
+                if let Some(previous) = &self.robot
+                    && state.driver_time_ns < previous.driver_time_ns
+                {
+                    self.driver_restarted
+                        .get_or_insert((previous.driver_time_ns, state.driver_time_ns));
                 }
-                Ok(None) => break,
-                Err(ReceiveError::Invalid(e)) => {
-                    self.io.monitor.invalid_message(RobotStateTopic::NAME, &e)
-                }
-                Err(e) => {
-                    error!("{e}");
-                    break;
-                }
+                self.first_driver_ns.get_or_insert(state.driver_time_ns);
+                self.robot = Some(*state);
+                self.robot_sequence += 1;
             }
         }
-        loop {
-            match self.io.status.receive() {
-                Ok(Some(sample)) => {
-                    let Some(status) = sample.payload().first().copied() else {
-                        continue;
-                    };
-                    if status.state == MotionState::Idle as u8 && status.driver_time_ns != 0 {
-                        self.frozen_at_ns = self.frozen_at_ns.max(Some(status.driver_time_ns));
-                    }
-                    self.statuses.push_back(status);
-                }
-                Ok(None) => break,
-                Err(ReceiveError::Invalid(e)) => {
-                    self.io.monitor.invalid_message(MotionStatusTopic::NAME, &e)
-                }
-                Err(e) => {
-                    error!("{e}");
-                    break;
-                }
+        while let Some(sample) = self.io.status.next_valid(&mut self.io.monitor) {
+            let Some(status) = sample.payload().first().copied() else {
+                continue;
+            };
+            if status.state == MotionState::Idle as u8 && status.driver_time_ns != 0 {
+                self.frozen_at_ns = self.frozen_at_ns.max(Some(status.driver_time_ns));
             }
+            self.statuses.push_back(status);
         }
-        loop {
-            match self.io.affordance.receive() {
-                Ok(Some(sample)) => {
-                    let header = *sample.header();
-                    let newer = self
-                        .last_used_driver_ns
-                        .is_none_or(|used| header.driver_time_ns > used);
-                    // Captured before the last motion's end: it can never be fresh, do not copy.
-                    if header.driver_time_ns < self.t_end_ns || !newer {
-                        self.perception.stale_skipped += 1;
-                        debug!(
-                            driver_time_ns = header.driver_time_ns,
-                            t_end_ns = self.t_end_ns,
-                            "skipping stale perception"
-                        );
-                        continue;
-                    }
-                    let observation = Observation {
-                        header,
-                        points: sample.payload().to_vec(),
-                        received_ns: self.now(),
-                        waited_ns: 0,
-                    };
-                    if let Some(old) = self.latest.replace(observation) {
-                        let was_fresh = self
-                            .fresh_from_ns()
-                            .is_some_and(|from| old.driver_time_ns() >= from);
-                        if was_fresh {
-                            self.perception.superseded += 1;
-                        } else {
-                            self.perception.stale_skipped += 1;
-                        }
-                    }
-                }
-                Ok(None) => break,
-                Err(ReceiveError::Invalid(e)) => {
-                    self.perception.invalid += 1;
-                    self.io.monitor.invalid_message(AffordanceTopic::NAME, &e);
-                }
-                Err(e) => {
-                    error!("{e}");
-                    break;
+        while let Some(sample) = self.io.affordance.next_valid(&mut self.io.monitor) {
+            let header = *sample.header();
+            let newer = self
+                .last_used_driver_ns
+                .is_none_or(|used| header.driver_time_ns > used);
+            // Captured before the last motion's end: it can never be fresh, do not copy.
+            if header.driver_time_ns < self.t_end_ns || !newer {
+                self.perception.stale_skipped += 1;
+                debug!(
+                    driver_time_ns = header.driver_time_ns,
+                    t_end_ns = self.t_end_ns,
+                    "skipping stale perception"
+                );
+                continue;
+            }
+            let observation = Observation {
+                header,
+                points: sample.payload().to_vec(),
+                received_ns: self.now(),
+                waited_ns: 0,
+            };
+            if let Some(old) = self.latest.replace(observation) {
+                let was_fresh = self
+                    .fresh_from_ns()
+                    .is_some_and(|from| old.driver_time_ns() >= from);
+                if was_fresh {
+                    self.perception.superseded += 1;
+                } else {
+                    self.perception.stale_skipped += 1;
                 }
             }
         }
@@ -511,13 +468,9 @@ impl<'a> Episode<'a> {
             let timeout = deadline
                 .remaining(&self.clock)
                 .max(Duration::from_millis(1));
-            match self
-                .io
-                .waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            {
-                Ok(WaitSetRunResult::TerminationRequest) | Err(_) => return,
-                Ok(_) => self.drain(),
+            match self.io.events.wait_once(timeout) {
+                Ok(Waited::TerminationRequest) | Err(_) => return,
+                Ok(Waited::Woke) => self.drain(),
             }
         }
         warn!(goal = goal_id, "no terminal status for the hold goal");
@@ -570,30 +523,28 @@ impl Link for Episode<'_> {
 /// written to `summary_file` if set). Returns early only when setup fails.
 pub fn run(rt: &Runtime, settings: &PolicySettings) -> Result<EpisodeSummary, NodeError> {
     settings.validate()?;
+    let settings = &PolicySettings {
+        lockstep: rt.clock() == GraphClock::Lockstep,
+        ..settings.clone()
+    };
     let affordance = rt.subscriber::<AffordanceTopic>().create()?;
     let status = rt.subscriber::<MotionStatusTopic>().create()?;
     let state = rt.subscriber::<RobotStateTopic>().create()?;
     let goals = rt.publisher::<MotionGoalTopic>().create()?;
     let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
-    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
-    let waitset = parta_runtime::waitset()?;
-    let _guards = [
-        waitset
-            .attach_notification(affordance.listener())
-            .map_err(|e| ws_err(&e))?,
-        waitset
-            .attach_notification(status.listener())
-            .map_err(|e| ws_err(&e))?,
-        waitset
-            .attach_notification(state.listener())
-            .map_err(|e| ws_err(&e))?,
+    // Every wake drains every queue (`pump`), so which attachment fired does not matter.
+    let events = EventLoop::new()?;
+    let _wakes = [
+        events.on_message(&affordance)?,
+        events.on_message(&status)?,
+        events.on_message(&state)?,
     ];
     let clock = MonotonicClock;
     let started_ns = clock.now_ns();
     let mut ep = Episode {
         s: settings,
         io: Ports {
-            waitset: &waitset,
+            events: &events,
             affordance: &affordance,
             status: &status,
             state: &state,

@@ -167,7 +167,9 @@ pub struct PolicySettings {
     /// waits for the trajectory's report that it settled and froze the driver (an `Idle`
     /// status), never for a speed reading or a wall-clock moment, so each goal starts from one
     /// deterministic state; a step that moved nothing acts again on the same observation
-    /// (see the node docs). Default false.
+    /// (see the node docs). Not a launch-file key: the node sets it from the graph's clock
+    /// ([`parta_runtime::Runtime::clock`], `[graph] clock`).
+    #[serde(skip)]
     pub lockstep: bool,
 
     // --- deadlines (wall clock) ---------------------------------------------------------

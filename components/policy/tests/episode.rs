@@ -12,7 +12,7 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use nalgebra::{UnitQuaternion, Vector3};
-use parta_runtime::{CallbackProgression, Publisher, Runtime, Subscriber, now_ns};
+use parta_runtime::{EventLoop, Publisher, Runtime, Subscriber, now_ns};
 use parta_schemas::topics::{
     AffordanceTopic, HealthTopic, MotionGoalTopic, MotionStatusTopic, RobotStateTopic,
 };
@@ -63,8 +63,14 @@ fn collect(mut pipe: impl Read + Send + 'static) -> Reader {
 
 impl PolicyProcess {
     fn start(ns: &str, settings: &str) -> Self {
+        Self::start_on(ns, settings, "realtime")
+    }
+
+    /// Started on the graph clock `clock` (what the launcher hands every node).
+    fn start_on(ns: &str, settings: &str, clock: &str) -> Self {
         let mut child = Command::new(env!("CARGO_BIN_EXE_parta-policy"))
             .env(parta_schemas::names::NAMESPACE_ENV, ns)
+            .env(parta_schemas::names::CLOCK_ENV, clock)
             .env(parta_schemas::names::NODE_NAME_ENV, "policy")
             .env(parta_schemas::names::SETTINGS_ENV, settings)
             .env("RUST_LOG", "info")
@@ -337,13 +343,8 @@ impl World {
     }
 
     /// One cycle of the fake graph; waits at most 5 ms for a goal or health report.
-    fn cycle(&mut self, waitset: &parta_runtime::WaitSet, taps: &Taps) {
-        waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                Duration::from_millis(5),
-            )
-            .unwrap();
+    fn cycle(&mut self, events: &EventLoop, taps: &Taps) {
+        events.wait_once(Duration::from_millis(5)).unwrap();
         let state = RobotState {
             pose: self.robot,
             finger_positions: self.fingers,
@@ -465,12 +466,12 @@ fn run_until_exit(
     policy: &mut PolicyProcess,
     timeout: Duration,
 ) -> ExitStatus {
-    let waitset = parta_runtime::waitset().unwrap();
-    let _g1 = waitset.attach_notification(taps.goals.listener()).unwrap();
-    let _g2 = waitset.attach_notification(taps.health.listener()).unwrap();
+    let events = EventLoop::new().unwrap();
+    let _g1 = events.on_message(&taps.goals).unwrap();
+    let _g2 = events.on_message(&taps.health).unwrap();
     let deadline = Instant::now() + timeout;
     loop {
-        world.cycle(&waitset, taps);
+        world.cycle(&events, taps);
         if let Some(status) = policy.exited() {
             return status;
         }
@@ -711,12 +712,12 @@ fn lockstep_step_that_moves_nothing_acts_on_the_same_observation_again() {
     // One missed perception deadline aborts: a policy that waited for a new frame after the
     // refused step would end there.
     let settings = format!(
-        "lockstep = true\nsettle_s = {SETTLE_S}\nperception_deadline_s = 2.0\n\
+        "settle_s = {SETTLE_S}\nperception_deadline_s = 2.0\n\
          perception_deadline_reaction = \"abort\"\nmotion_deadline_s = 3.0\n\
          episode_deadline_s = 30.0\nsummary_file = {:?}\n",
         summary_path.display().to_string()
     );
-    let mut policy = PolicyProcess::start(&ns, &settings);
+    let mut policy = PolicyProcess::start_on(&ns, &settings, "lockstep");
     let status = run_until_exit(&mut world, &taps, &mut policy, Duration::from_secs(40));
     let (stdout, stderr) = policy.output();
     assert_eq!(

@@ -19,31 +19,31 @@
 //! The loop goes on in every case; SIGINT/SIGTERM end it cleanly.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
 
-use hdrhistogram::Histogram;
 use parta_model::infer::{CloudView, Perception, PerceptionConfig, Segmentation};
+use parta_model::setup::{SetupError, guarded, positive_duration};
+use parta_model::wire;
+use parta_runtime::kit::quantile_ms;
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, HealthReporter, LatencySummary, Publisher, ReceiveError,
-    Runtime, RuntimeError, Subscriber,
+    CallbackProgression, DeadlineMonitor, EventLoop, FrameTimer, HealthReporter, LatencySummary,
+    Publisher, Runtime, RuntimeError, SendLatch, Subscriber,
 };
 use parta_schemas::Topic;
 use parta_schemas::topics::{CloudTopic, PartsTopic};
 use serde::{Deserialize, Serialize};
 use tracing::{debug, error, info, warn};
 
-use crate::{SetupError, guarded, histogram, percentile_ms, positive_duration, wire};
-
 /// Default of [`SegmenterSettings::max_points`].
-pub const DEFAULT_MAX_POINTS: usize = 8192;
+pub const DEFAULT_MAX_POINTS: usize = parta_model::setup::DEFAULT_MAX_POINTS;
 
 /// Settings of the `parta-segmenter` node (launch file `[node.settings]`, TOML).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SegmenterSettings {
     /// Weights file written by `parta train` (its `.json` sidecar beside it). Required. A
-    /// relative path is resolved against the working directory (see [`crate::resolve_path`]).
+    /// relative path is resolved against the working directory (see [`parta_model::setup::resolve_path`]).
     pub weights: Option<PathBuf>,
     /// Segment from the cloud's sim labels instead of predicting instances. Default false.
     pub oracle: bool,
@@ -73,7 +73,7 @@ impl Default for SegmenterSettings {
 
 impl parta_runtime::NodeSettings for SegmenterSettings {
     fn check(&self) -> Result<(), String> {
-        crate::check_perception_node(
+        parta_model::setup::check_perception_node(
             self.weights.as_deref(),
             &self.perception,
             (self.report_every_s, self.deadline_ms, self.max_points),
@@ -91,9 +91,6 @@ pub enum NodeError {
     /// Weights or settings are unusable.
     #[error(transparent)]
     Setup(#[from] SetupError),
-    /// The WaitSet could not attach or wait.
-    #[error("waitset: {0}")]
-    WaitSet(String),
 }
 
 /// What one run of the node did; returned when it stops (and written to `$PARTA_REPORT_FILE`
@@ -149,16 +146,14 @@ struct Core {
     perception: Perception,
     oracle: bool,
     max_points: usize,
-    deadline: Duration,
     parts: Publisher<PartsTopic>,
     monitor: DeadlineMonitor,
     positions: Vec<[f32; 3]>,
     normals: Vec<[f32; 3]>,
     labels: Vec<u16>,
-    compute: Histogram<u64>,
-    compute_interval: Histogram<u64>,
+    frames: FrameTimer,
+    sends: SendLatch,
     report: NodeReport,
-    send_error_logged: bool,
 }
 
 impl Core {
@@ -174,17 +169,8 @@ impl Core {
     }
 
     fn on_cloud(&mut self, clouds: &Subscriber<CloudTopic>) {
-        let cloud = match clouds.receive_latest() {
-            Ok(Some(cloud)) => cloud,
-            Ok(None) => return,
-            Err(ReceiveError::Invalid(e)) => {
-                self.monitor.invalid_message(CloudTopic::NAME, &e);
-                return;
-            }
-            Err(e) => {
-                error!("{e}");
-                return;
-            }
+        let Some(cloud) = clouds.newest_valid(&mut self.monitor) else {
+            return;
         };
         let start = Instant::now();
         self.report.clouds += 1;
@@ -241,23 +227,16 @@ impl Core {
             }
         };
         self.publish(&seg, &header, origin);
-        let elapsed = start.elapsed();
-        let elapsed_ns = (elapsed.as_nanos() as u64).max(1);
-        self.compute.saturating_record(elapsed_ns);
-        self.compute_interval.saturating_record(elapsed_ns);
+        let elapsed = self.frames.finish(start, &mut self.monitor);
         debug!(
             sequence,
             points = self.positions.len(),
             parts = seg.parts.len(),
             oracle = self.oracle,
             model_ms = model_ns as f64 * 1e-6,
-            compute_ms = elapsed_ns as f64 * 1e-6,
+            compute_ms = elapsed.as_secs_f64() * 1e3,
             "parts"
         );
-        if elapsed > self.deadline {
-            self.report.deadline_misses += 1;
-            self.monitor.missed(PartsTopic::NAME, self.deadline);
-        }
     }
 
     fn publish(&mut self, seg: &Segmentation, cloud: &parta_schemas::CloudHeader, origin: u64) {
@@ -289,18 +268,11 @@ impl Core {
             }
             Ok(Ok(_)) => {
                 self.report.published += 1;
-                self.send_error_logged = false;
+                self.sends.sent();
             }
-            Err(e) => {
-                self.report.send_failures += 1;
-                if !self.send_error_logged {
-                    error!(
-                        sequence = cloud.message.sequence,
-                        "parts not published: {e}"
-                    );
-                    self.send_error_logged = true;
-                }
-            }
+            Err(e) => self
+                .sends
+                .failed(PartsTopic::NAME, cloud.message.sequence, &e),
         }
     }
 
@@ -309,11 +281,13 @@ impl Core {
         self.report.invalid = s.invalid;
         self.report.skipped = s.skipped;
         self.report.lost = s.lost;
+        self.report.deadline_misses = self.frames.misses();
+        self.report.send_failures = self.sends.failures();
     }
 
     fn summary(&mut self, clouds: &Subscriber<CloudTopic>) {
         self.update_counters(clouds);
-        let h = &self.compute_interval;
+        let h = self.frames.interval();
         let r = &self.report;
         info!(
             oracle = r.oracle,
@@ -325,10 +299,10 @@ impl Core {
             skipped = r.skipped,
             lost = r.lost,
             deadline_misses = r.deadline_misses,
-            compute_p50_ms = percentile_ms(h, 0.5),
-            compute_p90_ms = percentile_ms(h, 0.9),
-            compute_p99_ms = percentile_ms(h, 0.99),
-            compute_max_ms = percentile_ms(h, 1.0),
+            compute_p50_ms = quantile_ms(h, 0.5),
+            compute_p90_ms = quantile_ms(h, 0.9),
+            compute_p99_ms = quantile_ms(h, 0.99),
+            compute_max_ms = quantile_ms(h, 1.0),
             "{}",
             if r.oracle {
                 "segmenter summary (ORACLE)"
@@ -336,7 +310,7 @@ impl Core {
                 "segmenter summary"
             }
         );
-        self.compute_interval.reset();
+        self.frames.next_interval();
         self.monitor.heartbeat();
     }
 }
@@ -350,44 +324,35 @@ pub fn run(
 ) -> Result<NodeReport, NodeError> {
     let report_every = positive_duration("report_every_s", settings.report_every_s, 1.0)?;
     let deadline = positive_duration("deadline_ms", settings.deadline_ms, 1e-3)?;
-    crate::positive_count("max_points", settings.max_points)?;
+    parta_model::setup::positive_count("max_points", settings.max_points)?;
     // Weights before ports: a subscriber on perception/cloud means the node is ready.
     let (perception, weights) =
-        crate::load_perception(settings.weights.as_deref(), &settings.perception)?;
+        parta_model::setup::load_perception(settings.weights.as_deref(), &settings.perception)?;
     let clouds = rt.subscriber::<CloudTopic>().newest_only().create()?;
     let parts = rt
         .publisher::<PartsTopic>()
         .max_len(settings.max_points)
         .create()?;
     let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
-    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
-    let waitset = parta_runtime::waitset()?;
-    let cloud_guard = waitset
-        .attach_notification(clouds.listener())
-        .map_err(|e| ws_err(&e))?;
-    let report_guard = waitset
-        .attach_interval(report_every)
-        .map_err(|e| ws_err(&e))?;
-    let late_guard = waitset
-        .attach_interval(parta_runtime::LATE_SUBSCRIBER_CHECK)
-        .map_err(|e| ws_err(&e))?;
+    let events = EventLoop::new()?;
+    let on_cloud = events.on_message(&clouds)?;
+    let on_report = events.every(report_every)?;
+    let on_late_check = events.every(parta_runtime::LATE_SUBSCRIBER_CHECK)?;
     let mut core = Core {
         perception,
         oracle: settings.oracle,
         max_points: settings.max_points,
-        deadline,
         parts,
         monitor,
         positions: Vec::with_capacity(settings.max_points),
         normals: Vec::with_capacity(settings.max_points),
         labels: Vec::with_capacity(settings.max_points),
-        compute: histogram(),
-        compute_interval: histogram(),
+        frames: FrameTimer::new(PartsTopic::NAME, deadline),
+        sends: SendLatch::default(),
         report: NodeReport {
             oracle: settings.oracle,
             ..NodeReport::default()
         },
-        send_error_logged: false,
     };
     if settings.oracle {
         warn!(
@@ -403,27 +368,25 @@ pub fn run(
         "segmenter: waiting for {}",
         rt.service_name(CloudTopic::NAME)
     );
-    let result = parta_runtime::run_waitset(&waitset, |id| {
-        if id.has_event_from(&cloud_guard) {
+    let stopped = events.run(stop, |woken| {
+        if woken.by(&on_cloud) {
             core.on_cloud(&clouds);
         }
-        if id.has_event_from(&report_guard) {
+        if woken.by(&on_report) {
             core.summary(&clouds);
         }
-        if id.has_event_from(&late_guard) {
+        if woken.by(&on_late_check) {
             // A downstream node (re)started since gets the last result: in lockstep the
             // frozen scene yields one, and nothing else would reach it.
             core.parts.serve_late_subscribers();
         }
-        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
-    })
-    .map_err(|e| ws_err(&e))?;
+        CallbackProgression::Continue
+    })?;
     core.update_counters(&clouds);
-    core.report.compute = LatencySummary::of(&core.compute);
-    info!(?result, "segmenter stopping: {}", core.report);
+    core.report.compute = core.frames.summary();
+    info!(
+        stopped = stopped.as_str(),
+        "segmenter stopping: {}", core.report
+    );
     Ok(core.report)
 }

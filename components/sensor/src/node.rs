@@ -25,13 +25,12 @@
 //! frames, clouds, dropped and skipped frames and the compute-time percentiles at info level.
 
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use hdrhistogram::Histogram;
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, HealthReporter, LatencySummary, Publisher, ReceiveError,
-    Received, Runtime, RuntimeError, Subscriber,
+    CallbackProgression, DeadlineMonitor, EventLoop, FrameTimer, HealthReporter, LatencySummary,
+    Publisher, Received, Runtime, RuntimeError, SendLatch, Subscriber,
 };
 use parta_schemas::topics::{CloudTopic, DepthTopic, LabelTopic};
 use parta_schemas::{CloudHeader, CloudPoint, Topic};
@@ -122,9 +121,6 @@ pub enum NodeError {
     /// `report_every_s` is not finite and > 0.
     #[error("settings.report_every_s = {0} must be finite and > 0")]
     ReportPeriod(f64),
-    /// The WaitSet could not attach or wait.
-    #[error("waitset: {0}")]
-    WaitSet(String),
 }
 
 /// What one run of the node did; returned when it stops.
@@ -169,10 +165,6 @@ impl std::fmt::Display for NodeReport {
     }
 }
 
-fn histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("constant histogram bounds are valid")
-}
-
 /// Everything the callbacks mutate. Subscribers live outside (the WaitSet borrows them).
 struct Core {
     sensor: Sensor,
@@ -180,25 +172,15 @@ struct Core {
     monitor: DeadlineMonitor,
     labels: VecDeque<Received<LabelTopic>>,
     cloud: Vec<CloudPoint>,
-    compute: Histogram<u64>,
-    compute_interval: Histogram<u64>,
+    compute: FrameTimer,
+    sends: SendLatch,
     report: NodeReport,
-    send_error_logged: bool,
 }
 
 impl Core {
     fn on_depth(&mut self, depth: &Subscriber<DepthTopic>, labels: &Subscriber<LabelTopic>) {
-        let frame = match depth.receive_latest() {
-            Ok(Some(frame)) => frame,
-            Ok(None) => return,
-            Err(ReceiveError::Invalid(e)) => {
-                self.monitor.invalid_message(DepthTopic::NAME, &e);
-                return;
-            }
-            Err(e) => {
-                error!("{e}");
-                return;
-            }
+        let Some(frame) = depth.newest_valid(&mut self.monitor) else {
+            return;
         };
         self.drain_labels(labels);
         self.report.frames += 1;
@@ -214,7 +196,7 @@ impl Core {
         let result = self
             .sensor
             .process(&header, frame.payload(), label_image, &mut self.cloud);
-        let compute_ns = (start.elapsed().as_nanos() as u64).max(1);
+        let compute = start.elapsed();
         drop(frame);
         // Label frames of this or older sequences have no depth frame left to meet.
         self.labels
@@ -228,11 +210,10 @@ impl Core {
                 return;
             }
         };
-        self.compute.saturating_record(compute_ns);
-        self.compute_interval.saturating_record(compute_ns);
+        self.compute.record(compute, &mut self.monitor);
         debug!(
             sequence,
-            compute_us = compute_ns as f64 * 1e-3,
+            compute_us = compute.as_secs_f64() * 1e6,
             deproject_us = info.deproject_ns as f64 * 1e-3,
             voxel_us = info.voxel_ns as f64 * 1e-3,
             sample_us = info.sample_ns as f64 * 1e-3,
@@ -262,41 +243,25 @@ impl Core {
             Ok(_) => {
                 self.report.clouds += 1;
                 self.report.labelled_clouds += info.has_labels as u64;
-                self.send_error_logged = false;
+                self.sends.sent();
             }
-            Err(e) => {
-                self.report.send_failures += 1;
-                if !self.send_error_logged {
-                    error!(sequence, "cloud not published: {e}");
-                    self.send_error_logged = true;
-                }
-            }
+            Err(e) => self.sends.failed(CloudTopic::NAME, sequence, &e),
         }
     }
 
     /// Moves every queued label frame into the ring, dropping the oldest when full.
     fn drain_labels(&mut self, labels: &Subscriber<LabelTopic>) {
-        loop {
-            match labels.receive() {
-                Ok(Some(frame)) => {
-                    if self.labels.len() == LABEL_RING {
-                        self.labels.pop_front();
-                    }
-                    self.labels.push_back(frame);
-                }
-                Ok(None) => break,
-                Err(ReceiveError::Invalid(e)) => self.monitor.invalid_message(LabelTopic::NAME, &e),
-                Err(e) => {
-                    error!("{e}");
-                    break;
-                }
+        while let Some(frame) = labels.next_valid(&mut self.monitor) {
+            if self.labels.len() == LABEL_RING {
+                self.labels.pop_front();
             }
+            self.labels.push_back(frame);
         }
     }
 
     fn summary(&mut self, depth: &Subscriber<DepthTopic>, labels: &Subscriber<LabelTopic>) {
         self.update_counters(depth, labels);
-        let interval = LatencySummary::of(&self.compute_interval);
+        let interval = LatencySummary::of(self.compute.interval());
         let r = &self.report;
         info!(
             frames = r.frames,
@@ -309,7 +274,7 @@ impl Core {
             compute_p99_ms = interval.p99_ns as f64 * 1e-6,
             "sensor summary"
         );
-        self.compute_interval.reset();
+        self.compute.next_interval();
         self.monitor.heartbeat();
     }
 
@@ -318,6 +283,7 @@ impl Core {
         self.report.invalid = d.invalid + l.invalid;
         self.report.skipped = d.skipped;
         self.report.lost = d.lost;
+        self.report.send_failures = self.sends.failures();
     }
 }
 
@@ -340,27 +306,19 @@ pub fn run(
         .max_len(config.points)
         .create()?;
     let monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
-    let ws_err = |e: &dyn std::fmt::Debug| NodeError::WaitSet(format!("{e:?}"));
-    let waitset = parta_runtime::waitset()?;
-    let depth_guard = waitset
-        .attach_notification(depth.listener())
-        .map_err(|e| ws_err(&e))?;
-    let report_guard = waitset
-        .attach_interval(Duration::from_secs_f64(settings.report_every_s))
-        .map_err(|e| ws_err(&e))?;
-    let late_guard = waitset
-        .attach_interval(parta_runtime::LATE_SUBSCRIBER_CHECK)
-        .map_err(|e| ws_err(&e))?;
+    let events = EventLoop::new()?;
+    let on_depth = events.on_message(&depth)?;
+    let on_report = events.every(Duration::from_secs_f64(settings.report_every_s))?;
+    let on_late_check = events.every(parta_runtime::LATE_SUBSCRIBER_CHECK)?;
     let mut core = Core {
         sensor,
         clouds,
         monitor,
         labels: VecDeque::with_capacity(LABEL_RING),
         cloud: Vec::with_capacity(config.points),
-        compute: histogram(),
-        compute_interval: histogram(),
+        compute: FrameTimer::without_deadline(CloudTopic::NAME),
+        sends: SendLatch::default(),
         report: NodeReport::default(),
-        send_error_logged: false,
     };
     info!(
         points = config.points,
@@ -369,27 +327,25 @@ pub fn run(
         "sensor: waiting for {}",
         rt.service_name(DepthTopic::NAME)
     );
-    let result = parta_runtime::run_waitset(&waitset, |id| {
-        if id.has_event_from(&depth_guard) {
+    let stopped = events.run(stop, |woken| {
+        if woken.by(&on_depth) {
             core.on_depth(&depth, &labels);
         }
-        if id.has_event_from(&report_guard) {
+        if woken.by(&on_report) {
             core.summary(&depth, &labels);
         }
-        if id.has_event_from(&late_guard) {
+        if woken.by(&on_late_check) {
             // A downstream node (re)started since gets the last result: in lockstep the
             // frozen scene yields one, and nothing else would reach it.
             core.clouds.serve_late_subscribers();
         }
-        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
-    })
-    .map_err(|e| ws_err(&e))?;
+        CallbackProgression::Continue
+    })?;
     core.update_counters(&depth, &labels);
-    core.report.compute = LatencySummary::of(&core.compute);
-    info!(?result, "sensor stopping: {}", core.report);
+    core.report.compute = core.compute.summary();
+    info!(
+        stopped = stopped.as_str(),
+        "sensor stopping: {}", core.report
+    );
     Ok(core.report)
 }

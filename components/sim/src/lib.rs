@@ -4,7 +4,8 @@
 //! (`docs/driver-contract.md`): it publishes `camera/depth` (+ `camera/labels`), `robot/state`
 //! and `sim/object_state`, and follows `robot/setpoint`.
 //!
-//! Two clocks ([`Clock`]):
+//! Two clocks, the graph's ([`GraphClock`](parta_schemas::GraphClock), `[graph] clock` in the
+//! launch file):
 //! - **realtime**: physics steps at a fixed rate paced by the wall clock (catching up after a
 //!   render, within a bound); the newest setpoint is applied before each batch of steps.
 //! - **lockstep**: the sim advances only when setpoints arrive: each setpoint is applied and
@@ -27,21 +28,22 @@ mod scene;
 use std::time::{Duration, Instant};
 
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, HealthReporter, Publisher, ReceiveError, Runtime,
-    RuntimeError, SendError, Subscriber, WaitSetRunResult, now_ns,
+    CallbackProgression, DeadlineMonitor, EventLoop, HealthReporter, Publisher, ReceiveError,
+    Runtime, RuntimeError, SendError, Stopped, Subscriber, now_ns,
 };
 use parta_schemas::topics::{
     DepthTopic, LabelTopic, ObjectStateTopic, RobotSetpointTopic, RobotStateTopic,
 };
 use parta_schemas::{
-    DepthFrameHeader, Intrinsics as WireIntrinsics, JointKind as WireJointKind, LabelFrameHeader,
-    ObjectStateHeader, PartJointState, PlainHeader, RobotSetpoint, RobotState, Topic,
+    DepthFrameHeader, GraphClock, Intrinsics as WireIntrinsics, JointKind as WireJointKind,
+    LabelFrameHeader, ObjectStateHeader, PartJointState, PlainHeader, RobotSetpoint, RobotState,
+    Topic,
 };
 use parta_world::{Camera, JointKind, World, WorldError};
 use tracing::{info, warn};
 
 pub use convert::{pose_from_wire, pose_to_wire};
-pub use scene::{CameraSettings, Clock, ObjectSettings, Scene, SimSettings};
+pub use scene::{CameraSettings, ObjectSettings, Scene, SimSettings};
 
 /// Failures of the sim process.
 #[derive(Debug, thiserror::Error)]
@@ -73,7 +75,7 @@ pub fn run_node(rt: &Runtime, settings: &SimSettings) -> anyhow::Result<()> {
     let scene = Scene::build(settings)?;
     info!(
         object = %scene.object_name,
-        clock = ?settings.clock,
+        clock = rt.clock().as_str(),
         physics_hz = settings.physics_hz,
         camera_hz = settings.camera_hz,
         width = settings.camera.width,
@@ -327,43 +329,37 @@ fn joint_states(world: &World) -> Vec<PartJointState> {
         .collect()
 }
 
+/// How often the sim beats on `health`.
+const HEALTH_PERIOD: Duration = Duration::from_secs(1);
+
 /// Runs the sim loop on `rt` until a termination request; returns how it ended.
-pub fn run(
-    rt: &Runtime,
-    settings: &SimSettings,
-    scene: Scene,
-) -> Result<WaitSetRunResult, SimError> {
+pub fn run(rt: &Runtime, settings: &SimSettings, scene: Scene) -> Result<Stopped, SimError> {
     settings.validate()?;
     let mut core = Core::new(rt, settings, scene)?;
     // Realtime takes the newest setpoint at its own physics tick: a polling subscriber, so the
     // 1 kHz setpoint stream costs its publisher no wake-up syscalls. Lockstep waits for them.
-    let setpoints = match settings.clock {
-        Clock::Realtime => rt.subscriber::<RobotSetpointTopic>().polling().create()?,
-        Clock::Lockstep => rt.subscriber::<RobotSetpointTopic>().create()?,
+    let setpoints = match rt.clock() {
+        GraphClock::Realtime => rt.subscriber::<RobotSetpointTopic>().polling().create()?,
+        GraphClock::Lockstep => rt.subscriber::<RobotSetpointTopic>().create()?,
     };
     let mut monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
-    let waitset = parta_runtime::waitset()?;
+    let events = EventLoop::new()?;
     let mut failure: Option<SimError> = None;
 
     core.publish_frame_if_due(true)?;
     core.publish_object_state()?;
     core.publish_robot_state()?;
 
-    let result = match settings.clock {
-        Clock::Realtime => {
-            let tick = waitset
-                .attach_interval(Duration::from_secs_f64(core.dt))
-                .map_err(|e| RuntimeError::Ipc {
-                    what: "interval",
-                    name: "sim".into(),
-                    detail: format!("{e:?}"),
-                })?;
+    let stopped = match rt.clock() {
+        GraphClock::Realtime => {
+            let tick = events.every(Duration::from_secs_f64(core.dt))?;
             let mut clock_zero = Instant::now();
             let max_catch_up = settings.max_catch_up_steps.max(1) as u64;
-            parta_runtime::run_waitset(&waitset, |id| {
-                if !id.has_event_from(&tick) {
+            events.run(None, |woken| {
+                if !woken.by(&tick) {
                     return CallbackProgression::Continue;
                 }
+                monitor.heartbeat_every(HEALTH_PERIOD);
                 match newest_setpoint(&setpoints, &mut monitor) {
                     Ok(Some(setpoint)) => core.apply(&setpoint),
                     Ok(None) => {}
@@ -394,35 +390,16 @@ pub fn run(
                 CallbackProgression::Continue
             })
         }
-        Clock::Lockstep => {
-            let on_setpoint = waitset
-                .attach_notification(setpoints.listener())
-                .map_err(|e| RuntimeError::Ipc {
-                    what: "notification",
-                    name: RobotSetpointTopic::NAME.into(),
-                    detail: format!("{e:?}"),
-                })?;
-            let heartbeat = waitset
-                .attach_interval(Duration::from_millis(settings.heartbeat_ms.max(1)))
-                .map_err(|e| RuntimeError::Ipc {
-                    what: "interval",
-                    name: "sim".into(),
-                    detail: format!("{e:?}"),
-                })?;
+        GraphClock::Lockstep => {
+            let on_setpoint = events.on_message(&setpoints)?;
+            let heartbeat = events.every(Duration::from_millis(settings.heartbeat_ms.max(1)))?;
             let mut stepped_since_heartbeat = false;
-            parta_runtime::run_waitset(&waitset, |id| {
+            events.run(None, |woken| {
                 let outcome = (|| -> Result<(), SimError> {
-                    if id.has_event_from(&on_setpoint) {
-                        loop {
-                            let setpoint = match setpoints.receive() {
-                                Ok(Some(sample)) => sample.payload()[0],
-                                Ok(None) => break,
-                                Err(ReceiveError::Invalid(e)) => {
-                                    monitor.invalid_message(RobotSetpointTopic::NAME, &e);
-                                    continue;
-                                }
-                                Err(e) => return Err(e.into()),
-                            };
+                    if woken.by(&on_setpoint) {
+                        while let Some(sample) = setpoints.try_next_valid(&mut monitor)? {
+                            let setpoint = sample.payload()[0];
+                            drop(sample);
                             core.apply(&setpoint);
                             for _ in 0..settings.steps_per_setpoint.max(1) {
                                 core.step();
@@ -433,7 +410,8 @@ pub fn run(
                             stepped_since_heartbeat = true;
                         }
                     }
-                    if id.has_event_from(&heartbeat) {
+                    if woken.by(&heartbeat) {
+                        monitor.heartbeat_every(HEALTH_PERIOD);
                         core.serve_late_subscribers();
                         if !stepped_since_heartbeat {
                             // Idle: repeat the state (and, before the first step, the first
@@ -460,19 +438,14 @@ pub fn run(
                 }
             })
         }
-    }
-    .map_err(|e| RuntimeError::Ipc {
-        what: "waitset",
-        name: "sim".into(),
-        detail: format!("{e:?}"),
-    })?;
+    }?;
     if let Some(e) = failure {
         return Err(e);
     }
     if monitor.misses() > 0 {
         warn!(misses = monitor.misses(), "sim fell behind the wall clock");
     }
-    Ok(result)
+    Ok(stopped)
 }
 
 fn newest_setpoint(

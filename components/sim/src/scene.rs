@@ -12,16 +12,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::SimError;
 
-/// How sim time advances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Clock {
-    /// Paced to the wall clock.
-    Realtime,
-    /// Advances only as setpoints arrive: deterministic.
-    Lockstep,
-}
-
 /// Which object to load. Paths are relative to the process's working directory.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -102,8 +92,6 @@ impl CameraSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimSettings {
-    /// realtime or lockstep.
-    pub clock: Clock,
     /// Seeds the camera viewpoint.
     pub seed: u64,
     /// Physics steps per simulated second.
@@ -129,7 +117,6 @@ pub struct SimSettings {
 impl Default for SimSettings {
     fn default() -> Self {
         Self {
-            clock: Clock::Realtime,
             seed: 0,
             physics_hz: 240.0,
             camera_hz: 10.0,
@@ -248,7 +235,7 @@ impl Scene {
         let pose = settings
             .camera
             .view
-            .sample(&mut Rng::new(settings.seed), &world);
+            .sample(&mut Rng::new_mixed(settings.seed), &world);
         let mut camera = Camera::new(settings.camera.intrinsics(), pose);
         camera.max_depth = settings.camera.max_depth;
         camera.include_gripper = settings.camera.include_gripper;

@@ -6,11 +6,12 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 use parta_runtime::{Runtime, now_ns};
+use parta_schemas::GraphClock;
 use parta_schemas::topics::{
     DepthTopic, LabelTopic, ObjectStateTopic, RobotSetpointTopic, RobotStateTopic,
 };
 use parta_schemas::{PartClass, PlainHeader, RobotSetpoint};
-use parta_sim::{Clock, Scene, SimSettings, pose_to_wire};
+use parta_sim::{Scene, SimSettings, pose_to_wire};
 use parta_world::{
     Category, Generator, GeneratorConfig, JointKind, ObjectSpec, Pose, Rotation, Split, Vector,
 };
@@ -19,10 +20,11 @@ use rapier3d::math::Mat3;
 struct SimProcess(Child);
 
 impl SimProcess {
-    fn start(namespace: &str, settings: &SimSettings) -> Self {
+    fn start(namespace: &str, settings: &SimSettings, clock: GraphClock) -> Self {
         let child = Command::new(env!("CARGO_BIN_EXE_parta-sim"))
             .env("PARTA_NAMESPACE", namespace)
             .env("PARTA_NODE_NAME", "sim")
+            .env(parta_schemas::names::CLOCK_ENV, clock.as_str())
             .env(
                 "PARTA_SETTINGS",
                 toml::to_string(settings).expect("settings as TOML"),
@@ -77,7 +79,6 @@ fn drawer_object() -> (std::path::PathBuf, ObjectSpec) {
 
 fn lockstep_settings(spec_file: &std::path::Path) -> SimSettings {
     let mut settings = SimSettings {
-        clock: Clock::Lockstep,
         seed: 3,
         camera_hz: 10.0,
         ..Default::default()
@@ -159,7 +160,7 @@ fn drive_lockstep(
     let objects = rt.subscriber::<ObjectStateTopic>().create().expect("sub");
     let frames = rt.subscriber::<DepthTopic>().create().expect("sub");
     let mut setpoints = rt.publisher::<RobotSetpointTopic>().create().expect("pub");
-    let sim = SimProcess::start(namespace, settings);
+    let sim = SimProcess::start(namespace, settings, GraphClock::Lockstep);
 
     let wait_state = |after_ns: Option<u64>| -> u64 {
         let until = Instant::now() + Duration::from_secs(10);
@@ -254,7 +255,7 @@ fn realtime_publishes_frames_labels_and_states_at_their_rates() {
     let states = rt.subscriber::<RobotStateTopic>().create().expect("sub");
     let frames = rt.subscriber::<DepthTopic>().create().expect("sub");
     let labels = rt.subscriber::<LabelTopic>().create().expect("sub");
-    let sim = SimProcess::start(&namespace, &settings);
+    let sim = SimProcess::start(&namespace, &settings, GraphClock::Realtime);
 
     let start = Instant::now();
     let (mut state_count, mut frame_seqs, mut label_seqs) = (0u64, Vec::new(), Vec::new());

@@ -254,9 +254,9 @@ pub enum BenchError {
     /// The node failed.
     #[error(transparent)]
     Node(#[from] crate::node::NodeError),
-    /// The driver's WaitSet failed.
-    #[error("driver waitset: {0}")]
-    WaitSet(String),
+    /// The driver could not publish a robot state.
+    #[error("driver: robot/state not published: {0}")]
+    Publish(String),
     /// The node never produced a setpoint.
     #[error("the node produced no setpoint within 5 s")]
     NoSetpoints,
@@ -345,14 +345,9 @@ pub fn run_process_bench(
             wp([0.3, 0.0, 0.5], [0.0, 0.0, 0.0, 1.0], 0.04),
         ],
     ];
-    let ws_err = |e: &dyn std::fmt::Debug| BenchError::WaitSet(format!("{e:?}"));
-    let waitset = parta_runtime::waitset()?;
-    let tick = waitset
-        .attach_interval(Duration::from_millis(1))
-        .map_err(|e| ws_err(&e))?;
-    let st_guard = waitset
-        .attach_notification(status.listener())
-        .map_err(|e| ws_err(&e))?;
+    let events = parta_runtime::EventLoop::new()?;
+    let tick = events.every(Duration::from_millis(1))?;
+    let on_status = events.on_message(&status)?;
     let start = now_ns();
     let mut first_setpoint = None::<u64>;
     let mut received = 0u64;
@@ -362,16 +357,16 @@ pub fn run_process_bench(
     let mut next_goal_ns = 0u64;
     let mut failed = None;
     let end_ns = |first: u64| first + (seconds * 1e9) as u64;
-    let result = parta_runtime::run_waitset(&waitset, |id| {
+    let result = events.run(None, |woken| {
         let now = now_ns();
-        if id.has_event_from(&tick) {
+        if woken.by(&tick) {
             robot.driver_time_ns = now;
             if let Err(e) = states.publish_copy(PlainHeader::default(), &[robot], now) {
                 failed = Some(e.to_string());
                 return CallbackProgression::Stop;
             }
         }
-        if id.has_event_from(&tick) {
+        if woken.by(&tick) {
             while let Ok(Some(sp)) = setpoints.receive() {
                 if let Some(item) = sp.payload().first() {
                     robot.pose = item.pose;
@@ -386,7 +381,7 @@ pub fn run_process_bench(
                 received += 1;
             }
         }
-        if id.has_event_from(&st_guard) {
+        if woken.by(&on_status) {
             while let Ok(Some(st)) = status.receive() {
                 if let Some(item) = st.payload().first()
                     && item.goal_id == goal_id
@@ -436,16 +431,18 @@ pub fn run_process_bench(
                 .map_err(|e| BenchError::Report(format!("{}: {e}", report_path.display())))
         })?;
     let _ = std::fs::remove_file(&report_path);
-    result.map_err(|e| ws_err(&e))?;
+    result?;
     if let Some(e) = failed {
-        return Err(BenchError::WaitSet(e));
+        return Err(BenchError::Publish(e));
     }
     let Some(span) = span else {
         return Err(BenchError::NoSetpoints);
     };
     Ok(ProcessBench {
         seconds: span as f64 * 1e-9,
-        control_rate_hz: settings.control_rate_hz,
+        control_rate_hz: settings
+            .control_rate_hz(parta_schemas::GraphClock::Realtime)
+            .map_err(crate::node::NodeError::from)?,
         realtime_priority: settings.realtime_priority,
         node,
         received_rate_hz: received as f64 / (span as f64 * 1e-9),

@@ -1,5 +1,5 @@
-//! Lockstep end-to-end: the real `parta-sim` (`clock = "lockstep"`) and `parta-trajectory`
-//! (`clock = "lockstep"`) run as child processes in their own namespace; a recorder thread in
+//! Lockstep end-to-end: the real `parta-sim` and `parta-trajectory` on the lockstep graph clock
+//! (`PARTA_CLOCK=lockstep`, what `parta launch` hands them for `[graph] clock`) run as child processes in their own namespace; a recorder thread in
 //! the test takes `robot/state`, `robot/setpoint`, `motion/status` and `camera/depth` as any
 //! peer would, and goals come from the test (or from a child process that gets killed).
 //!
@@ -21,14 +21,15 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use parta_runtime::{CallbackProgression, Publisher, Runtime, now_ns};
+use parta_runtime::{Publisher, Runtime, now_ns};
+use parta_schemas::GraphClock;
 use parta_schemas::topics::RobotStateTopic;
 use parta_schemas::topics::{DepthTopic, MotionGoalTopic, MotionStatusTopic, RobotSetpointTopic};
 use parta_schemas::{
     MotionGoalHeader, MotionReason, MotionState, MotionStatus, Pose, RobotSetpoint, RobotState,
     Waypoint,
 };
-use parta_trajectory::node::{Clock, TrajectorySettings};
+use parta_trajectory::node::TrajectorySettings;
 use parta_trajectory::{CycleInput, Goal, GripperPose, MotionGenerator, Setpoint};
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -36,13 +37,13 @@ const CHILD_ENV: &str = "PARTA_TRAJ_LOCKSTEP_GOAL_CHILD";
 /// The sim's default physics rate and one step per setpoint.
 const RATE_HZ: f64 = 240.0;
 const SETTLE_S: f64 = 0.3;
-const SIM_SETTINGS: &str = "clock = \"lockstep\"\ncamera_hz = 10.0\npublish_labels = false\n\
+const SIM_SETTINGS: &str = "camera_hz = 10.0\npublish_labels = false\n\
                             [camera]\nwidth = 160\nheight = 120\n";
 // A generous state timeout: on the shared 2-core machine the sim may wait for a core for a
 // while, which is not what these tests are about. Few `Running` statuses (10 per second of
 // driver time, about 10 ms of wall time apart while stepping): the recorder must not lose the
 // statuses it compares, which 4 queued messages at the default 50 Hz do not ensure under load.
-const TRAJECTORY_SETTINGS: &str = "clock = \"lockstep\"\ncontrol_rate_hz = 240.0\n\
+const TRAJECTORY_SETTINGS: &str = "control_rate_hz = 240.0\n\
                                    robot_state_timeout_ms = 2000.0\nstatus_rate_hz = 10.0\n";
 
 fn period_ns() -> u64 {
@@ -95,6 +96,7 @@ impl Process {
             .env(parta_schemas::names::NAMESPACE_ENV, ns)
             .env(parta_schemas::names::NODE_NAME_ENV, node)
             .env(parta_schemas::names::SETTINGS_ENV, settings)
+            .env(parta_schemas::names::CLOCK_ENV, "lockstep")
             .env("RUST_LOG", "warn");
         if capture_stderr {
             command.stderr(Stdio::piped());
@@ -273,20 +275,17 @@ fn record_loop(ns: &str, record: &Mutex<Record>, stop: &AtomicBool, ready: mpsc:
         .subscriber::<DepthTopic>()
         .create()
         .expect("depth subscriber");
-    let waitset = parta_runtime::waitset().expect("waitset");
-    let _guards = [
-        waitset.attach_notification(states.listener()),
-        waitset.attach_notification(setpoints.listener()),
-        waitset.attach_notification(statuses.listener()),
-        waitset.attach_notification(depth.listener()),
+    let events = parta_runtime::EventLoop::new().expect("event loop");
+    let _wakes = [
+        events.on_message(&states).expect("wake"),
+        events.on_message(&setpoints).expect("wake"),
+        events.on_message(&statuses).expect("wake"),
+        events.on_message(&depth).expect("wake"),
     ];
     ready.send(()).expect("signal ready");
     let mut batch = Record::default();
     while !stop.load(Ordering::Relaxed) {
-        let _ = waitset.wait_and_process_once_with_timeout(
-            |_| CallbackProgression::Continue,
-            Duration::from_millis(10),
-        );
+        let _ = events.wait_once(Duration::from_millis(10));
         loop {
             let mut any = false;
             if let Ok(Some(s)) = states.receive() {
@@ -379,7 +378,9 @@ fn waypoint_above(from: &RobotSetpoint, dz: f64, fingers: f64, speed_scale: f64)
 fn planned_cycles(from: &RobotSetpoint, to: &Waypoint) -> u64 {
     let settings: TrajectorySettings =
         toml::from_str(TRAJECTORY_SETTINGS).expect("trajectory settings");
-    let config = settings.motion_config().expect("config");
+    let config = settings
+        .motion_config(GraphClock::Lockstep)
+        .expect("config");
     let start = GripperPose {
         position: from.pose.position,
         orientation: from.pose.orientation,
@@ -836,11 +837,7 @@ fn lockstep_rate_mismatch_exits_naming_control_rate_hz() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let ns = namespace("mismatch");
     let _sim = Process::sim(&ns);
-    let mut trajectory = Process::trajectory(
-        &ns,
-        "clock = \"lockstep\"\ncontrol_rate_hz = 1000.0\n",
-        true,
-    );
+    let mut trajectory = Process::trajectory(&ns, "control_rate_hz = 1000.0\n", true);
     let status = trajectory
         .wait_exit(Duration::from_secs(30))
         .expect("parta-trajectory did not exit on a rate mismatch");
@@ -861,13 +858,17 @@ fn lockstep_rate_mismatch_exits_naming_control_rate_hz() {
 
 #[test]
 fn lockstep_settings_parse_and_validate() {
-    let s: TrajectorySettings =
-        toml::from_str("clock = \"lockstep\"\nlockstep_settle_s = 0.5\n").expect("settings");
-    assert_eq!(s.clock, Clock::Lockstep);
+    let s: TrajectorySettings = toml::from_str("lockstep_settle_s = 0.5\n").expect("settings");
     assert_eq!(s.lockstep_settle_s, 0.5);
     let d = TrajectorySettings::default();
-    assert_eq!((d.clock, d.lockstep_settle_s), (Clock::Realtime, 0.3));
-    assert!(toml::from_str::<TrajectorySettings>("clock = \"Lockstep\"").is_err());
+    assert_eq!((d.control_rate_hz, d.lockstep_settle_s), (None, 0.3));
+    assert_eq!(d.control_rate_hz(GraphClock::Realtime).ok(), Some(1000.0));
+    let e = d
+        .motion_config(GraphClock::Lockstep)
+        .expect_err("lockstep needs the rate");
+    assert!(e.to_string().contains("control_rate_hz"), "{e}");
+    // The clock is the graph's, not a node setting.
+    assert!(toml::from_str::<TrajectorySettings>("clock = \"lockstep\"").is_err());
     let bad: TrajectorySettings = toml::from_str("lockstep_settle_s = -0.1").expect("parses");
-    assert!(bad.motion_config().is_err());
+    assert!(bad.motion_config(GraphClock::Realtime).is_err());
 }

@@ -671,7 +671,10 @@ fn stalled_cycle_counts_a_deadline_miss_and_brakes() {
     // `max_late_cycles` periods late is no overrun: it catches up along the trajectory, so
     // across its shorter gap the setpoint moves, within the velocity limit.
     let settings = TrajectorySettings::default();
-    let period_ns = 1e9 / settings.control_rate_hz;
+    let rate_hz = settings
+        .control_rate_hz(parta_schemas::GraphClock::Realtime)
+        .expect("a realtime rate");
+    let period_ns = 1e9 / rate_hz;
     let resume_gap_ns = (settings.max_late_cycles as f64 + 1.0) * period_ns;
     let s = &driver.setpoints;
     let mut start = 0;
@@ -712,7 +715,9 @@ fn settings_reject_unknown_keys_and_bad_values() {
     };
     let s = parse("control_rate_hz = 500.0\n[linear]\nmax_velocity = 0.5\nmax_acceleration = 2.0\nmax_jerk = 20.0\n")
         .expect("valid settings");
-    let config = s.motion_config().expect("valid config");
+    let config = s
+        .motion_config(parta_schemas::GraphClock::Realtime)
+        .expect("valid config");
     assert!((config.cycle_time - 0.002).abs() < 1e-12);
     assert_eq!(config.linear.max_velocity, 0.5);
     assert!(
@@ -721,5 +726,8 @@ fn settings_reject_unknown_keys_and_bad_values() {
     );
     assert!(parse("[linear]\nmax_vel = 1.0\nmax_acceleration = 2.0\nmax_jerk = 20.0\n").is_err());
     let bad = parse("control_rate_hz = -1.0").expect("parses");
-    assert!(bad.motion_config().is_err());
+    assert!(
+        bad.motion_config(parta_schemas::GraphClock::Realtime)
+            .is_err()
+    );
 }

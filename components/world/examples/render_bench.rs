@@ -52,7 +52,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let intrinsics = Intrinsics::default();
     let mut frame = DepthFrame::new(&intrinsics);
     let sampler = ViewSampler::default();
-    let mut rng = Rng::new(7);
+    let mut rng = Rng::new_mixed(7);
     let mut total_ms = 0.0;
     let mut n = 0;
     for (ci, category) in Category::ALL.into_iter().enumerate() {

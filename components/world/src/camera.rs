@@ -23,7 +23,7 @@
 //!     .generate(Category::Safe, Split::Train, 3);
 //! let world = World::from_spec(&spec, WorldConfig::default()).unwrap();
 //! let intrinsics = Intrinsics { width: 64, height: 64, fx: 56.0, fy: 56.0, cx: 31.5, cy: 31.5 };
-//! let pose = ViewSampler::default().sample(&mut Rng::new(1), &world);
+//! let pose = ViewSampler::default().sample(&mut Rng::new_mixed(1), &world);
 //! let camera = Camera::new(intrinsics, pose);
 //! let mut frame = DepthFrame::new(&intrinsics);
 //! camera.render(&world, &mut frame);

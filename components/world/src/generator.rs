@@ -688,7 +688,7 @@ impl Generator {
 
     /// An object of a category chosen by the seed.
     pub fn generate_any(&self, split: Split, seed: u64) -> ObjectSpec {
-        let category = Category::ALL[Rng::new(seed ^ 0xC47E_6021).index(Category::ALL.len())];
+        let category = Category::ALL[Rng::new_mixed(seed ^ 0xC47E_6021).index(Category::ALL.len())];
         self.generate(category, split, seed)
     }
 
@@ -708,7 +708,7 @@ impl Generator {
             Split::Train => &self.config.train,
             Split::Test => &self.config.test,
         };
-        let mut rng = Rng::new(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ category as u64);
+        let mut rng = Rng::new_mixed(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ category as u64);
         let styles = self.handle_styles(split);
         let style = rng.pick(&styles);
         let handle = HandleParams {

@@ -22,7 +22,7 @@
 //!     world.step();
 //! }
 //! let intrinsics = Intrinsics { width: 80, height: 60, fx: 70.0, fy: 70.0, cx: 39.5, cy: 29.5 };
-//! let camera = Camera::new(intrinsics, ViewSampler::default().sample(&mut Rng::new(5), &world));
+//! let camera = Camera::new(intrinsics, ViewSampler::default().sample(&mut Rng::new_mixed(5), &world));
 //! let mut frame = DepthFrame::new(&intrinsics);
 //! camera.render(&world, &mut frame);
 //! ```

@@ -118,7 +118,7 @@ fn labels_match_the_link_rapier_ray_casts_hit() {
         cy: 79.5,
     };
     let mut frame = DepthFrame::new(&k);
-    let mut rng = Rng::new(3);
+    let mut rng = Rng::new_mixed(3);
     for (i, category) in Category::ALL.into_iter().enumerate() {
         let spec = generator.generate(category, Split::Test, 40 + i as u64);
         let mut world = World::from_spec(&spec, WorldConfig::default()).unwrap();

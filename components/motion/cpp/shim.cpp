@@ -1,4 +1,4 @@
-// Allocation-free C ABI over ruckig::Ruckig<8> for parta-trajectory.
+// Allocation-free C ABI over ruckig::Ruckig<8> for parta-motion.
 //
 // The ruckig crate's cxx wrapper works on dynamic-DoF objects (std::vector storage) and copies
 // every field across the FFI on each call. Here the DoF count is a compile-time constant, so the

@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use nalgebra::{Quaternion, UnitQuaternion};
-use parta_trajectory::{
+use parta_motion::{
     CycleInput, MotionGenerator, MotionState, Progress, Setpoint, TrajectoryConfig,
 };
 

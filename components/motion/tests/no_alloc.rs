@@ -15,7 +15,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::ffi::{c_int, c_void};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
-use parta_trajectory::{
+use parta_motion::{
     BrakeReason, CycleInput, Goal, GripperPose, MotionGenerator, MotionState, Setpoint,
     TrajectoryConfig, Waypoint,
 };

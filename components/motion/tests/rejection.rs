@@ -1,6 +1,6 @@
 //! Every refusal gives its typed error, names the waypoint, and leaves the current motion alone.
 
-use parta_trajectory::{
+use parta_motion::{
     BrakeReason, CycleInput, Goal, GoalError, GripperPose, InitError, MAX_WAYPOINTS,
     MotionGenerator, MotionState, Setpoint, StateError, TrajectoryConfig, Waypoint, WaypointField,
 };

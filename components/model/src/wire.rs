@@ -1,9 +1,9 @@
 //! `perception/parts` ↔ [`Segmentation`]: the one place that knows how a segmentation travels,
 //! so the segmenter (encode) and the affordance process (decode) cannot disagree.
 
+use crate::infer::{PartEstimate, Segmentation};
+use crate::pose::Similarity;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion};
-use parta_model::infer::{PartEstimate, Segmentation};
-use parta_model::pose::Similarity;
 use parta_schemas::{MAX_PARTS, PartClass, PartInstance, PartsHeader, PointPart, Pose};
 
 /// Why a parts message cannot be turned back into a [`Segmentation`].

@@ -47,14 +47,14 @@ fn ruckig_package_dir() -> PathBuf {
         let dir = PathBuf::from(dir);
         return check_ruckig_dir(&dir).unwrap_or_else(|why| {
             panic!(
-                "parta-trajectory build: PARTA_RUCKIG_DIR={}: {why}",
+                "parta-motion build: PARTA_RUCKIG_DIR={}: {why}",
                 dir.display()
             )
         });
     }
     let cxx_header = std::env::var_os("DEP_CXXBRIDGE1_HEADER").unwrap_or_else(|| {
         panic!(
-            "parta-trajectory build: cargo did not pass DEP_CXXBRIDGE1_HEADER (the `cxx` \
+            "parta-motion build: cargo did not pass DEP_CXXBRIDGE1_HEADER (the `cxx` \
              dependency's header path, from which the ruckig headers are found); is `cxx` still \
              a direct dependency in Cargo.toml?"
         )
@@ -67,7 +67,7 @@ fn ruckig_package_dir() -> PathBuf {
         .and_then(Path::parent)
         .unwrap_or_else(|| {
             panic!(
-                "parta-trajectory build: DEP_CXXBRIDGE1_HEADER={} is not <dir>/<cxx>/include/cxx.h",
+                "parta-motion build: DEP_CXXBRIDGE1_HEADER={} is not <dir>/<cxx>/include/cxx.h",
                 cxx_header.display()
             )
         });
@@ -83,7 +83,7 @@ fn ruckig_package_dir() -> PathBuf {
         }
     }
     panic!(
-        "parta-trajectory build: the ruckig {RUCKIG_VERSION} sources are not beside the cxx \
+        "parta-motion build: the ruckig {RUCKIG_VERSION} sources are not beside the cxx \
          sources ({}); set PARTA_RUCKIG_DIR to the ruckig package directory. Tried:\n  {}",
         source_dir.display(),
         reasons.join("\n  ")

@@ -5,7 +5,7 @@ mod common;
 
 use common::{check_stream, quat, run};
 use nalgebra::{UnitQuaternion, Vector3};
-use parta_trajectory::{
+use parta_motion::{
     BrakeReason, Goal, GoalError, GripperPose, MotionGenerator, MotionState, Setpoint,
     TrajectoryConfig, Waypoint,
 };
