@@ -608,15 +608,23 @@ impl<T: Topic> Subscriber<T> {
     ///
     /// [`receive_latest`]: Self::receive_latest
     pub fn newest_valid(&self, monitor: &mut DeadlineMonitor) -> Option<Received<T>> {
+        self.try_newest_valid(monitor).unwrap_or_else(|e| {
+            error!(topic = T::NAME, "{e}");
+            None
+        })
+    }
+
+    /// [`newest_valid`](Self::newest_valid) that returns a transport failure instead of
+    /// logging it.
+    pub fn try_newest_valid(
+        &self,
+        monitor: &mut DeadlineMonitor,
+    ) -> Result<Option<Received<T>>, ReceiveError> {
         loop {
             match self.receive_latest() {
-                Ok(newest) => return newest,
                 // The invalid one is gone from the queue; a valid one may be behind it.
                 Err(ReceiveError::Invalid(e)) => monitor.invalid_message(T::NAME, &e),
-                Err(e) => {
-                    error!(topic = T::NAME, "{e}");
-                    return None;
-                }
+                other => return other,
             }
         }
     }

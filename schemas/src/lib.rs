@@ -23,6 +23,8 @@
 //! assert_eq!(RobotStateTopic::NAME, "robot/state");
 //! ```
 
+#![warn(missing_docs)]
+
 pub mod messages;
 pub mod names;
 pub mod topics;

@@ -1,6 +1,8 @@
 //! Helpers for end-to-end tests: find the built binaries, run `parta launch` as a child with
 //! its output collected line by line, snapshot iceoryx2's files.
 
+#![warn(missing_docs)]
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

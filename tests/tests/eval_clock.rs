@@ -46,6 +46,10 @@ fn eval_episodes_on_the_realtime_clock_runs_every_node_in_realtime() {
         );
     }
     assert_eq!(clocks.len(), 6, "{clocks:?}");
+    // The policy's summary was read back typed: its step count is the row's.
+    let steps = episode["summary"]["steps"].as_u64();
+    assert!(steps.is_some_and(|s| s <= 1), "{episode:#}");
+    assert_eq!(episode["steps"].as_u64(), steps);
     // The episode's launch file says so once, in [graph]; no node has a clock of its own.
     let episode_launch = std::fs::read_dir(&work)
         .expect("work dir")

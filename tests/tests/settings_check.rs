@@ -38,13 +38,12 @@ executable = "parta-policy"
 step_budget = 0
 "#;
 
-/// `parta launch --check FILE` run on `text`: exit code, stdout, stderr.
-fn check(name: &str, text: &str) -> (Option<i32>, String, String) {
-    let file = write_launch(name, text);
+/// `parta launch --check FILE`: exit code, stdout, stderr.
+fn check(file: &std::path::Path) -> (Option<i32>, String, String) {
     let out = Command::new(binary("parta"))
         .current_dir(workspace_root())
         .args(["launch", "--check"])
-        .arg(&file)
+        .arg(file)
         .output()
         .expect("parta launch --check");
     let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
@@ -56,7 +55,7 @@ fn the_clock_is_the_graphs_and_a_lockstep_rate_follows_from_the_sim() {
     // A node that sets a clock of its own is refused at that node.
     let per_node = "[graph]\nname = \"c\"\nclock = \"lockstep\"\n\n[[node]]\nname = \"sim\"\n\
                     executable = \"parta-sim\"\n[node.settings]\nclock = \"realtime\"\n";
-    let (code, _, stderr) = check("clock-per-node", per_node);
+    let (code, _, stderr) = check(&write_launch("clock-per-node", per_node));
     assert_eq!(code, Some(2), "{stderr}");
     assert!(
         stderr.contains("node[0].settings.clock") && stderr.contains("[graph]"),
@@ -72,7 +71,10 @@ fn the_clock_is_the_graphs_and_a_lockstep_rate_follows_from_the_sim() {
              {trajectory}\n"
         )
     };
-    let (code, _, stderr) = check("clock-rate", &graph("control_rate_hz = 1000"));
+    let (code, _, stderr) = check(&write_launch(
+        "clock-rate",
+        &graph("control_rate_hz = 1000"),
+    ));
     assert_eq!(code, Some(2), "{stderr}");
     let line = stderr
         .lines()
@@ -84,7 +86,10 @@ fn the_clock_is_the_graphs_and_a_lockstep_rate_follows_from_the_sim() {
     );
     // Left out, it is derived (and the trajectory's own check, which needs it in lockstep,
     // passes).
-    let (code, stdout, stderr) = check("clock-derived", &graph("lockstep_settle_s = 0.3"));
+    let (code, stdout, stderr) = check(&write_launch(
+        "clock-derived",
+        &graph("lockstep_settle_s = 0.3"),
+    ));
     assert_eq!(code, Some(0), "{stderr}");
     assert!(stdout.contains("clock lockstep"), "{stdout}");
     // A trajectory started in lockstep without the rate (by hand, not by `parta launch`) is
@@ -103,14 +108,8 @@ fn the_clock_is_the_graphs_and_a_lockstep_rate_follows_from_the_sim() {
 #[test]
 fn check_names_file_line_node_and_key_of_every_wrong_setting() {
     let file = write_launch("wrong", WRONG);
-    let out = Command::new(binary("parta"))
-        .current_dir(workspace_root())
-        .args(["launch", "--check"])
-        .arg(&file)
-        .output()
-        .expect("parta launch --check");
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let (code, _, stderr) = check(&file);
+    assert_eq!(code, Some(2), "{stderr}");
     let at = |line: usize| format!("{}:{line}: ", file.display());
     let line_of = |needle: &str| {
         stderr
@@ -137,16 +136,8 @@ fn check_names_file_line_node_and_key_of_every_wrong_setting() {
     assert!(!stderr.contains("backtrace"), "{stderr}");
 
     // The shipped graph passes, every node asked.
-    let out = Command::new(binary("parta"))
-        .current_dir(workspace_root())
-        .args(["launch", "--check", "launch/sim.toml"])
-        .output()
-        .expect("parta launch --check");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, _, stderr) = check(std::path::Path::new("launch/sim.toml"));
+    assert_eq!(code, Some(0), "{stderr}");
 }
 
 #[test]

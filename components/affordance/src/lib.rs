@@ -4,6 +4,8 @@
 //! `perception/affordance` out, see [`node`]) over `parta-model`'s inference API. The parts
 //! message is decoded with [`parta_model::wire`], the codec its producer encodes with.
 
+#![warn(missing_docs)]
+
 pub mod node;
 
 use parta_model::infer::AffordanceMap;

@@ -15,12 +15,12 @@ use std::sync::{Arc, mpsc};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
+use parta_policy::summary::EpisodeSummary;
 use parta_runtime::launch::CLOCK_KEY;
 use parta_runtime::{ReceiveError, Runtime};
 use parta_schemas::topics::{HealthTopic, ObjectStateTopic};
 use parta_schemas::{GraphClock, JointKind, PartClass};
 use serde::Serialize;
-use serde_json::Value;
 
 /// Dataset split of the generated objects.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -538,7 +538,7 @@ pub struct EpisodeRow {
     /// The launcher's and nodes' output.
     pub log: PathBuf,
     /// The policy's summary as written.
-    pub summary: Option<Value>,
+    pub summary: Option<EpisodeSummary>,
 }
 
 /// Rates and medians over all episodes.
@@ -621,14 +621,12 @@ fn totals(rows: &[EpisodeRow], wall_time_s: f64) -> Totals {
         .collect();
     let mut latency: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     for summary in rows.iter().filter_map(|r| r.summary.as_ref()) {
-        if let Some(stages) = summary.get("latency").and_then(Value::as_object) {
-            for (stage, l) in stages {
-                let samples = l.get("count").and_then(Value::as_u64).unwrap_or(0);
-                if let Some(p50) = l.get("p50_ns").and_then(Value::as_f64)
-                    && samples > 0
-                {
-                    latency.entry(stage.clone()).or_default().push(p50 * 1e-6);
-                }
+        for (stage, l) in summary.latency.stages() {
+            if l.count > 0 {
+                latency
+                    .entry(stage.to_owned())
+                    .or_default()
+                    .push(l.p50_ns as f64 * 1e-6);
             }
         }
     }
@@ -744,7 +742,7 @@ pub(crate) fn through_graph(
     split: parta_world::Split,
     seed: u64,
     work_dir: &Path,
-) -> Result<(Option<Value>, f64)> {
+) -> Result<(Option<EpisodeSummary>, f64)> {
     let category_arg = CategoryArg::ALL
         .into_iter()
         .find(|c| c.category() == category)
@@ -774,10 +772,16 @@ pub(crate) fn through_graph(
     )
     .with_context(|| format!("writing {}", plan.launch_file.display()))?;
     let (_, _, wall) = run_graph(&plan, Duration::from_secs(600))?;
-    let summary = std::fs::read_to_string(&plan.summary_file)
+    Ok((read_summary(&plan.summary_file), wall))
+}
+
+/// The policy's summary file, typed; `None` when it wrote none. A file that is not a summary
+/// (an older format, a truncated write) is named in a warning and counts as none.
+fn read_summary(path: &Path) -> Option<EpisodeSummary> {
+    let text = std::fs::read_to_string(path).ok()?;
+    serde_json::from_str(&text)
+        .inspect_err(|e| eprintln!("warning: {}: not a policy summary: {e}", path.display()))
         .ok()
-        .and_then(|t| serde_json::from_str(&t).ok());
-    Ok((summary, wall))
 }
 
 /// Runs the launcher on `plan.launch_file`; returns (exit code, timed out, wall time).
@@ -927,23 +931,12 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
             run_graph(&plan, Duration::from_secs_f64(args.timeout_s))?;
         let truth = recorder.finish()?;
 
-        let summary: Option<Value> = std::fs::read_to_string(&plan.summary_file)
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok());
-        let field = |k: &str| summary.as_ref().and_then(|s| s.get(k));
+        let summary = read_summary(&plan.summary_file);
         let best_part = truth.best().cloned();
-        let step_truth: Vec<[Option<f64>; 2]> = field("step_records")
-            .and_then(Value::as_array)
-            .into_iter()
-            .flatten()
-            .map(|r| {
-                [
-                    r["observation_driver_time_ns"]
-                        .as_u64()
-                        .and_then(|t| truth.at(t)),
-                    r["progress_after"].as_f64(),
-                ]
-            })
+        let step_truth: Vec<[Option<f64>; 2]> = summary
+            .iter()
+            .flat_map(|s| &s.step_records)
+            .map(|r| [truth.at(r.observation_driver_time_ns), r.progress_after])
             .collect();
         let row = EpisodeRow {
             index,
@@ -959,11 +952,11 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
                 .any(|p| p.final_fraction >= target_open_fraction),
             best_part,
             truth,
-            perceived_success: field("success").and_then(Value::as_bool),
-            outcome: field("outcome").and_then(Value::as_str).map(str::to_owned),
-            reason: field("reason").and_then(Value::as_str).map(str::to_owned),
-            steps: field("steps").and_then(Value::as_u64),
-            perceived_progress: field("progress").and_then(Value::as_f64),
+            perceived_success: summary.as_ref().map(|s| s.success),
+            outcome: summary.as_ref().map(|s| s.outcome.as_str().to_owned()),
+            reason: summary.as_ref().map(|s| s.reason.clone()),
+            steps: summary.as_ref().map(|s| u64::from(s.steps)),
+            perceived_progress: summary.as_ref().and_then(|s| s.progress),
             step_truth,
             launcher_exit,
             timed_out,

@@ -521,6 +521,7 @@ fn through_graph(
         let e = &episodes[k * episodes.len() / n];
         let (summary, graph_wall_s) =
             crate::episodes::through_graph(doc, &base_dir, e.category, e.split, e.seed, &work_dir)?;
+        let summary = summary.as_ref().map(serde_json::to_value).transpose()?;
         let difference = compare(
             &serde_json::to_value(&e.records)?,
             &serde_json::to_value(e.outcome)?,

@@ -1,5 +1,7 @@
 //! The `parta` command: launch a graph, render, collect data, train and evaluate, benchmark.
 
+#![warn(missing_docs)]
+
 pub mod bench_ipc;
 mod bench_model;
 mod bench_trajectory;

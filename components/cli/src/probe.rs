@@ -74,6 +74,7 @@ pub fn probe_depth(sequence: u64, pixel: usize) -> f32 {
     1.0 + (sequence % 1000) as f32 * 1e-3 + (pixel % 7) as f32 * 1e-4
 }
 
+/// Runs the probe node `node` until SIGINT/SIGTERM (the sink also after `frames` frames).
 pub fn run(node: ProbeNode) -> anyhow::Result<ExitCode> {
     match node {
         ProbeNode::Source => source(),

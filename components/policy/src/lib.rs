@@ -22,6 +22,8 @@
 //! The process exits 0 when the episode succeeds and 3 when it failed or was aborted
 //! ([`summary::Outcome::exit_code`]).
 
+#![warn(missing_docs)]
+
 pub mod choice;
 pub mod deadline;
 pub mod episode;

@@ -20,13 +20,13 @@
 //! lost a patch of another surface does not fake an opening. Progress = motion / nominal range.
 
 use parta_schemas::{AffordanceHeader, MAX_PARTS, PartClass, PointAffordance};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::geometry::{Vec3, position};
 use crate::opening::Hinge;
 
 /// How a tracked part moves.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Articulation {
     /// Doors and lids on hinges: progress is an angle.

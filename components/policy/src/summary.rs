@@ -4,12 +4,12 @@ use std::fmt;
 
 use parta_runtime::LatencySummary;
 use parta_schemas::{PartClass, Primitive};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::progress::Articulation;
 
 /// How an episode ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Outcome {
     /// Perceived progress reached the target.
@@ -21,6 +21,15 @@ pub enum Outcome {
 }
 
 impl Outcome {
+    /// The name in summaries and reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Success => "success",
+            Outcome::Failed => "failed",
+            Outcome::Aborted => "aborted",
+        }
+    }
+
     /// The process exit code: 0 for success, 3 otherwise.
     pub fn exit_code(self) -> u8 {
         match self {
@@ -31,7 +40,7 @@ impl Outcome {
 }
 
 /// One step (one action, or one observation found not actionable).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
     /// 1-based.
     pub index: u32,
@@ -66,7 +75,7 @@ pub struct StepRecord {
 }
 
 /// Deadline misses by stage.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct DeadlineMisses {
     /// Waiting for perception.
     pub perception: u32,
@@ -84,7 +93,7 @@ impl DeadlineMisses {
 }
 
 /// What happened to the perception messages.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct PerceptionCounts {
     /// Observations used (acted on or measured).
     pub used: u64,
@@ -99,7 +108,7 @@ pub struct PerceptionCounts {
 }
 
 /// Goals sent and how they ended.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct GoalCounts {
     /// Sent.
     pub sent: u64,
@@ -116,7 +125,7 @@ pub struct GoalCounts {
 }
 
 /// Latency by stage (ns percentiles).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Latencies {
     /// Receive time − origin stamp of the observations used.
     pub perception_age: LatencySummary,
@@ -136,8 +145,24 @@ pub struct Latencies {
     pub robot_state_hop: LatencySummary,
 }
 
+impl Latencies {
+    /// Every stage with its name (as in the JSON summary).
+    pub fn stages(&self) -> [(&'static str, LatencySummary); 8] {
+        [
+            ("perception_age", self.perception_age),
+            ("perception_wait", self.perception_wait),
+            ("motion", self.motion),
+            ("affordance_hop", self.affordance_hop),
+            ("affordance_end_to_end", self.affordance_end_to_end),
+            ("status_hop", self.status_hop),
+            ("status_end_to_end", self.status_end_to_end),
+            ("robot_state_hop", self.robot_state_hop),
+        ]
+    }
+}
+
 /// The tracked part.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrackedPart {
     /// Its class.
     pub class: PartClass,
@@ -146,7 +171,7 @@ pub struct TrackedPart {
 }
 
 /// Everything the episode reports.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSummary {
     /// How it ended.
     pub outcome: Outcome,
@@ -286,5 +311,74 @@ impl EpisodeSummary {
         let partial = path.with_extension("partial");
         std::fs::write(&partial, text)?;
         std::fs::rename(&partial, path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// What the policy writes, the evaluation reads back as the same summary (it no longer
+    /// picks fields out of untyped JSON by name).
+    #[test]
+    fn a_written_summary_reads_back_as_the_same_summary() {
+        let step = StepRecord {
+            index: 1,
+            instance: Some(3),
+            class: Some(PartClass::HingeDoor),
+            primitive: Some(Primitive::Pull),
+            point_index: Some(17),
+            point: Some([0.1, 0.2, 0.3]),
+            direction: Some([0.0, 1.0, 0.0]),
+            score: Some(0.75),
+            result: "done".into(),
+            progress_after: Some(0.4),
+            observation_driver_time_ns: 300_000_000,
+            perception_age_ms: 12.5,
+            perception_wait_ms: 3.0,
+            motion_ms: 900.0,
+            goals: vec![7, 8],
+        };
+        let summary = EpisodeSummary {
+            outcome: Outcome::Failed,
+            success: false,
+            aborted: false,
+            reason: "step budget spent".into(),
+            progress: Some(0.4),
+            target_open_fraction: 0.5,
+            tracked: Some(TrackedPart {
+                class: PartClass::HingeDoor,
+                articulation: Articulation::Revolute,
+            }),
+            steps: 1,
+            failed_steps: 0,
+            step_records: vec![step],
+            wall_time_s: 4.5,
+            driver_time_s: 2.25,
+            deadline_misses: DeadlineMisses::default(),
+            retries: 0,
+            perception: PerceptionCounts {
+                used: 2,
+                ..PerceptionCounts::default()
+            },
+            goals: GoalCounts::default(),
+            latency: Latencies {
+                motion: LatencySummary {
+                    count: 2,
+                    p50_ns: 900_000_000,
+                    ..LatencySummary::default()
+                },
+                ..Latencies::default()
+            },
+        };
+        let path = std::env::temp_dir().join(format!("parta-summary-{}.json", std::process::id()));
+        summary.write_json(&path).expect("written");
+        let text = std::fs::read_to_string(&path).expect("read");
+        let _ = std::fs::remove_file(&path);
+        let back: EpisodeSummary = serde_json::from_str(&text).expect("a summary");
+        assert_eq!(back, summary);
+        assert_eq!(back.outcome.as_str(), "failed");
+        let motion = back.latency.stages()[2];
+        assert_eq!((motion.0, motion.1.count), ("motion", 2));
     }
 }

@@ -4,4 +4,6 @@
 //! over `parta-model`'s inference API. The parts message is encoded with
 //! [`parta_model::wire`], the codec the affordance process decodes with.
 
+#![warn(missing_docs)]
+
 pub mod node;

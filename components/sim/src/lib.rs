@@ -22,6 +22,8 @@
 //! [`Scene::build`] (object, world and camera from [`SimSettings`]) is shared with
 //! `parta render` and data collection, so every tool sees the same scene for the same settings.
 
+#![warn(missing_docs)]
+
 mod convert;
 mod scene;
 
@@ -37,7 +39,6 @@ use parta_schemas::topics::{
 use parta_schemas::{
     DepthFrameHeader, GraphClock, Intrinsics as WireIntrinsics, JointKind as WireJointKind,
     LabelFrameHeader, ObjectStateHeader, PartJointState, PlainHeader, RobotSetpoint, RobotState,
-    Topic,
 };
 use parta_world::{Camera, JointKind, World, WorldError};
 use tracing::{info, warn};
@@ -452,11 +453,7 @@ fn newest_setpoint(
     setpoints: &Subscriber<RobotSetpointTopic>,
     monitor: &mut DeadlineMonitor,
 ) -> Result<Option<RobotSetpoint>, SimError> {
-    loop {
-        match setpoints.receive_latest() {
-            Ok(sample) => return Ok(sample.map(|s| s.payload()[0])),
-            Err(ReceiveError::Invalid(e)) => monitor.invalid_message(RobotSetpointTopic::NAME, &e),
-            Err(e) => return Err(e.into()),
-        }
-    }
+    Ok(setpoints
+        .try_newest_valid(monitor)?
+        .map(|sample| sample.payload()[0]))
 }

@@ -53,21 +53,14 @@ impl Core {
     /// Takes the newest `robot/state`; only one with a later driver time than the newest seen
     /// counts (the sim's idle heartbeat repeats its state).
     fn lockstep_on_state(&mut self, subscriber: &Subscriber<RobotStateTopic>) {
-        let (state, origin) = match subscriber.receive_latest() {
-            Ok(Some(sample)) => match sample.payload().first() {
-                Some(state) => (*state, sample.header().message.origin_stamp_ns),
-                None => return,
-            },
-            Ok(None) => return,
-            Err(ReceiveError::Invalid(e)) => {
-                self.monitor.invalid_message(RobotStateTopic::NAME, &e);
-                return;
-            }
-            Err(e) => {
-                warn!("robot/state: {e}");
-                return;
-            }
+        let Some(sample) = subscriber.newest_valid(&mut self.monitor) else {
+            return;
         };
+        let Some(&state) = sample.payload().first() else {
+            return;
+        };
+        let origin = sample.header().message.origin_stamp_ns;
+        drop(sample);
         let t = state.driver_time_ns;
         let first = self.generator.is_none() && self.lockstep.served_ns.is_none();
         let newer = first || t > self.state.driver_time_ns;
@@ -84,19 +77,9 @@ impl Core {
             );
             self.lockstep.served_ns = None;
         }
-        self.state = state;
-        self.state_origin_ns = origin;
-        self.state_rx_ns = now_ns();
         self.lockstep.pending = true;
         self.lockstep.awaiting_since_ns = None;
-        if self.state_lost {
-            self.state_lost = false;
-            self.resync_pending = true;
-            info!("robot/state is back");
-        }
-        if self.generator.is_none() {
-            self.initialise();
-        }
+        self.accept_state(state, origin);
     }
 
     /// A setpoint went unanswered for `robot_state_timeout_ms`: the driver stopped stepping.

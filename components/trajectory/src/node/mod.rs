@@ -417,6 +417,22 @@ impl Core {
         }
     }
 
+    /// Takes `state` as the newest measurement: one after a loss schedules the resync to the
+    /// measured pose, the first one starts the generator there.
+    fn accept_state(&mut self, state: RobotState, origin: u64) {
+        self.state = state;
+        self.state_origin_ns = origin;
+        self.state_rx_ns = now_ns();
+        if self.state_lost {
+            self.state_lost = false;
+            self.resync_pending = true;
+            info!("robot/state is back");
+        }
+        if self.generator.is_none() {
+            self.initialise();
+        }
+    }
+
     fn initialise(&mut self) {
         let pose = wire::pose_from_state(&self.state);
         match MotionGenerator::new(self.config, &pose) {

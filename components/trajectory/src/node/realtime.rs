@@ -80,28 +80,11 @@ impl Core {
     }
 
     fn on_state(&mut self, subscriber: &Subscriber<RobotStateTopic>) {
-        match subscriber.receive_latest() {
-            Ok(Some(sample)) => {
-                let Some(state) = sample.payload().first() else {
-                    return;
-                };
-                self.state = *state;
-                self.state_origin_ns = sample.header().message.origin_stamp_ns;
-                self.state_rx_ns = now_ns();
-                if self.state_lost {
-                    self.state_lost = false;
-                    self.resync_pending = true;
-                    info!("robot/state is back");
-                }
-                if self.generator.is_none() {
-                    self.initialise();
-                }
-            }
-            Ok(None) => {}
-            Err(ReceiveError::Invalid(e)) => {
-                self.monitor.invalid_message(RobotStateTopic::NAME, &e);
-            }
-            Err(e) => warn!("robot/state: {e}"),
+        if let Some(sample) = subscriber.newest_valid(&mut self.monitor)
+            && let Some(&state) = sample.payload().first()
+        {
+            let origin = sample.header().message.origin_stamp_ns;
+            self.accept_state(state, origin);
         }
     }
 }
