@@ -23,7 +23,7 @@ use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetGuard, WaitSetRunResult};
 use parta_schemas::Topic;
 use tracing::error;
 
-use crate::{DeadlineMonitor, Ipc, LatencySummary, RuntimeError, Subscriber};
+use crate::{DeadlineMonitor, Ipc, LatencySummary, RuntimeError, Subscriber, SubscriberStats};
 
 /// iceoryx2's WaitSet over parta's service flavour; [`EventLoop`] is the way nodes use it.
 type WaitSet = iceoryx2::waitset::WaitSet<Ipc>;
@@ -304,6 +304,61 @@ impl FrameTimer {
     }
 }
 
+/// What every frame-processing node (sensor, segmenter, affordance) reports about its inputs
+/// and outputs, beside its own counts: embed it in the node's report (`#[serde(flatten)]`
+/// keeps the report's JSON flat) and [`update`](Self::update) it from the node's subscribers,
+/// [`FrameTimer`] and [`SendLatch`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct FrameCounts {
+    /// Input messages that failed schema validation (all inputs).
+    pub invalid: u64,
+    /// Frames skipped because a newer one was queued (the input that paces the frames).
+    pub skipped: u64,
+    /// Input messages lost to queue overflow before the node saw them (all inputs).
+    pub lost: u64,
+    /// Frames over the deadline.
+    pub deadline_misses: u64,
+    /// Results that could not be published.
+    pub send_failures: u64,
+    /// Per-frame time, ns.
+    pub compute: LatencySummary,
+}
+
+impl FrameCounts {
+    /// Takes the counts as they stand: `pacing` is the input whose messages make the frames,
+    /// `others` the rest.
+    pub fn update(
+        &mut self,
+        pacing: &SubscriberStats,
+        others: &[SubscriberStats],
+        frames: &FrameTimer,
+        sends: &SendLatch,
+    ) {
+        let all = || std::iter::once(pacing).chain(others);
+        self.invalid = all().map(|s| s.invalid).sum();
+        self.skipped = pacing.skipped;
+        self.lost = all().map(|s| s.lost).sum();
+        self.deadline_misses = frames.misses();
+        self.send_failures = sends.failures();
+        self.compute = frames.summary();
+    }
+}
+
+impl std::fmt::Display for FrameCounts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "invalid={} skipped={} lost={} deadline_misses={} send_failures={} | compute {}",
+            self.invalid,
+            self.skipped,
+            self.lost,
+            self.deadline_misses,
+            self.send_failures,
+            self.compute
+        )
+    }
+}
+
 /// Counts failed sends and logs the first of each streak: a publisher that cannot send (no
 /// shared memory to loan, say) fails on every frame until it recovers, and one line per frame
 /// would bury the cause. The next success re-arms the log.
@@ -369,6 +424,35 @@ mod tests {
         latch.failed("t", 3, &"full");
         assert!(latch.logged);
         assert_eq!(latch.failures(), 3);
+    }
+
+    #[test]
+    fn frame_counts_sum_every_input_but_skip_only_the_pacing_one() {
+        let stats = |invalid, skipped, lost| SubscriberStats {
+            invalid,
+            skipped,
+            lost,
+            ..SubscriberStats::default()
+        };
+        let mut monitor = DeadlineMonitor::new(None);
+        let mut frames = FrameTimer::new("t", Duration::from_millis(5));
+        frames.finish(Instant::now() - Duration::from_millis(20), &mut monitor);
+        let mut sends = SendLatch::default();
+        sends.failed("t", 1, &"full");
+        let mut counts = FrameCounts::default();
+        counts.update(&stats(1, 2, 3), &[stats(10, 20, 30)], &frames, &sends);
+        assert_eq!(
+            (counts.invalid, counts.skipped, counts.lost),
+            (11, 2, 33),
+            "{counts}"
+        );
+        assert_eq!((counts.deadline_misses, counts.send_failures), (1, 1));
+        assert_eq!(counts.compute.count, 1);
+        let text = counts.to_string();
+        assert!(
+            text.starts_with("invalid=11 skipped=2 lost=33 deadline_misses=1"),
+            "{text}"
+        );
     }
 
     #[test]

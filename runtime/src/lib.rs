@@ -72,7 +72,7 @@ pub use deadline::{DeadlineMonitor, HealthReporter};
 pub use error::RuntimeError;
 pub use iceoryx2::prelude::CallbackProgression;
 pub use iceoryx2::waitset::WaitSetRunResult;
-pub use kit::{EventLoop, FrameTimer, SendLatch, Stopped, Waited, Wake, Woken};
+pub use kit::{EventLoop, FrameCounts, FrameTimer, SendLatch, Stopped, Waited, Wake, Woken};
 pub use latency::{LatencyRecorder, LatencySummary};
 pub use node::{Runtime, RuntimeBuilder, clock_from_env};
 pub use pubsub::{

@@ -35,7 +35,7 @@ use parta_model::setup::{SetupError, guarded, positive_duration};
 use parta_model::wire;
 use parta_runtime::kit::quantile_ms;
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, EventLoop, FrameTimer, HealthReporter, LatencySummary,
+    CallbackProgression, DeadlineMonitor, EventLoop, FrameCounts, FrameTimer, HealthReporter,
     Publisher, Runtime, RuntimeError, SendLatch, Subscriber,
 };
 use parta_schemas::topics::{AffordanceTopic, CloudTopic, PartsTopic};
@@ -139,37 +139,19 @@ pub struct NodeReport {
     pub unpaired: u64,
     /// Pairs the model refused or failed on, or that did not fit together.
     pub dropped: u64,
-    /// Cloud and parts messages that failed schema validation.
-    pub invalid: u64,
-    /// Parts messages skipped because a newer one was queued.
-    pub skipped: u64,
-    /// Cloud and parts messages lost to queue overflow.
-    pub lost: u64,
-    /// Frames over `deadline_ms`.
-    pub deadline_misses: u64,
-    /// Affordance messages that could not be published.
-    pub send_failures: u64,
-    /// Per-frame time from taking the parts to publishing (including `extra_latency_ms`), ns.
-    pub compute: LatencySummary,
+    /// Cloud and parts messages invalid or lost, parts messages skipped; frames over
+    /// `deadline_ms`; affordance messages not published; per-frame time from taking the parts
+    /// to publishing (including `extra_latency_ms`).
+    #[serde(flatten)]
+    pub counts: FrameCounts,
 }
 
 impl std::fmt::Display for NodeReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "parts={} published={} oracle={} unpaired={} dropped={} invalid={} skipped={} \
-             lost={} deadline_misses={} send_failures={} | compute {}",
-            self.parts,
-            self.published,
-            self.oracle,
-            self.unpaired,
-            self.dropped,
-            self.invalid,
-            self.skipped,
-            self.lost,
-            self.deadline_misses,
-            self.send_failures,
-            self.compute
+            "parts={} published={} oracle={} unpaired={} dropped={} {}",
+            self.parts, self.published, self.oracle, self.unpaired, self.dropped, self.counts
         )
     }
 }
@@ -421,12 +403,9 @@ impl Core {
     }
 
     fn update_counters(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
-        let (p, c) = (parts.stats(), clouds.stats());
-        self.report.invalid = p.invalid + c.invalid;
-        self.report.skipped = p.skipped;
-        self.report.lost = p.lost + c.lost;
-        self.report.deadline_misses = self.frames.misses();
-        self.report.send_failures = self.sends.failures();
+        self.report
+            .counts
+            .update(&parts.stats(), &[clouds.stats()], &self.frames, &self.sends);
     }
 
     fn summary(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
@@ -439,10 +418,10 @@ impl Core {
             oracle = r.oracle,
             unpaired = r.unpaired,
             dropped = r.dropped,
-            invalid = r.invalid,
-            skipped = r.skipped,
-            lost = r.lost,
-            deadline_misses = r.deadline_misses,
+            invalid = r.counts.invalid,
+            skipped = r.counts.skipped,
+            lost = r.counts.lost,
+            deadline_misses = r.counts.deadline_misses,
             compute_p50_ms = quantile_ms(h, 0.5),
             compute_p90_ms = quantile_ms(h, 0.9),
             compute_p99_ms = quantile_ms(h, 0.99),
@@ -534,7 +513,6 @@ pub fn run(
         CallbackProgression::Continue
     })?;
     core.update_counters(&parts, &clouds);
-    core.report.compute = core.frames.summary();
     info!(
         stopped = stopped.as_str(),
         "affordance stopping: {}", core.report

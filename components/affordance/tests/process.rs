@@ -289,7 +289,7 @@ fn affordance_pairs_parts_with_their_cloud_and_drops_unpaired_parts() {
     assert_eq!(report.published, 4);
     assert_eq!(report.oracle, 4);
     assert_eq!(report.unpaired, 4, "{report}");
-    assert_eq!(report.skipped, 0, "{report}");
+    assert_eq!(report.counts.skipped, 0, "{report}");
     assert!(stderr.contains("not in the ring"), "{stderr}");
     assert!(stderr.contains("affordance summary"), "{stderr}");
 }
@@ -331,8 +331,8 @@ fn extra_latency_over_the_deadline_shows_on_health() {
     wait_for_log(&node, "affordance summary");
     let (report, stderr): (NodeReport, String) = node.stop();
     println!("{report}");
-    assert_eq!(report.deadline_misses, 2);
-    assert!(report.compute.p50_ns >= 60_000_000);
+    assert_eq!(report.counts.deadline_misses, 2);
+    assert!(report.counts.compute.p50_ns >= 60_000_000);
     assert!(stderr.contains("fault injection"), "{stderr}");
 }
 

@@ -27,7 +27,7 @@ use parta_model::setup::{SetupError, guarded, positive_duration};
 use parta_model::wire;
 use parta_runtime::kit::quantile_ms;
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, EventLoop, FrameTimer, HealthReporter, LatencySummary,
+    CallbackProgression, DeadlineMonitor, EventLoop, FrameCounts, FrameTimer, HealthReporter,
     Publisher, Runtime, RuntimeError, SendLatch, Subscriber,
 };
 use parta_schemas::Topic;
@@ -107,37 +107,18 @@ pub struct NodeReport {
     pub dropped: u64,
     /// Clouds without labels refused in oracle mode.
     pub unlabelled: u64,
-    /// Clouds that failed schema validation.
-    pub invalid: u64,
-    /// Clouds skipped because a newer one was queued.
-    pub skipped: u64,
-    /// Clouds lost to queue overflow before this node saw them.
-    pub lost: u64,
-    /// Frames over `deadline_ms`.
-    pub deadline_misses: u64,
-    /// Parts messages that could not be published.
-    pub send_failures: u64,
-    /// Per-frame time from taking the cloud to publishing, ns.
-    pub compute: LatencySummary,
+    /// Clouds invalid, skipped or lost; frames over `deadline_ms`; parts messages not
+    /// published; per-frame time from taking the cloud to publishing.
+    #[serde(flatten)]
+    pub counts: FrameCounts,
 }
 
 impl std::fmt::Display for NodeReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "oracle={} clouds={} published={} dropped={} unlabelled={} invalid={} skipped={} \
-             lost={} deadline_misses={} send_failures={} | compute {}",
-            self.oracle,
-            self.clouds,
-            self.published,
-            self.dropped,
-            self.unlabelled,
-            self.invalid,
-            self.skipped,
-            self.lost,
-            self.deadline_misses,
-            self.send_failures,
-            self.compute
+            "oracle={} clouds={} published={} dropped={} unlabelled={} {}",
+            self.oracle, self.clouds, self.published, self.dropped, self.unlabelled, self.counts
         )
     }
 }
@@ -277,12 +258,9 @@ impl Core {
     }
 
     fn update_counters(&mut self, clouds: &Subscriber<CloudTopic>) {
-        let s = clouds.stats();
-        self.report.invalid = s.invalid;
-        self.report.skipped = s.skipped;
-        self.report.lost = s.lost;
-        self.report.deadline_misses = self.frames.misses();
-        self.report.send_failures = self.sends.failures();
+        self.report
+            .counts
+            .update(&clouds.stats(), &[], &self.frames, &self.sends);
     }
 
     fn summary(&mut self, clouds: &Subscriber<CloudTopic>) {
@@ -295,10 +273,10 @@ impl Core {
             published = r.published,
             dropped = r.dropped,
             unlabelled = r.unlabelled,
-            invalid = r.invalid,
-            skipped = r.skipped,
-            lost = r.lost,
-            deadline_misses = r.deadline_misses,
+            invalid = r.counts.invalid,
+            skipped = r.counts.skipped,
+            lost = r.counts.lost,
+            deadline_misses = r.counts.deadline_misses,
             compute_p50_ms = quantile_ms(h, 0.5),
             compute_p90_ms = quantile_ms(h, 0.9),
             compute_p99_ms = quantile_ms(h, 0.99),
@@ -383,7 +361,6 @@ pub fn run(
         CallbackProgression::Continue
     })?;
     core.update_counters(&clouds);
-    core.report.compute = core.frames.summary();
     info!(
         stopped = stopped.as_str(),
         "segmenter stopping: {}", core.report

@@ -143,7 +143,7 @@ fn parts_carry_the_clouds_stamps_and_validate() {
     let (report, stderr): (NodeReport, String) = node.stop();
     println!("{report}");
     assert_eq!(report.published, 3);
-    assert_eq!(report.invalid, 2);
+    assert_eq!(report.counts.invalid, 2);
     assert!(!report.oracle);
     assert!(stderr.contains("segmenter summary"), "{stderr}");
 }
@@ -192,10 +192,13 @@ fn a_burst_of_clouds_processes_the_newest_and_skips_the_rest() {
     wait_for_log(&node, "segmenter summary");
     let (report, stderr): (NodeReport, String) = node.stop();
     println!("{report}");
-    assert_eq!(report.lost, 0);
+    assert_eq!(report.counts.lost, 0);
     assert_eq!(report.published as usize, got.len());
-    assert_eq!((report.clouds + report.skipped) as usize, sequences.len());
-    assert!(report.skipped >= 1);
+    assert_eq!(
+        (report.clouds + report.counts.skipped) as usize,
+        sequences.len()
+    );
+    assert!(report.counts.skipped >= 1);
     assert!(
         stderr.contains("skipped="),
         "summary names skipped clouds: {stderr}"

@@ -29,8 +29,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, EventLoop, FrameTimer, HealthReporter, LatencySummary,
-    Publisher, Received, Runtime, RuntimeError, SendLatch, Subscriber,
+    CallbackProgression, DeadlineMonitor, EventLoop, FrameCounts, FrameTimer, HealthReporter,
+    LatencySummary, Publisher, Received, Runtime, RuntimeError, SendLatch, Subscriber,
 };
 use parta_schemas::topics::{CloudTopic, DepthTopic, LabelTopic};
 use parta_schemas::{CloudHeader, CloudPoint, Topic};
@@ -134,33 +134,17 @@ pub struct NodeReport {
     pub labelled_clouds: u64,
     /// Frames the sensor refused (see [`FrameError`](crate::FrameError)).
     pub dropped: u64,
-    /// Depth and label messages that failed schema validation.
-    pub invalid: u64,
-    /// Depth frames skipped because a newer one was queued.
-    pub skipped: u64,
-    /// Depth frames lost to queue overflow before this node saw them.
-    pub lost: u64,
-    /// Clouds that could not be published.
-    pub send_failures: u64,
-    /// `Sensor::process` time per frame, ns.
-    pub compute: LatencySummary,
+    /// Depth and label messages invalid or lost, depth frames skipped, clouds not published,
+    /// and `Sensor::process` time per frame (no deadline).
+    pub counts: FrameCounts,
 }
 
 impl std::fmt::Display for NodeReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "frames={} clouds={} labelled={} dropped={} invalid={} skipped={} lost={} \
-             send_failures={} | compute {}",
-            self.frames,
-            self.clouds,
-            self.labelled_clouds,
-            self.dropped,
-            self.invalid,
-            self.skipped,
-            self.lost,
-            self.send_failures,
-            self.compute
+            "frames={} clouds={} labelled={} dropped={} {}",
+            self.frames, self.clouds, self.labelled_clouds, self.dropped, self.counts
         )
     }
 }
@@ -267,9 +251,9 @@ impl Core {
             frames = r.frames,
             clouds = r.clouds,
             dropped = r.dropped,
-            invalid = r.invalid,
-            skipped = r.skipped,
-            lost = r.lost,
+            invalid = r.counts.invalid,
+            skipped = r.counts.skipped,
+            lost = r.counts.lost,
             compute_p50_ms = interval.p50_ns as f64 * 1e-6,
             compute_p99_ms = interval.p99_ns as f64 * 1e-6,
             "sensor summary"
@@ -279,11 +263,12 @@ impl Core {
     }
 
     fn update_counters(&mut self, depth: &Subscriber<DepthTopic>, labels: &Subscriber<LabelTopic>) {
-        let (d, l) = (depth.stats(), labels.stats());
-        self.report.invalid = d.invalid + l.invalid;
-        self.report.skipped = d.skipped;
-        self.report.lost = d.lost;
-        self.report.send_failures = self.sends.failures();
+        self.report.counts.update(
+            &depth.stats(),
+            &[labels.stats()],
+            &self.compute,
+            &self.sends,
+        );
     }
 }
 
@@ -342,7 +327,6 @@ pub fn run(
         CallbackProgression::Continue
     })?;
     core.update_counters(&depth, &labels);
-    core.report.compute = core.compute.summary();
     info!(
         stopped = stopped.as_str(),
         "sensor stopping: {}", core.report

@@ -173,8 +173,8 @@ fn publishes_clouds_for_good_frames_and_survives_a_bad_one() {
     assert_eq!(report.clouds, 2);
     assert_eq!(report.labelled_clouds, 1);
     assert_eq!(report.dropped, 1);
-    assert_eq!(report.send_failures, 0);
-    assert_eq!(report.compute.count, 2);
+    assert_eq!(report.counts.send_failures, 0);
+    assert_eq!(report.counts.compute.count, 2);
 }
 
 #[test]
