@@ -342,6 +342,33 @@ impl FrameCounts {
         self.send_failures = sends.failures();
         self.compute = frames.summary();
     }
+
+    /// Ends a report interval: logs `label`, the node's own counts (`own`, `key=value`
+    /// words) and these counts with the interval's compute quantiles (`compute_p50_ms` …
+    /// `compute_max_ms`) at info, starts the next interval and beats on `health`.
+    pub fn end_interval(
+        &self,
+        label: &str,
+        own: &dyn std::fmt::Display,
+        frames: &mut FrameTimer,
+        monitor: &mut DeadlineMonitor,
+    ) {
+        let h = frames.interval();
+        tracing::info!(
+            invalid = self.invalid,
+            skipped = self.skipped,
+            lost = self.lost,
+            deadline_misses = self.deadline_misses,
+            send_failures = self.send_failures,
+            compute_p50_ms = quantile_ms(h, 0.5),
+            compute_p90_ms = quantile_ms(h, 0.9),
+            compute_p99_ms = quantile_ms(h, 0.99),
+            compute_max_ms = quantile_ms(h, 1.0),
+            "{label} {own}"
+        );
+        frames.next_interval();
+        monitor.heartbeat();
+    }
 }
 
 impl std::fmt::Display for FrameCounts {

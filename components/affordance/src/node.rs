@@ -31,9 +31,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use parta_model::infer::{AffordanceMap, CloudView, Perception, PerceptionConfig};
-use parta_model::setup::{SetupError, guarded, positive_duration};
+use parta_model::setup::{PerceptionStart, SetupError, guarded};
 use parta_model::wire;
-use parta_runtime::kit::quantile_ms;
 use parta_runtime::{
     CallbackProgression, DeadlineMonitor, EventLoop, FrameCounts, FrameTimer, HealthReporter,
     Publisher, Runtime, RuntimeError, SendLatch, Subscriber,
@@ -410,31 +409,20 @@ impl Core {
 
     fn summary(&mut self, parts: &Subscriber<PartsTopic>, clouds: &Subscriber<CloudTopic>) {
         self.update_counters(parts, clouds);
-        let h = self.frames.interval();
         let r = &self.report;
-        info!(
-            parts = r.parts,
-            published = r.published,
-            oracle = r.oracle,
-            unpaired = r.unpaired,
-            dropped = r.dropped,
-            invalid = r.counts.invalid,
-            skipped = r.counts.skipped,
-            lost = r.counts.lost,
-            deadline_misses = r.counts.deadline_misses,
-            compute_p50_ms = quantile_ms(h, 0.5),
-            compute_p90_ms = quantile_ms(h, 0.9),
-            compute_p99_ms = quantile_ms(h, 0.99),
-            compute_max_ms = quantile_ms(h, 1.0),
-            "{}",
+        r.counts.end_interval(
             if r.oracle > 0 {
                 "affordance summary (incl. ORACLE segmentations)"
             } else {
                 "affordance summary"
-            }
+            },
+            &format_args!(
+                "parts={} published={} oracle={} unpaired={} dropped={}",
+                r.parts, r.published, r.oracle, r.unpaired, r.dropped
+            ),
+            &mut self.frames,
+            &mut self.monitor,
         );
-        self.frames.next_interval();
-        self.monitor.heartbeat();
     }
 }
 
@@ -445,12 +433,21 @@ pub fn run(
     settings: &AffordanceSettings,
     stop: Option<&AtomicBool>,
 ) -> Result<NodeReport, NodeError> {
-    let report_every = positive_duration("report_every_s", settings.report_every_s, 1.0)?;
-    let deadline = positive_duration("deadline_ms", settings.deadline_ms, 1e-3)?;
     let extra_latency = settings.extra_latency()?;
-    parta_model::setup::positive_count("max_points", settings.max_points)?;
-    let (perception, weights) =
-        parta_model::setup::load_perception(settings.weights.as_deref(), &settings.perception)?;
+    let PerceptionStart {
+        perception,
+        weights,
+        report_every,
+        deadline,
+    } = parta_model::setup::start_perception_node(
+        settings.weights.as_deref(),
+        &settings.perception,
+        (
+            settings.report_every_s,
+            settings.deadline_ms,
+            settings.max_points,
+        ),
+    )?;
     let clouds = rt.subscriber::<CloudTopic>().newest_only().create()?;
     let parts = rt.subscriber::<PartsTopic>().newest_only().create()?;
     let out = rt

@@ -80,6 +80,37 @@ pub fn check_perception_node(
     check_weights_setting(weights, config)
 }
 
+/// What a perception node has once its shared settings are checked and its weights loaded.
+pub struct PerceptionStart {
+    /// The networks.
+    pub perception: Perception,
+    /// The resolved weights path.
+    pub weights: PathBuf,
+    /// Period of the info summary and the `health` heartbeat.
+    pub report_every: Duration,
+    /// Per-frame deadline.
+    pub deadline: Duration,
+}
+
+/// Checks the settings both perception nodes share (as [`check_perception_node`]) and loads
+/// the weights: what each does before it opens a port (a subscriber means the node is ready).
+pub fn start_perception_node(
+    weights: Option<&Path>,
+    config: &PerceptionConfig,
+    (report_every_s, deadline_ms, max_points): (f64, f64, usize),
+) -> Result<PerceptionStart, SetupError> {
+    let report_every = positive_duration("report_every_s", report_every_s, 1.0)?;
+    let deadline = positive_duration("deadline_ms", deadline_ms, 1e-3)?;
+    positive_count("max_points", max_points)?;
+    let (perception, weights) = load_perception(weights, config)?;
+    Ok(PerceptionStart {
+        perception,
+        weights,
+        report_every,
+        deadline,
+    })
+}
+
 /// The checks of a node's weights settings that need no loading: the file is given and
 /// exists (resolved as [`resolve_path`] does), and the perception settings fit the wire.
 pub fn check_weights_setting(

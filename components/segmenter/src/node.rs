@@ -23,9 +23,8 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use parta_model::infer::{CloudView, Perception, PerceptionConfig, Segmentation};
-use parta_model::setup::{SetupError, guarded, positive_duration};
+use parta_model::setup::{PerceptionStart, SetupError, guarded};
 use parta_model::wire;
-use parta_runtime::kit::quantile_ms;
 use parta_runtime::{
     CallbackProgression, DeadlineMonitor, EventLoop, FrameCounts, FrameTimer, HealthReporter,
     Publisher, Runtime, RuntimeError, SendLatch, Subscriber,
@@ -265,31 +264,20 @@ impl Core {
 
     fn summary(&mut self, clouds: &Subscriber<CloudTopic>) {
         self.update_counters(clouds);
-        let h = self.frames.interval();
         let r = &self.report;
-        info!(
-            oracle = r.oracle,
-            clouds = r.clouds,
-            published = r.published,
-            dropped = r.dropped,
-            unlabelled = r.unlabelled,
-            invalid = r.counts.invalid,
-            skipped = r.counts.skipped,
-            lost = r.counts.lost,
-            deadline_misses = r.counts.deadline_misses,
-            compute_p50_ms = quantile_ms(h, 0.5),
-            compute_p90_ms = quantile_ms(h, 0.9),
-            compute_p99_ms = quantile_ms(h, 0.99),
-            compute_max_ms = quantile_ms(h, 1.0),
-            "{}",
+        r.counts.end_interval(
             if r.oracle {
                 "segmenter summary (ORACLE)"
             } else {
                 "segmenter summary"
-            }
+            },
+            &format_args!(
+                "oracle={} clouds={} published={} dropped={} unlabelled={}",
+                r.oracle, r.clouds, r.published, r.dropped, r.unlabelled
+            ),
+            &mut self.frames,
+            &mut self.monitor,
         );
-        self.frames.next_interval();
-        self.monitor.heartbeat();
     }
 }
 
@@ -300,12 +288,20 @@ pub fn run(
     settings: &SegmenterSettings,
     stop: Option<&AtomicBool>,
 ) -> Result<NodeReport, NodeError> {
-    let report_every = positive_duration("report_every_s", settings.report_every_s, 1.0)?;
-    let deadline = positive_duration("deadline_ms", settings.deadline_ms, 1e-3)?;
-    parta_model::setup::positive_count("max_points", settings.max_points)?;
-    // Weights before ports: a subscriber on perception/cloud means the node is ready.
-    let (perception, weights) =
-        parta_model::setup::load_perception(settings.weights.as_deref(), &settings.perception)?;
+    let PerceptionStart {
+        perception,
+        weights,
+        report_every,
+        deadline,
+    } = parta_model::setup::start_perception_node(
+        settings.weights.as_deref(),
+        &settings.perception,
+        (
+            settings.report_every_s,
+            settings.deadline_ms,
+            settings.max_points,
+        ),
+    )?;
     let clouds = rt.subscriber::<CloudTopic>().newest_only().create()?;
     let parts = rt
         .publisher::<PartsTopic>()

@@ -30,7 +30,7 @@ use std::time::{Duration, Instant};
 
 use parta_runtime::{
     CallbackProgression, DeadlineMonitor, EventLoop, FrameCounts, FrameTimer, HealthReporter,
-    LatencySummary, Publisher, Received, Runtime, RuntimeError, SendLatch, Subscriber,
+    Publisher, Received, Runtime, RuntimeError, SendLatch, Subscriber,
 };
 use parta_schemas::topics::{CloudTopic, DepthTopic, LabelTopic};
 use parta_schemas::{CloudHeader, CloudPoint, Topic};
@@ -245,21 +245,16 @@ impl Core {
 
     fn summary(&mut self, depth: &Subscriber<DepthTopic>, labels: &Subscriber<LabelTopic>) {
         self.update_counters(depth, labels);
-        let interval = LatencySummary::of(self.compute.interval());
         let r = &self.report;
-        info!(
-            frames = r.frames,
-            clouds = r.clouds,
-            dropped = r.dropped,
-            invalid = r.counts.invalid,
-            skipped = r.counts.skipped,
-            lost = r.counts.lost,
-            compute_p50_ms = interval.p50_ns as f64 * 1e-6,
-            compute_p99_ms = interval.p99_ns as f64 * 1e-6,
-            "sensor summary"
+        r.counts.end_interval(
+            "sensor summary",
+            &format_args!(
+                "frames={} clouds={} dropped={}",
+                r.frames, r.clouds, r.dropped
+            ),
+            &mut self.compute,
+            &mut self.monitor,
         );
-        self.compute.next_interval();
-        self.monitor.heartbeat();
     }
 
     fn update_counters(&mut self, depth: &Subscriber<DepthTopic>, labels: &Subscriber<LabelTopic>) {

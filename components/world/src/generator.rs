@@ -732,289 +732,317 @@ impl Generator {
         let gap = 0.004;
         let _ = c.style;
         match category {
-            Category::StorageFurniture => {
-                let w = s * c.rng.range([0.5, 0.95]);
-                let h = s * c.rng.range([0.5, 1.25]);
-                let d = s * c.rng.range([0.38, 0.55]);
-                let cols = if w > 0.7 && c.rng.chance(0.6) { 2 } else { 1 };
-                let max_rows = ((h / 0.2) as usize).clamp(1, 3);
-                let rows = 1 + c.rng.index(max_rows);
-                let mut cells = Vec::new();
-                for col in 0..cols {
-                    let y = [
-                        -0.5 * w + w * col as f32 / cols as f32,
-                        -0.5 * w + w * (col + 1) as f32 / cols as f32,
-                    ];
-                    for row in 0..rows {
-                        let z = [
-                            h * row as f32 / rows as f32,
-                            h * (row + 1) as f32 / rows as f32,
-                        ];
-                        let ch = z[1] - z[0];
-                        let p_drawer = if ch < 0.4 { 0.6 } else { 0.2 };
-                        let front = if c.rng.chance(p_drawer) {
-                            c.drawer(d, [1.0, 2.5])
-                        } else {
-                            let hinge = if cols == 1 {
-                                c.side_hinge()
-                            } else if col == 0 {
-                                HingeSide::Left
-                            } else {
-                                HingeSide::Right
-                            };
-                            c.door(hinge, [1.0, 3.0])
-                        };
-                        cells.push(Cell { y, z, front });
-                    }
-                }
-                CabinetLayout {
-                    width: w,
-                    height: h,
-                    depth: d,
-                    z_base: 0.0,
-                    wall: 0.018,
-                    front_thickness: c.front_thickness,
-                    gap,
-                    extra_body_shapes: vec![],
-                    cells,
-                }
-            }
-            Category::Table => {
-                let tw = s * c.rng.range([0.8, 1.3]);
-                let td = s * c.rng.range([0.5, 0.75]);
-                let th = c.rng.range([0.70, 0.78]);
-                let top = 0.03;
-                let apron_h = 0.15;
-                let (w, d) = (tw - 0.1, td - 0.16);
-                let z_base = th - top - apron_h;
-                let n = if w > 0.9 && c.rng.chance(0.5) { 2 } else { 1 };
-                let mut cells = Vec::new();
-                for i in 0..n {
-                    let y = [
-                        -0.5 * w + w * i as f32 / n as f32,
-                        -0.5 * w + w * (i + 1) as f32 / n as f32,
-                    ];
-                    let front = c.drawer(d, [1.0, 2.0]);
-                    cells.push(Cell {
-                        y,
-                        z: [z_base, z_base + apron_h],
-                        front,
-                    });
-                }
-                let leg = 0.05;
-                let mut extra = vec![boxs(
-                    [-0.5 * td, -0.5 * tw, th - top],
-                    [0.5 * td - 0.02, 0.5 * tw, th],
-                )];
-                for sx in [-1.0f32, 1.0] {
-                    for sy in [-1.0f32, 1.0] {
-                        let cx = sx * (0.5 * d - 0.5 * leg);
-                        let cy = sy * (0.5 * w - 0.5 * leg);
-                        extra.push(boxs(
-                            [cx - 0.5 * leg, cy - 0.5 * leg, 0.0],
-                            [cx + 0.5 * leg, cy + 0.5 * leg, z_base],
-                        ));
-                    }
-                }
-                CabinetLayout {
-                    width: w,
-                    height: apron_h,
-                    depth: d,
-                    z_base,
-                    wall: 0.018,
-                    front_thickness: c.front_thickness,
-                    gap,
-                    extra_body_shapes: extra,
-                    cells,
-                }
-            }
-            Category::Dishwasher => {
-                let w = s * c.rng.range([0.55, 0.62]);
-                let h = s * c.rng.range([0.78, 0.86]);
-                let d = s * c.rng.range([0.55, 0.62]);
-                let strip = c.rng.range([0.08, 0.12]);
-                let y = [-0.5 * w, 0.5 * w];
-                let door = c.door(HingeSide::Bottom, [3.0, 5.0]);
-                CabinetLayout {
-                    width: w,
-                    height: h,
-                    depth: d,
-                    z_base: 0.0,
-                    wall: 0.02,
-                    front_thickness: c.front_thickness,
-                    gap,
-                    extra_body_shapes: vec![],
-                    cells: vec![
-                        Cell {
-                            y,
-                            z: [0.0, h - strip],
-                            front: door,
-                        },
-                        Cell {
-                            y,
-                            z: [h - strip, h],
-                            front: Front::Panel,
-                        },
-                    ],
-                }
-            }
-            Category::Microwave => {
-                let w = s * c.rng.range([0.45, 0.62]);
-                let h = s * c.rng.range([0.27, 0.36]);
-                let d = s * c.rng.range([0.34, 0.45]);
-                let split_y = -0.5 * w + c.rng.range([0.68, 0.76]) * w;
-                let door = c.door(HingeSide::Left, [0.8, 1.5]);
-                CabinetLayout {
-                    width: w,
-                    height: h,
-                    depth: d,
-                    z_base: 0.0,
-                    wall: 0.015,
-                    front_thickness: c.front_thickness,
-                    gap,
-                    extra_body_shapes: vec![],
-                    cells: vec![
-                        Cell {
-                            y: [-0.5 * w, split_y],
-                            z: [0.0, h],
-                            front: door,
-                        },
-                        Cell {
-                            y: [split_y, 0.5 * w],
-                            z: [0.0, h],
-                            front: Front::Panel,
-                        },
-                    ],
-                }
-            }
-            Category::Oven => {
-                let w = s * c.rng.range([0.55, 0.65]);
-                let h = s * c.rng.range([0.62, 0.9]);
-                let d = s * c.rng.range([0.55, 0.62]);
-                let y = [-0.5 * w, 0.5 * w];
-                let strip = c.rng.range([0.08, 0.12]);
-                let door_h = c.rng.range([0.42, 0.52]).min(h - strip - 0.05);
-                let mut cells = vec![Cell {
-                    y,
-                    z: [h - strip, h],
-                    front: Front::Panel,
-                }];
-                let below = h - strip - door_h;
-                if below >= 0.12 {
-                    let drawer = c.drawer(d, [1.0, 2.0]);
-                    cells.push(Cell {
-                        y,
-                        z: [0.0, below],
-                        front: drawer,
-                    });
-                    let door = c.door(HingeSide::Bottom, [3.0, 5.0]);
-                    cells.push(Cell {
-                        y,
-                        z: [below, h - strip],
-                        front: door,
-                    });
-                } else {
-                    let door = c.door(HingeSide::Bottom, [3.0, 5.0]);
-                    cells.push(Cell {
-                        y,
-                        z: [0.0, h - strip],
-                        front: door,
-                    });
-                }
-                CabinetLayout {
-                    width: w,
-                    height: h,
-                    depth: d,
-                    z_base: 0.0,
-                    wall: 0.025,
-                    front_thickness: c.front_thickness,
-                    gap,
-                    extra_body_shapes: vec![],
-                    cells,
-                }
-            }
-            Category::Refrigerator => {
-                let w = s * c.rng.range([0.6, 0.8]);
-                let h = s * c.rng.range([1.5, 1.8]);
-                let d = s * c.rng.range([0.6, 0.72]);
-                c.handle.length *= 1.8;
-                let variant = c.rng.index(3);
-                let cells = match variant {
-                    0 => {
-                        let hinge = c.side_hinge();
-                        vec![Cell {
-                            y: [-0.5 * w, 0.5 * w],
-                            z: [0.0, h],
-                            front: c.door(hinge, [4.0, 7.0]),
-                        }]
-                    }
-                    1 => {
-                        let hinge = c.side_hinge();
-                        let zs = h * c.rng.range([0.62, 0.72]);
-                        vec![
-                            Cell {
-                                y: [-0.5 * w, 0.5 * w],
-                                z: [0.0, zs],
-                                front: c.door(hinge, [4.0, 6.0]),
-                            },
-                            Cell {
-                                y: [-0.5 * w, 0.5 * w],
-                                z: [zs, h],
-                                front: c.door(hinge, [2.0, 3.0]),
-                            },
-                        ]
-                    }
-                    _ => {
-                        let ys = c.rng.range([-0.08, 0.08]) * w;
-                        vec![
-                            Cell {
-                                y: [-0.5 * w, ys],
-                                z: [0.0, h],
-                                front: c.door(HingeSide::Left, [3.0, 5.0]),
-                            },
-                            Cell {
-                                y: [ys, 0.5 * w],
-                                z: [0.0, h],
-                                front: c.door(HingeSide::Right, [3.0, 5.0]),
-                            },
-                        ]
-                    }
-                };
-                CabinetLayout {
-                    width: w,
-                    height: h,
-                    depth: d,
-                    z_base: 0.0,
-                    wall: 0.03,
-                    front_thickness: c.front_thickness,
-                    gap,
-                    extra_body_shapes: vec![],
-                    cells,
-                }
-            }
-            Category::Safe => {
-                let w = s * c.rng.range([0.35, 0.5]);
-                let h = s * c.rng.range([0.35, 0.6]);
-                let d = s * c.rng.range([0.35, 0.45]);
-                let hinge = c.side_hinge();
-                let door = c.door(hinge, [3.0, 6.0]);
-                CabinetLayout {
-                    width: w,
-                    height: h,
-                    depth: d,
-                    z_base: 0.0,
-                    wall: 0.04,
-                    front_thickness: c.front_thickness + 0.015,
-                    gap,
-                    extra_body_shapes: vec![],
-                    cells: vec![Cell {
-                        y: [-0.5 * w, 0.5 * w],
-                        z: [0.0, h],
-                        front: door,
-                    }],
-                }
-            }
+            Category::StorageFurniture => storage_furniture(&mut c, s, gap),
+            Category::Table => table(&mut c, s, gap),
+            Category::Dishwasher => dishwasher(&mut c, s, gap),
+            Category::Microwave => microwave(&mut c, s, gap),
+            Category::Oven => oven(&mut c, s, gap),
+            Category::Refrigerator => refrigerator(&mut c, s, gap),
+            Category::Safe => safe(&mut c, s, gap),
         }
+    }
+}
+
+/// The storage furniture layout: its draws from `c`, in their order (existing seeds
+/// name existing objects), at size scale `s` and front gap `gap`.
+fn storage_furniture(c: &mut Ctx<'_>, s: f32, gap: f32) -> CabinetLayout {
+    let w = s * c.rng.range([0.5, 0.95]);
+    let h = s * c.rng.range([0.5, 1.25]);
+    let d = s * c.rng.range([0.38, 0.55]);
+    let cols = if w > 0.7 && c.rng.chance(0.6) { 2 } else { 1 };
+    let max_rows = ((h / 0.2) as usize).clamp(1, 3);
+    let rows = 1 + c.rng.index(max_rows);
+    let mut cells = Vec::new();
+    for col in 0..cols {
+        let y = [
+            -0.5 * w + w * col as f32 / cols as f32,
+            -0.5 * w + w * (col + 1) as f32 / cols as f32,
+        ];
+        for row in 0..rows {
+            let z = [
+                h * row as f32 / rows as f32,
+                h * (row + 1) as f32 / rows as f32,
+            ];
+            let ch = z[1] - z[0];
+            let p_drawer = if ch < 0.4 { 0.6 } else { 0.2 };
+            let front = if c.rng.chance(p_drawer) {
+                c.drawer(d, [1.0, 2.5])
+            } else {
+                let hinge = if cols == 1 {
+                    c.side_hinge()
+                } else if col == 0 {
+                    HingeSide::Left
+                } else {
+                    HingeSide::Right
+                };
+                c.door(hinge, [1.0, 3.0])
+            };
+            cells.push(Cell { y, z, front });
+        }
+    }
+    CabinetLayout {
+        width: w,
+        height: h,
+        depth: d,
+        z_base: 0.0,
+        wall: 0.018,
+        front_thickness: c.front_thickness,
+        gap,
+        extra_body_shapes: vec![],
+        cells,
+    }
+}
+
+/// The table layout: its draws from `c`, in their order (existing seeds
+/// name existing objects), at size scale `s` and front gap `gap`.
+fn table(c: &mut Ctx<'_>, s: f32, gap: f32) -> CabinetLayout {
+    let tw = s * c.rng.range([0.8, 1.3]);
+    let td = s * c.rng.range([0.5, 0.75]);
+    let th = c.rng.range([0.70, 0.78]);
+    let top = 0.03;
+    let apron_h = 0.15;
+    let (w, d) = (tw - 0.1, td - 0.16);
+    let z_base = th - top - apron_h;
+    let n = if w > 0.9 && c.rng.chance(0.5) { 2 } else { 1 };
+    let mut cells = Vec::new();
+    for i in 0..n {
+        let y = [
+            -0.5 * w + w * i as f32 / n as f32,
+            -0.5 * w + w * (i + 1) as f32 / n as f32,
+        ];
+        let front = c.drawer(d, [1.0, 2.0]);
+        cells.push(Cell {
+            y,
+            z: [z_base, z_base + apron_h],
+            front,
+        });
+    }
+    let leg = 0.05;
+    let mut extra = vec![boxs(
+        [-0.5 * td, -0.5 * tw, th - top],
+        [0.5 * td - 0.02, 0.5 * tw, th],
+    )];
+    for sx in [-1.0f32, 1.0] {
+        for sy in [-1.0f32, 1.0] {
+            let cx = sx * (0.5 * d - 0.5 * leg);
+            let cy = sy * (0.5 * w - 0.5 * leg);
+            extra.push(boxs(
+                [cx - 0.5 * leg, cy - 0.5 * leg, 0.0],
+                [cx + 0.5 * leg, cy + 0.5 * leg, z_base],
+            ));
+        }
+    }
+    CabinetLayout {
+        width: w,
+        height: apron_h,
+        depth: d,
+        z_base,
+        wall: 0.018,
+        front_thickness: c.front_thickness,
+        gap,
+        extra_body_shapes: extra,
+        cells,
+    }
+}
+
+/// The dishwasher layout: its draws from `c`, in their order (existing seeds
+/// name existing objects), at size scale `s` and front gap `gap`.
+fn dishwasher(c: &mut Ctx<'_>, s: f32, gap: f32) -> CabinetLayout {
+    let w = s * c.rng.range([0.55, 0.62]);
+    let h = s * c.rng.range([0.78, 0.86]);
+    let d = s * c.rng.range([0.55, 0.62]);
+    let strip = c.rng.range([0.08, 0.12]);
+    let y = [-0.5 * w, 0.5 * w];
+    let door = c.door(HingeSide::Bottom, [3.0, 5.0]);
+    CabinetLayout {
+        width: w,
+        height: h,
+        depth: d,
+        z_base: 0.0,
+        wall: 0.02,
+        front_thickness: c.front_thickness,
+        gap,
+        extra_body_shapes: vec![],
+        cells: vec![
+            Cell {
+                y,
+                z: [0.0, h - strip],
+                front: door,
+            },
+            Cell {
+                y,
+                z: [h - strip, h],
+                front: Front::Panel,
+            },
+        ],
+    }
+}
+
+/// The microwave layout: its draws from `c`, in their order (existing seeds
+/// name existing objects), at size scale `s` and front gap `gap`.
+fn microwave(c: &mut Ctx<'_>, s: f32, gap: f32) -> CabinetLayout {
+    let w = s * c.rng.range([0.45, 0.62]);
+    let h = s * c.rng.range([0.27, 0.36]);
+    let d = s * c.rng.range([0.34, 0.45]);
+    let split_y = -0.5 * w + c.rng.range([0.68, 0.76]) * w;
+    let door = c.door(HingeSide::Left, [0.8, 1.5]);
+    CabinetLayout {
+        width: w,
+        height: h,
+        depth: d,
+        z_base: 0.0,
+        wall: 0.015,
+        front_thickness: c.front_thickness,
+        gap,
+        extra_body_shapes: vec![],
+        cells: vec![
+            Cell {
+                y: [-0.5 * w, split_y],
+                z: [0.0, h],
+                front: door,
+            },
+            Cell {
+                y: [split_y, 0.5 * w],
+                z: [0.0, h],
+                front: Front::Panel,
+            },
+        ],
+    }
+}
+
+/// The oven layout: its draws from `c`, in their order (existing seeds
+/// name existing objects), at size scale `s` and front gap `gap`.
+fn oven(c: &mut Ctx<'_>, s: f32, gap: f32) -> CabinetLayout {
+    let w = s * c.rng.range([0.55, 0.65]);
+    let h = s * c.rng.range([0.62, 0.9]);
+    let d = s * c.rng.range([0.55, 0.62]);
+    let y = [-0.5 * w, 0.5 * w];
+    let strip = c.rng.range([0.08, 0.12]);
+    let door_h = c.rng.range([0.42, 0.52]).min(h - strip - 0.05);
+    let mut cells = vec![Cell {
+        y,
+        z: [h - strip, h],
+        front: Front::Panel,
+    }];
+    let below = h - strip - door_h;
+    if below >= 0.12 {
+        let drawer = c.drawer(d, [1.0, 2.0]);
+        cells.push(Cell {
+            y,
+            z: [0.0, below],
+            front: drawer,
+        });
+        let door = c.door(HingeSide::Bottom, [3.0, 5.0]);
+        cells.push(Cell {
+            y,
+            z: [below, h - strip],
+            front: door,
+        });
+    } else {
+        let door = c.door(HingeSide::Bottom, [3.0, 5.0]);
+        cells.push(Cell {
+            y,
+            z: [0.0, h - strip],
+            front: door,
+        });
+    }
+    CabinetLayout {
+        width: w,
+        height: h,
+        depth: d,
+        z_base: 0.0,
+        wall: 0.025,
+        front_thickness: c.front_thickness,
+        gap,
+        extra_body_shapes: vec![],
+        cells,
+    }
+}
+
+/// The refrigerator layout: its draws from `c`, in their order (existing seeds
+/// name existing objects), at size scale `s` and front gap `gap`.
+fn refrigerator(c: &mut Ctx<'_>, s: f32, gap: f32) -> CabinetLayout {
+    let w = s * c.rng.range([0.6, 0.8]);
+    let h = s * c.rng.range([1.5, 1.8]);
+    let d = s * c.rng.range([0.6, 0.72]);
+    c.handle.length *= 1.8;
+    let variant = c.rng.index(3);
+    let cells = match variant {
+        0 => {
+            let hinge = c.side_hinge();
+            vec![Cell {
+                y: [-0.5 * w, 0.5 * w],
+                z: [0.0, h],
+                front: c.door(hinge, [4.0, 7.0]),
+            }]
+        }
+        1 => {
+            let hinge = c.side_hinge();
+            let zs = h * c.rng.range([0.62, 0.72]);
+            vec![
+                Cell {
+                    y: [-0.5 * w, 0.5 * w],
+                    z: [0.0, zs],
+                    front: c.door(hinge, [4.0, 6.0]),
+                },
+                Cell {
+                    y: [-0.5 * w, 0.5 * w],
+                    z: [zs, h],
+                    front: c.door(hinge, [2.0, 3.0]),
+                },
+            ]
+        }
+        _ => {
+            let ys = c.rng.range([-0.08, 0.08]) * w;
+            vec![
+                Cell {
+                    y: [-0.5 * w, ys],
+                    z: [0.0, h],
+                    front: c.door(HingeSide::Left, [3.0, 5.0]),
+                },
+                Cell {
+                    y: [ys, 0.5 * w],
+                    z: [0.0, h],
+                    front: c.door(HingeSide::Right, [3.0, 5.0]),
+                },
+            ]
+        }
+    };
+    CabinetLayout {
+        width: w,
+        height: h,
+        depth: d,
+        z_base: 0.0,
+        wall: 0.03,
+        front_thickness: c.front_thickness,
+        gap,
+        extra_body_shapes: vec![],
+        cells,
+    }
+}
+
+/// The safe layout: its draws from `c`, in their order (existing seeds
+/// name existing objects), at size scale `s` and front gap `gap`.
+fn safe(c: &mut Ctx<'_>, s: f32, gap: f32) -> CabinetLayout {
+    let w = s * c.rng.range([0.35, 0.5]);
+    let h = s * c.rng.range([0.35, 0.6]);
+    let d = s * c.rng.range([0.35, 0.45]);
+    let hinge = c.side_hinge();
+    let door = c.door(hinge, [3.0, 6.0]);
+    CabinetLayout {
+        width: w,
+        height: h,
+        depth: d,
+        z_base: 0.0,
+        wall: 0.04,
+        front_thickness: c.front_thickness + 0.015,
+        gap,
+        extra_body_shapes: vec![],
+        cells: vec![Cell {
+            y: [-0.5 * w, 0.5 * w],
+            z: [0.0, h],
+            front: door,
+        }],
     }
 }
 

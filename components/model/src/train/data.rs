@@ -1,0 +1,148 @@
+//! Training data as the library knows it: scenes with their instances and labelled samples,
+//! the train/validation split and the augmentation.
+
+use super::*;
+
+/// One instance of a training scene (world frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainInstance {
+    /// Its class.
+    pub class: PartClass,
+    /// World-from-part rotation, row-major (columns = canonical axes).
+    pub rotation: [[f32; 3]; 3],
+    /// World position of the canonical origin (m).
+    pub translation: [f32; 3],
+    /// NPCS scale (m).
+    pub scale: f32,
+    /// Part score label per primitive.
+    pub part_score: [f32; 2],
+}
+
+/// One sampled interaction point with its trial-and-error labels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainSample {
+    /// Cloud row.
+    pub point: u32,
+    /// Instance of the point (index into [`TrainScene::instances`]).
+    pub instance: u16,
+    /// Success ratio over directions, per primitive.
+    pub score: [f32; 2],
+    /// Best successful direction in the part frame per primitive (zero if none succeeded).
+    pub best_dir_part: [[f32; 3]; 2],
+}
+
+/// One labelled cloud.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrainScene {
+    /// Global scene index (for splits and reports).
+    pub index: u64,
+    /// Positions (m, world).
+    pub positions: Vec<[f32; 3]>,
+    /// Unit normals (world).
+    pub normals: Vec<[f32; 3]>,
+    /// Per point class.
+    pub class: Vec<PartClass>,
+    /// Per point instance, −1 = none.
+    pub instance: Vec<i16>,
+    /// Per point NPCS (0 without instance).
+    pub npcs: Vec<[f32; 3]>,
+    /// Instances.
+    pub instances: Vec<TrainInstance>,
+    /// Sampled points.
+    pub samples: Vec<TrainSample>,
+}
+
+impl TrainScene {
+    /// Checks lengths and indices; names the scene and the field.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let n = self.positions.len();
+        let bad = |what: String| {
+            Err(ModelError::InvalidInput(format!(
+                "training scene {}: {what}",
+                self.index
+            )))
+        };
+        if [
+            self.normals.len(),
+            self.class.len(),
+            self.instance.len(),
+            self.npcs.len(),
+        ]
+        .iter()
+        .any(|&l| l != n)
+        {
+            return bad("per-point arrays differ in length".into());
+        }
+        if let Some(i) = self
+            .instance
+            .iter()
+            .position(|&i| i >= self.instances.len() as i16 || i < -1)
+        {
+            return bad(format!("point {i} names a missing instance"));
+        }
+        if let Some(s) = self
+            .samples
+            .iter()
+            .position(|s| s.point as usize >= n || s.instance as usize >= self.instances.len())
+        {
+            return bad(format!("sample {s} is out of range"));
+        }
+        Ok(())
+    }
+}
+
+/// Splits scenes into (train, validation) by position: every `every`-th is validation.
+pub fn split(scenes: &[TrainScene], every: usize) -> (Vec<&TrainScene>, Vec<&TrainScene>) {
+    let every = every.max(2);
+    let mut train = Vec::new();
+    let mut val = Vec::new();
+    for (i, s) in scenes.iter().enumerate() {
+        if i % every == every - 1 {
+            val.push(s);
+        } else {
+            train.push(s);
+        }
+    }
+    (train, val)
+}
+
+pub(super) fn augment(
+    scene: &TrainScene,
+    config: &TrainConfig,
+    rng: &mut SplitMix64,
+) -> TrainScene {
+    let yaw = rng.uniform(-1.0, 1.0) as f32 * config.augment_yaw_rad;
+    let d = [
+        rng.uniform(-1.0, 1.0) as f32 * config.augment_translation_m,
+        rng.uniform(-1.0, 1.0) as f32 * config.augment_translation_m,
+        0.0,
+    ];
+    let (s, c) = yaw.sin_cos();
+    let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+    let rot = |v: [f32; 3]| [0, 1, 2].map(|i| rz[i][0] * v[0] + rz[i][1] * v[1] + rz[i][2] * v[2]);
+    let mut out = scene.clone();
+    for p in &mut out.positions {
+        let r = rot(*p);
+        *p = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
+    }
+    for n in &mut out.normals {
+        *n = rot(*n);
+    }
+    for inst in &mut out.instances {
+        let t = rot(inst.translation);
+        inst.translation = [t[0] + d[0], t[1] + d[1], t[2] + d[2]];
+        let r = inst.rotation;
+        inst.rotation =
+            [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| rz[i][k] * r[k][j]).sum()));
+    }
+    out
+}
+
+/// A similarity from a training instance's pose (for tests and evaluation tools).
+pub fn instance_pose(inst: &TrainInstance) -> Similarity {
+    Similarity {
+        scale: f64::from(inst.scale),
+        rotation: inst.rotation.map(|r| r.map(f64::from)),
+        translation: inst.translation.map(f64::from),
+    }
+}

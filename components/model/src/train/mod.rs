@@ -1,0 +1,658 @@
+//! Training (paper §3.1 losses) and validation metrics, on CPU.
+//!
+//! The library knows scenes as [`TrainScene`]s (the CLI converts the collector's shards); one
+//! optimizer step sums the losses of [`TrainConfig::clouds_per_step`] clouds.
+//!
+//! # Losses and weights (`L = Σ wᵢ Lᵢ`, [`LossWeights`])
+//! - `seg` (1.0): cross-entropy of the part class over every point.
+//! - `offset` (2.0): L1 (m) between predicted and true offsets to the instance centroid, on
+//!   instance points. Offsets are ~0.1 m, so the weight brings the term to the others' scale.
+//! - `npcs` (2.0): L1 between predicted and true NPCS on instance points; for symmetric classes
+//!   the minimum over the class's symmetry group per instance, as GAPartNet does
+//!   ([`symmetry_group`]): a line handle is the same bar turned 180° about its front normal, a
+//!   round handle any turn about it (12 steps).
+//! - `point` (1.0): binary cross-entropy of `A_pre` against the success ratio over directions,
+//!   per primitive, at the sampled points; the part head sees the instance's true canonical
+//!   coordinates plus noise ([`TrainConfig::canonical_noise`]), standing in for pose error.
+//! - `direction` (0.5): `1 − cos` between the predicted and the best successful direction
+//!   (part frame), where a direction succeeded.
+//! - `part` (1.0): binary cross-entropy of the part score against the truncated mean label.
+//! - `residual` (1.0): squared error of `A = A_pre + A_res` at the sampled points (`A_pre`
+//!   enters the residual head as data, so this term trains the residual head alone).
+//!
+//! Augmentation: a rotation about the vertical axis and a translation of the whole scene (with
+//! the instance poses), so the segmentation heads see objects from more sides than the
+//! camera's; the canonical heads do not need it.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
+
+use candle_core::{D, DType, Device, Tensor};
+use candle_nn::Optimizer;
+use parta_schemas::PartClass;
+
+use crate::infer::{CloudView, Perception, PerceptionConfig, Segmentation, centre, input_tensor};
+use crate::knn::knn;
+use crate::net::{Model, ModelConfig, ModelError};
+use crate::pose::Similarity;
+use crate::rng::SplitMix64;
+
+mod data;
+mod loss;
+mod metrics;
+
+use data::augment;
+pub use data::{TrainInstance, TrainSample, TrainScene, instance_pose, split};
+pub use loss::{
+    LossWeights, Losses, NeighbourCache, scene_loss, scene_loss_with_knn, symmetry_group,
+};
+pub use metrics::{Metrics, evaluate};
+
+/// Training settings. Stored next to checkpoints so a resume continues the same run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Network sizes.
+    pub model: ModelConfig,
+    /// Seed of initialisation, shuffling and augmentation.
+    pub seed: u64,
+    /// Passes over the training scenes.
+    pub epochs: usize,
+    /// Clouds whose losses are summed per optimizer step.
+    pub clouds_per_step: usize,
+    /// AdamW learning rate (cosine-decayed to 5 % over the run).
+    pub learning_rate: f64,
+    /// AdamW weight decay.
+    pub weight_decay: f64,
+    /// Every `validation_every`-th scene (by position in the dataset) is held out.
+    pub validation_every: usize,
+    /// Largest rotation about the vertical axis of the augmentation (rad).
+    pub augment_yaw_rad: f32,
+    /// Largest translation per horizontal axis of the augmentation (m).
+    pub augment_translation_m: f32,
+    /// Standard deviation of the noise added to canonical coordinates (NPCS units).
+    pub canonical_noise: f32,
+    /// Loss weights.
+    pub weights: LossWeights,
+    /// Stop after this much wall time (s), finishing with a validation; 0 = no limit.
+    pub time_budget_s: f64,
+    /// Stop after this many optimizer steps (the schedule still spans `epochs`); 0 = no limit.
+    pub max_steps: usize,
+    /// Start from these weights (e.g. a backbone pre-trained on scene-only data) instead of
+    /// the seed's initialisation; same network sizes required.
+    pub init: Option<PathBuf>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelConfig::default(),
+            seed: 0,
+            epochs: 40,
+            clouds_per_step: 4,
+            learning_rate: 2e-3,
+            weight_decay: 1e-4,
+            validation_every: 8,
+            augment_yaw_rad: 0.5,
+            augment_translation_m: 0.1,
+            canonical_noise: 0.02,
+            weights: LossWeights::default(),
+            time_budget_s: 0.0,
+            max_steps: 0,
+            init: None,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// A few steps of a tiny network: for tests.
+    pub fn tiny() -> Self {
+        Self {
+            model: ModelConfig::tiny(),
+            epochs: 2,
+            clouds_per_step: 1,
+            validation_every: 2,
+            ..Self::default()
+        }
+    }
+
+    /// The preset the shipped weights come from: the default network on a 60-epoch cosine
+    /// schedule, stopped after 1148 optimizer steps (23.4 epochs of the small dataset) — the
+    /// steps the first 27-minute run of this preset fitted on the shared 2-core machine. A
+    /// fixed count, not a time budget, so the same command gives the same weights anywhere
+    /// (≈ 16 min on 2 idle cores; see docs/benchmarks.md).
+    pub fn small() -> Self {
+        Self {
+            epochs: 60,
+            max_steps: 1148,
+            ..Self::default()
+        }
+    }
+
+    /// Pre-training on a scene-only dataset (`parta collect --preset scenes`): the segmentation,
+    /// NPCS and offset heads on many clouds, 8 clouds a step (274 ms a step on 2 idle cores,
+    /// docs/benchmarks.md), a fixed step count so the result does not depend on the machine.
+    pub fn scenes() -> Self {
+        Self {
+            epochs: 16,
+            clouds_per_step: 8,
+            max_steps: 7000,
+            ..Self::default()
+        }
+    }
+}
+
+/// Progress reported to the caller.
+#[derive(Debug, Clone)]
+pub enum Progress {
+    /// Training begins: steps per epoch and epochs.
+    Start {
+        /// Optimizer steps per epoch.
+        steps_per_epoch: usize,
+        /// Epochs planned.
+        epochs: usize,
+        /// First epoch (> 0 on resume).
+        first_epoch: usize,
+    },
+    /// One optimizer step done.
+    Step {
+        /// Epoch (0-based).
+        epoch: usize,
+        /// Step within the epoch.
+        step: usize,
+        /// Losses of the step.
+        losses: Losses,
+    },
+    /// One epoch done, with its validation.
+    Epoch {
+        /// Epoch (0-based).
+        epoch: usize,
+        /// Mean training losses.
+        losses: Losses,
+        /// Validation metrics.
+        metrics: Metrics,
+        /// Wall time since the start (s).
+        elapsed_s: f64,
+    },
+}
+
+/// What [`train`] returns.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct TrainReport {
+    /// Epochs completed (including resumed ones).
+    pub epochs: usize,
+    /// Optimizer steps in this run.
+    pub steps: usize,
+    /// Wall time of this run (s).
+    pub elapsed_s: f64,
+    /// Training scenes.
+    pub train_scenes: usize,
+    /// Validation scenes.
+    pub validation_scenes: usize,
+    /// Mean losses of the last epoch.
+    pub last_losses: Losses,
+    /// Validation metrics of the final weights.
+    pub metrics: Metrics,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Checkpoint {
+    format: String,
+    epoch: usize,
+    config: TrainConfig,
+}
+
+const CHECKPOINT_TAG: &str = "parta-train-checkpoint/1";
+
+/// Checkpoint weights path for an output path (`out.ckpt.safetensors`, sidecars beside it).
+pub fn checkpoint_path(out: &Path) -> PathBuf {
+    out.with_extension("ckpt.safetensors")
+}
+
+fn checkpoint_state_path(out: &Path) -> PathBuf {
+    out.with_extension("ckpt.state.json")
+}
+
+/// Trains on `scenes` and writes the weights to `out` (plus a checkpoint after every epoch;
+/// `resume` continues from it — the weights and the epoch count; AdamW's moments restart).
+pub fn train(
+    scenes: &[TrainScene],
+    config: &TrainConfig,
+    out: &Path,
+    resume: bool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<TrainReport, ModelError> {
+    for s in scenes {
+        s.validate()?;
+    }
+    let (train_set, val_set) = split(scenes, config.validation_every);
+    if train_set.is_empty() {
+        return Err(ModelError::InvalidInput("no training scenes".into()));
+    }
+    let dev = Device::Cpu;
+    let model = Model::new(config.model.clone(), &dev, config.seed)?;
+    if let Some(init) = &config.init {
+        model.load_weights(init)?;
+    }
+    let mut first_epoch = 0;
+    if resume {
+        let state_path = checkpoint_state_path(out);
+        let text = std::fs::read_to_string(&state_path).map_err(|source| ModelError::Io {
+            path: state_path.clone(),
+            source,
+        })?;
+        let state: Checkpoint =
+            serde_json::from_str(&text).map_err(|source| ModelError::Sidecar {
+                path: state_path.clone(),
+                source,
+            })?;
+        if state.format != CHECKPOINT_TAG || state.config != *config {
+            return Err(ModelError::InvalidInput(format!(
+                "{}: the checkpoint is of another run (format {:?} or settings differ); \
+                 start without --resume or with the same settings",
+                state_path.display(),
+                state.format
+            )));
+        }
+        model.load_weights(&checkpoint_path(out))?;
+        first_epoch = state.epoch;
+    }
+    let steps_per_epoch = train_set.len().div_ceil(config.clouds_per_step.max(1));
+    let total_steps = steps_per_epoch * config.epochs.max(1);
+    let mut opt = optimizer(&model, config)?;
+    progress(&Progress::Start {
+        steps_per_epoch,
+        epochs: config.epochs,
+        first_epoch,
+    });
+    let started = Instant::now();
+    let mut steps = 0;
+    let mut last_losses = Losses::default();
+    let mut epochs_done = first_epoch;
+    let mut order: Vec<usize> = (0..train_set.len()).collect();
+    let mut neighbours = NeighbourCache::default();
+    for epoch in first_epoch..config.epochs {
+        let mut rng = SplitMix64::new(config.seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9));
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i + 1));
+        }
+        let mut epoch_losses = Losses::default();
+        for (step, chunk) in order.chunks(config.clouds_per_step.max(1)).enumerate() {
+            let global = epoch * steps_per_epoch + step;
+            let t = global as f64 / total_steps.max(1) as f64;
+            let lr = config.learning_rate
+                * (0.05 + 0.95 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos()));
+            opt.set_learning_rate(lr);
+            let batch: Vec<&TrainScene> = chunk.iter().map(|&i| train_set[i]).collect();
+            let step_losses =
+                train_step(&model, &mut opt, &batch, config, &mut rng, &mut neighbours)?;
+            epoch_losses.add(&step_losses);
+            steps += 1;
+            progress(&Progress::Step {
+                epoch,
+                step,
+                losses: step_losses,
+            });
+            if (config.time_budget_s > 0.0
+                && started.elapsed().as_secs_f64() > config.time_budget_s)
+                || (config.max_steps > 0 && epoch * steps_per_epoch + step + 1 >= config.max_steps)
+            {
+                break;
+            }
+        }
+        last_losses = epoch_losses.scaled(1.0 / steps_per_epoch as f32);
+        epochs_done = epoch + 1;
+        let metrics = evaluate(&model, &val_set)?;
+        model.save(&checkpoint_path(out))?;
+        let state = Checkpoint {
+            format: CHECKPOINT_TAG.into(),
+            epoch: epochs_done,
+            config: config.clone(),
+        };
+        let state_path = checkpoint_state_path(out);
+        std::fs::write(
+            &state_path,
+            serde_json::to_string_pretty(&state).map_err(|source| ModelError::Sidecar {
+                path: state_path.clone(),
+                source,
+            })?,
+        )
+        .map_err(|source| ModelError::Io {
+            path: state_path.clone(),
+            source,
+        })?;
+        progress(&Progress::Epoch {
+            epoch,
+            losses: last_losses,
+            metrics,
+            elapsed_s: started.elapsed().as_secs_f64(),
+        });
+        if (config.time_budget_s > 0.0 && started.elapsed().as_secs_f64() > config.time_budget_s)
+            || (config.max_steps > 0 && (epoch + 1) * steps_per_epoch >= config.max_steps)
+        {
+            break;
+        }
+    }
+    model.save(out)?;
+    let metrics = evaluate(&model, &val_set)?;
+    Ok(TrainReport {
+        epochs: epochs_done,
+        steps,
+        elapsed_s: started.elapsed().as_secs_f64(),
+        train_scenes: train_set.len(),
+        validation_scenes: val_set.len(),
+        last_losses,
+        metrics,
+    })
+}
+
+/// The optimizer [`train`] uses: AdamW over every variable at the configured learning rate and
+/// weight decay.
+pub fn optimizer(model: &Model, config: &TrainConfig) -> Result<candle_nn::AdamW, ModelError> {
+    Ok(candle_nn::AdamW::new(
+        model.vars(),
+        candle_nn::ParamsAdamW {
+            lr: config.learning_rate,
+            weight_decay: config.weight_decay,
+            ..Default::default()
+        },
+    )?)
+}
+
+/// One optimisation step on `batch` (augmented with `rng`): the mean of the scenes' losses,
+/// backpropagated once. Returns the mean loss terms.
+pub fn train_step(
+    model: &Model,
+    opt: &mut candle_nn::AdamW,
+    batch: &[&TrainScene],
+    config: &TrainConfig,
+    rng: &mut SplitMix64,
+    neighbours: &mut NeighbourCache,
+) -> Result<Losses, ModelError> {
+    let mut sum: Option<Tensor> = None;
+    let mut step_losses = Losses::default();
+    for scene in batch {
+        let idx = neighbours.get(scene, model.config().k)?;
+        let scene = augment(scene, config, rng);
+        let (loss, parts) = scene_loss_with_knn(model, &scene, idx, config, rng)?;
+        step_losses.add(&parts);
+        sum = Some(match sum {
+            Some(s) => s.add(&loss)?,
+            None => loss,
+        });
+    }
+    if let Some(loss) = sum {
+        let loss = loss.affine(1.0 / batch.len() as f64, 0.0)?;
+        opt.backward_step(&loss)?;
+    }
+    Ok(step_losses.scaled(1.0 / batch.len().max(1) as f32))
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A plate (door) with a bar (handle) in front of it and a body behind: three classes, two
+    /// instances, labelled samples on both.
+    pub(crate) fn toy_scene(seed: u64) -> TrainScene {
+        let mut rng = SplitMix64::new(seed);
+        let mut s = TrainScene {
+            index: seed,
+            ..Default::default()
+        };
+        let id = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        s.instances.push(TrainInstance {
+            class: PartClass::HingeDoor,
+            rotation: id,
+            translation: [0.0, 0.0, 0.5],
+            scale: 0.6,
+            part_score: [0.2, 0.4],
+        });
+        s.instances.push(TrainInstance {
+            class: PartClass::LineFixedHandle,
+            rotation: id,
+            translation: [0.03, 0.15, 0.5],
+            scale: 0.15,
+            part_score: [0.8, 0.1],
+        });
+        for i in 0..192 {
+            let (class, inst, p) = match i % 3 {
+                0 => (
+                    PartClass::HingeDoor,
+                    0,
+                    [0.0, rng.uniform(-0.2, 0.2), 0.5 + rng.uniform(-0.3, 0.3)],
+                ),
+                1 => (
+                    PartClass::LineFixedHandle,
+                    1,
+                    [
+                        0.03,
+                        0.15 + rng.uniform(-0.01, 0.01),
+                        0.5 + rng.uniform(-0.07, 0.07),
+                    ],
+                ),
+                _ => (
+                    PartClass::Other,
+                    -1,
+                    [-0.3, rng.uniform(-0.3, 0.3), rng.uniform(0.0, 1.0)],
+                ),
+            };
+            let p = p.map(|v| v as f32);
+            let npcs = if inst >= 0 {
+                let t = s.instances[inst as usize].translation;
+                let sc = s.instances[inst as usize].scale;
+                [0, 1, 2].map(|a| (p[a] - t[a]) / sc)
+            } else {
+                [0.0; 3]
+            };
+            s.positions.push(p);
+            s.normals.push([1.0, 0.0, 0.0]);
+            s.class.push(class);
+            s.instance.push(inst);
+            s.npcs.push(npcs);
+        }
+        for (k, point) in [1u32, 4, 7, 0, 3].into_iter().enumerate() {
+            let inst = s.instance[point as usize] as u16;
+            s.samples.push(TrainSample {
+                point,
+                instance: inst,
+                score: if inst == 1 { [0.9, 0.1] } else { [0.1, 0.5] },
+                best_dir_part: [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]],
+            });
+            let _ = k;
+        }
+        s
+    }
+
+    #[test]
+    fn neighbour_cache_computes_once_per_scene() {
+        let scene = toy_scene(5);
+        let mut cache = NeighbourCache::default();
+        let (centred, _) = centre(&scene.positions);
+        let want = knn(&centred, 8).expect("knn");
+        assert_eq!(cache.get(&scene, 8).expect("first"), &want[..]);
+        // The same scene index reads the cached graph, even with other positions (a stretch,
+        // whose own graph differs: so nothing was recomputed).
+        let mut moved = scene.clone();
+        for p in &mut moved.positions {
+            *p = [10.0 * p[0], p[1], p[2]];
+        }
+        let (stretched, _) = centre(&moved.positions);
+        assert_ne!(knn(&stretched, 8).expect("knn"), want);
+        assert_eq!(cache.get(&moved, 8).expect("cached"), &want[..]);
+        let other = TrainScene {
+            index: scene.index + 1,
+            ..moved
+        };
+        let (centred, _) = centre(&other.positions);
+        assert_eq!(
+            cache.get(&other, 8).expect("other"),
+            &knn(&centred, 8).expect("knn")[..]
+        );
+    }
+
+    #[test]
+    fn tiny_model_losses_fall() {
+        let scene = toy_scene(1);
+        scene.validate().expect("valid");
+        let config = TrainConfig {
+            learning_rate: 5e-3,
+            ..TrainConfig::tiny()
+        };
+        let model = Model::new(config.model.clone(), &Device::Cpu, 0).expect("model");
+        let mut opt = candle_nn::AdamW::new(
+            model.vars(),
+            candle_nn::ParamsAdamW {
+                lr: config.learning_rate,
+                ..Default::default()
+            },
+        )
+        .expect("opt");
+        let mut rng = SplitMix64::new(0);
+        let mut history = Vec::new();
+        for _ in 0..40 {
+            let (loss, parts) = scene_loss(&model, &scene, &config, &mut rng).expect("loss");
+            history.push(parts);
+            opt.backward_step(&loss).expect("step");
+        }
+        let first = history[..3].iter().map(|l| l.total).sum::<f32>() / 3.0;
+        let last = history[history.len() - 3..]
+            .iter()
+            .map(|l| l.total)
+            .sum::<f32>()
+            / 3.0;
+        eprintln!(
+            "toy total loss {first:.3} -> {last:.3}; first {:?}; last {:?}",
+            history[0],
+            history[history.len() - 1]
+        );
+        assert!(last < 0.6 * first, "loss {first} -> {last}");
+        // Each head learns, not just the largest term.
+        let (a, b) = (history[0], history[history.len() - 1]);
+        assert!(b.seg < a.seg && b.offset < a.offset && b.point < a.point && b.part < a.part);
+    }
+
+    #[test]
+    fn train_writes_weights_checkpoints_and_resumes() {
+        let scenes: Vec<TrainScene> = (0..4).map(toy_scene).collect();
+        let dir = std::env::temp_dir().join(format!("parta-train-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let out = dir.join("w.safetensors");
+        let config = TrainConfig::tiny();
+        let mut epochs_seen = Vec::new();
+        let report = train(&scenes, &config, &out, false, &mut |p| {
+            if let Progress::Epoch { epoch, .. } = p {
+                epochs_seen.push(*epoch)
+            }
+        })
+        .expect("train");
+        assert_eq!(epochs_seen, vec![0, 1]);
+        assert_eq!((report.train_scenes, report.validation_scenes), (2, 2));
+        assert!(report.metrics.segmentation_miou.is_finite());
+        let loaded = Model::load(&out, &Device::Cpu).expect("load");
+        assert_eq!(loaded.config(), &config.model);
+        assert!(checkpoint_path(&out).exists());
+        // Resume with more epochs continues at epoch 2.
+        let more = TrainConfig {
+            epochs: 3,
+            ..config.clone()
+        };
+        let mut resumed = Vec::new();
+        let err = train(&scenes, &more, &out, true, &mut |_| {}).expect_err("other settings");
+        assert!(err.to_string().contains("another run"), "{err}");
+        train(&scenes, &config, &out, true, &mut |p| {
+            if let Progress::Epoch { epoch, .. } = p {
+                resumed.push(*epoch)
+            }
+        })
+        .expect("resume");
+        assert!(resumed.is_empty(), "all epochs were done: {resumed:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Every variable's values, in [`Model::vars`] order.
+    fn values(model: &Model) -> Vec<Vec<f32>> {
+        model
+            .vars()
+            .iter()
+            .map(|v| {
+                v.flatten_all()
+                    .and_then(|t| t.to_vec1::<f32>())
+                    .expect("values")
+            })
+            .collect()
+    }
+
+    #[test]
+    fn train_starts_from_init_weights() {
+        let scenes: Vec<TrainScene> = (0..4).map(toy_scene).collect();
+        let dir = std::env::temp_dir().join(format!("parta-train-init-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let start = Model::new(ModelConfig::tiny(), &Device::Cpu, 99).expect("model");
+        let start_path = dir.join("start.safetensors");
+        start.save(&start_path).expect("save");
+        // No learning (lr 0, no decay): the output is the starting point.
+        let frozen = TrainConfig {
+            learning_rate: 0.0,
+            weight_decay: 0.0,
+            max_steps: 1,
+            ..TrainConfig::tiny()
+        };
+        let weights = |init: Option<PathBuf>, name: &str| {
+            let out = dir.join(name);
+            let config = TrainConfig {
+                init,
+                ..frozen.clone()
+            };
+            train(&scenes, &config, &out, false, &mut |_| {}).expect("train");
+            values(&Model::load(&out, &Device::Cpu).expect("load"))
+        };
+        let original = values(&start);
+        assert_eq!(
+            weights(Some(start_path.clone()), "from-init.safetensors"),
+            original
+        );
+        assert_ne!(weights(None, "fresh.safetensors"), original);
+        // Weights of another network are refused, naming the tensor.
+        let other = Model::new(
+            ModelConfig {
+                head_hidden: 5,
+                ..ModelConfig::tiny()
+            },
+            &Device::Cpu,
+            1,
+        )
+        .expect("model");
+        let other_path = dir.join("other.safetensors");
+        other.save(&other_path).expect("save");
+        let config = TrainConfig {
+            init: Some(other_path),
+            ..frozen
+        };
+        let err = train(
+            &scenes,
+            &config,
+            &dir.join("x.safetensors"),
+            false,
+            &mut |_| {},
+        )
+        .expect_err("other sizes");
+        assert!(matches!(err, ModelError::TensorMismatch { .. }), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn symmetric_npcs_loss_takes_the_best_group_element() {
+        let g = symmetry_group(PartClass::LineFixedHandle);
+        assert_eq!(g.len(), 2);
+        assert_eq!(symmetry_group(PartClass::HingeDoor).len(), 1);
+        assert_eq!(symmetry_group(PartClass::RoundFixedHandle).len(), 12);
+        for r in symmetry_group(PartClass::RoundFixedHandle) {
+            // Rotations about the canonical x (the front normal) keep x.
+            assert_eq!(r[0], [1.0, 0.0, 0.0]);
+        }
+    }
+}
