@@ -26,6 +26,8 @@ impl HealthReporter {
     }
 
     fn publish(&mut self, kind: HealthKind, subject: &str, misses: u64, invalid: u64) {
+        // Atomic loads only: heartbeats also come from the trajectory's real-time cycle.
+        let heap = crate::heap::usage();
         let report = HealthReport {
             node: self.node,
             subject: wire_name(subject),
@@ -34,6 +36,8 @@ impl HealthReporter {
             deadline_misses: misses,
             invalid_messages: invalid,
             pid: std::process::id(),
+            heap_live_bytes: heap.map_or(0, |h| h.live_bytes as u64),
+            heap_peak_bytes: heap.map_or(0, |h| h.peak_bytes as u64),
             ..Default::default()
         };
         let now = now_ns();

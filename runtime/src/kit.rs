@@ -345,16 +345,29 @@ impl FrameCounts {
 
     /// Ends a report interval: logs `label`, the node's own counts (`own`, `key=value`
     /// words) and these counts with the interval's compute quantiles (`compute_p50_ms` …
-    /// `compute_max_ms`) at info, starts the next interval and beats on `health`.
+    /// `compute_max_ms`), the pacing input's hop latency over the interval (`pacing_hop`, from
+    /// [`Subscriber::take_hop_interval`]: `hop_p50_ms`, `hop_p99_ms`, `hop_max_ms`) and the
+    /// process's memory (`heap_live_mib`, `heap_peak_mib` where the binary counts its heap, see
+    /// [`crate::heap`]; `rss_anon_mib`) at info, starts the next interval and beats on
+    /// `health`.
     pub fn end_interval(
         &self,
         label: &str,
         own: &dyn std::fmt::Display,
+        pacing_hop: LatencySummary,
         frames: &mut FrameTimer,
         monitor: &mut DeadlineMonitor,
     ) {
         let h = frames.interval();
+        let heap = crate::heap::usage();
+        let ms = |ns: u64| ns as f64 / 1e6;
         tracing::info!(
+            hop_p50_ms = ms(pacing_hop.p50_ns),
+            hop_p99_ms = ms(pacing_hop.p99_ns),
+            hop_max_ms = ms(pacing_hop.max_ns),
+            heap_live_mib = heap.map(|u| u.live_mib()),
+            heap_peak_mib = heap.map(|u| u.peak_mib()),
+            rss_anon_mib = crate::heap::Resident::current().map(|r| r.anonymous_mib()),
             invalid = self.invalid,
             skipped = self.skipped,
             lost = self.lost,

@@ -9,6 +9,9 @@ const MAX_TRACKABLE_NS: u64 = 60_000_000_000;
 pub struct LatencyRecorder {
     hop: Histogram<u64>,
     end_to_end: Histogram<u64>,
+    /// Hop latency since the last [`take_hop_interval`](Self::take_hop_interval): what a
+    /// node's periodic summary reports, so a long run shows whether a hop got slower.
+    hop_interval: Histogram<u64>,
 }
 
 impl Default for LatencyRecorder {
@@ -27,13 +30,22 @@ impl LatencyRecorder {
         Self {
             hop: histogram(),
             end_to_end: histogram(),
+            hop_interval: histogram(),
         }
     }
 
     /// Records one message's hop and end-to-end latency (ns).
     pub fn record(&mut self, hop_ns: u64, end_to_end_ns: u64) {
         self.hop.saturating_record(hop_ns.max(1));
+        self.hop_interval.saturating_record(hop_ns.max(1));
         self.end_to_end.saturating_record(end_to_end_ns.max(1));
+    }
+
+    /// Hop latency since the previous call (or the start), and starts the next interval.
+    pub fn take_hop_interval(&mut self) -> LatencySummary {
+        let summary = LatencySummary::of(&self.hop_interval);
+        self.hop_interval.reset();
+        summary
     }
 
     /// Hop latency so far.
@@ -50,6 +62,7 @@ impl LatencyRecorder {
     pub fn reset(&mut self) {
         self.hop.reset();
         self.end_to_end.reset();
+        self.hop_interval.reset();
     }
 }
 
@@ -117,6 +130,26 @@ mod tests {
         assert!((998_000..=1_002_000).contains(&e2e.p50_ns), "{e2e:?}");
         recorder.reset();
         assert_eq!(recorder.hop().count, 0);
+    }
+
+    #[test]
+    fn the_hop_interval_holds_what_came_since_it_was_last_taken() {
+        let mut recorder = LatencyRecorder::new();
+        for _ in 0..10 {
+            recorder.record(1_000, 1_000);
+        }
+        let first = recorder.take_hop_interval();
+        assert_eq!(first.count, 10);
+        assert!((990..=1_010).contains(&first.p50_ns), "{first:?}");
+        for _ in 0..5 {
+            recorder.record(1_000_000, 1_000_000);
+        }
+        let second = recorder.take_hop_interval();
+        assert_eq!(second.count, 5);
+        assert!((999_000..=1_001_000).contains(&second.p50_ns), "{second:?}");
+        assert_eq!(recorder.take_hop_interval().count, 0);
+        // The whole run is kept apart.
+        assert_eq!(recorder.hop().count, 15);
     }
 
     #[test]

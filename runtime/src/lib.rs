@@ -15,6 +15,8 @@
 //!   [`Subscriber::newest_valid`], which count invalid messages on `health`;
 //! - [`DeadlineMonitor`] and [`HealthReporter`]: count missed deadlines, log them and publish
 //!   them on the `health` service;
+//! - [`heap`]: the [`heap::Counting`] global allocator every node binary installs, so a
+//!   node reports what it holds live next to its resident memory;
 //! - [`telemetry`]: tracing setup (env filter, optional Chrome/Perfetto trace file);
 //! - [`launch`] and [`supervisor`]: the launch-file model and the process supervisor behind
 //!   `parta launch`; [`settings`]: a node's settings checked before it starts, and
@@ -57,6 +59,7 @@
 mod clock;
 mod deadline;
 mod error;
+pub mod heap;
 pub mod kit;
 pub mod latency;
 pub mod launch;

@@ -688,6 +688,12 @@ impl<T: Topic> Subscriber<T> {
         stats
     }
 
+    /// Hop latency of the messages received since the previous call (or since the start),
+    /// and starts the next interval; [`stats`](Self::stats) keeps the whole run's.
+    pub fn take_hop_interval(&self) -> LatencySummary {
+        self.latency.borrow_mut().take_hop_interval()
+    }
+
     /// Forgets the latency recorded so far (counters keep running), e.g. after a report.
     pub fn reset_latency(&self) {
         self.latency.borrow_mut().reset();

@@ -687,6 +687,13 @@ pub struct HealthReport {
     pub pid: u32,
     /// Reserved, always 0.
     pub reserved2: u32,
+    /// Bytes the node's process holds live on its heap when it reports (counted by its global
+    /// allocator, `parta_runtime::heap`); 0 when the binary does not count its heap. Unlike
+    /// resident memory it does not include what the allocator keeps for reuse, so growth here
+    /// is a leak.
+    pub heap_live_bytes: u64,
+    /// The most bytes the process has held live at once since it started (0: not counted).
+    pub heap_peak_bytes: u64,
 }
 
 /// Header of fixed-size topics (setpoint, state, status, health): the common header only.

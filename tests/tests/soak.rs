@@ -2,10 +2,13 @@
 //! "always"`), so one long-lived sim, sensor, segmenter, affordance and trajectory serve
 //! episode after episode for `PARTA_SOAK_S` seconds (default 120: CI's bounded run; the
 //! documented run is 3600). Asserted: episodes keep ending with an outcome; no long-lived node
-//! restarts; their resident memory is flat (last sample against the first after warm-up,
-//! within a quarter or 16 MB);
-//! the perception nodes' compute time in the last report window is not above the first's
-//! by more than load noise; and nothing is lost or invalid beyond the counted overflow.
+//! restarts; what each holds live on its heap (its `health` heartbeats, counted by its
+//! allocator) is flat, last against the first after warm-up within 2 MiB or 5 %; their
+//! resident memory is bounded (within a quarter or 16 MB: allocators keep pages, touched
+//! buffers and shared-memory pools fill in, none of which is a leak);
+//! the perception nodes' compute time and their input hop's latency (medians of the report
+//! windows in the last sixth of the run against the first sixth) are not above by more than
+//! load noise; and nothing is lost or invalid beyond the counted overflow.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -14,30 +17,58 @@ use parta_e2e::{
     Launch, launch_node, make_realtime, node_settings, scratch_file, sim_launch, unique_namespace,
     write_launch_doc,
 };
+use parta_runtime::heap::Resident;
+use parta_schemas::topics::HealthTopic;
 
 const LONG_LIVED: [&str; 5] = ["sim", "sensor", "segmenter", "affordance", "trajectory"];
 const PERCEPTION: [&str; 3] = ["sensor", "segmenter", "affordance"];
 /// Memory sampled before this is warm-up (weights, first frames, allocator pools).
 const WARM_UP: Duration = Duration::from_secs(30);
 const SAMPLE_EVERY: Duration = Duration::from_secs(5);
+const MIB: f64 = 1024.0 * 1024.0;
 
 fn soak_seconds() -> u64 {
     parta_e2e::env_count("PARTA_SOAK_S", 120)
-}
-
-/// Resident set size of `pid` in kB.
-fn rss_kb(pid: i32) -> Option<u64> {
-    std::fs::read_to_string(format!("/proc/{pid}/status"))
-        .ok()?
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next()?.parse().ok())
 }
 
 fn field(line: &str, key: &str) -> Option<f64> {
     line.split_whitespace()
         .find_map(|w| w.strip_prefix(&format!("{key}=")))
         .and_then(|v| v.parse().ok())
+}
+
+/// One sample of a node's memory.
+#[derive(Debug, Clone, Copy)]
+struct Memory {
+    at: Duration,
+    resident: Resident,
+    /// From the node's newest heartbeat: (live, peak) bytes.
+    heap: Option<(u64, u64)>,
+}
+
+impl Memory {
+    fn resident_bytes(&self) -> u64 {
+        self.resident.anonymous_bytes + self.resident.shared_bytes + self.resident.file_bytes
+    }
+}
+
+/// Medians of the first and the last sixth of `windows` (at least one window each): the
+/// first and last 10 minutes of the hour-long run.
+fn first_and_last_sixth(windows: &[f64]) -> Option<(f64, f64)> {
+    if windows.is_empty() {
+        return None;
+    }
+    let n = (windows.len() / 6).max(1);
+    let median = |part: &[f64]| {
+        let mut v = part.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Some((median(&windows[..n]), median(&windows[windows.len() - n..])))
+}
+
+fn mib(bytes: u64) -> String {
+    format!("{:.1}", bytes as f64 / MIB)
 }
 
 #[test]
@@ -52,7 +83,8 @@ fn realtime_graph_soak_serves_episode_after_episode_with_flat_memory_and_stable_
     node_settings(&mut doc, "policy").insert("step_budget".into(), 3.into());
     let file = write_launch_doc("e2e-soak", &doc, "soak");
     let duration = Duration::from_secs(soak_seconds());
-    let mut launch = Launch::start(&file, &unique_namespace("soak"));
+    let namespace = unique_namespace("soak");
+    let mut launch = Launch::start(&file, &namespace);
 
     let started = Instant::now();
     let mut pids = BTreeMap::new();
@@ -62,17 +94,40 @@ fn realtime_graph_soak_serves_episode_after_episode_with_flat_memory_and_stable_
             .unwrap_or_else(|| panic!("no pid for {node}:\n{}", launch.transcript()));
         pids.insert(node, pid);
     }
-    let mut rss: BTreeMap<&str, Vec<(Duration, u64)>> = BTreeMap::new();
+    // Every node's heartbeats carry its heap counters; the newest per node is kept.
+    let observer = parta_runtime::Runtime::builder("soak-observer")
+        .namespace(&namespace)
+        .create()
+        .expect("observer runtime");
+    let health = observer
+        .subscriber::<HealthTopic>()
+        .polling()
+        .create()
+        .expect("health subscriber");
+    let mut newest_heap: BTreeMap<String, (u64, u64)> = BTreeMap::new();
+    let mut quiet = parta_runtime::DeadlineMonitor::new(None);
+    let mut memory: BTreeMap<&str, Vec<Memory>> = BTreeMap::new();
     while started.elapsed() < duration {
         // Reading the output as it comes keeps the pipes drained.
         launch.wait_for(SAMPLE_EVERY, |_| false);
         if launch.seen.iter().any(|l| l.contains("graph stopped")) {
             break;
         }
+        while let Some(sample) = health.try_next_valid(&mut quiet).expect("health") {
+            let report = sample.payload()[0];
+            let node = parta_schemas::name_from_wire(&report.node)
+                .expect("validated")
+                .to_owned();
+            newest_heap.insert(node, (report.heap_live_bytes, report.heap_peak_bytes));
+        }
         let at = started.elapsed();
         for (node, pid) in &pids {
-            if let Some(kb) = rss_kb(*pid) {
-                rss.entry(node).or_default().push((at, kb));
+            if let Some(resident) = Resident::of(*pid as u32) {
+                memory.entry(node).or_default().push(Memory {
+                    at,
+                    resident,
+                    heap: newest_heap.get(*node).copied(),
+                });
             }
         }
     }
@@ -106,15 +161,16 @@ fn realtime_graph_soak_serves_episode_after_episode_with_flat_memory_and_stable_
     }
 
     println!(
-        "| node | RSS after warm-up (MB) | RSS at the end (MB) | compute p50 first / last window (ms) |"
+        "| node | heap live after warm-up / at the end (MiB) | heap peak (MiB) | RSS after warm-up / at the end (MiB) | of which private at the end | compute p50, first / last sixth (ms) | input hop p50, first / last sixth (ms) |"
     );
-    println!("|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|");
     let mut failures = Vec::new();
     for node in LONG_LIVED {
-        let samples = rss.get(node).cloned().unwrap_or_default();
-        let first = samples.iter().find(|(t, _)| *t >= WARM_UP).map(|s| s.1);
-        let last = samples.last().map(|s| s.1);
-        let windows: Vec<f64> = launch
+        let samples = memory.get(node).cloned().unwrap_or_default();
+        let first = samples.iter().find(|m| m.at >= WARM_UP).copied();
+        let last = samples.last().copied();
+        // Each summary line with work in it: (compute p50, pacing input's hop p50), ms.
+        let windows: Vec<(f64, f64)> = launch
             .seen
             .iter()
             .filter(|l| {
@@ -127,36 +183,63 @@ fn realtime_graph_soak_serves_episode_after_episode_with_flat_memory_and_stable_
                     .unwrap_or(0.0)
                     > 0.0
             })
-            .filter_map(|l| field(l, "compute_p50_ms"))
-            .filter(|&p| p > 0.0)
+            .filter_map(|l| Some((field(l, "compute_p50_ms")?, field(l, "hop_p50_ms")?)))
+            .filter(|&(compute, _)| compute > 0.0)
             .collect();
+        let compute = first_and_last_sixth(&windows.iter().map(|w| w.0).collect::<Vec<_>>());
+        let hop = first_and_last_sixth(&windows.iter().map(|w| w.1).collect::<Vec<_>>());
+        let heaps = (first.and_then(|m| m.heap), last.and_then(|m| m.heap));
         println!(
-            "| {node} | {} | {} | {} |",
-            first.map_or("-".into(), |k| format!("{:.1}", k as f64 / 1024.0)),
-            last.map_or("-".into(), |k| format!("{:.1}", k as f64 / 1024.0)),
-            match (windows.first(), windows.last()) {
-                (Some(a), Some(b)) => format!("{a:.1} / {b:.1}"),
+            "| {node} | {} | {} | {} | {} | {} | {} |",
+            match heaps {
+                (Some(a), Some(b)) => format!("{} / {}", mib(a.0), mib(b.0)),
                 _ => "-".into(),
-            }
+            },
+            heaps.1.map_or("-".into(), |h| mib(h.1)),
+            match (first, last) {
+                (Some(a), Some(b)) =>
+                    format!("{} / {}", mib(a.resident_bytes()), mib(b.resident_bytes())),
+                _ => "-".into(),
+            },
+            last.map_or("-".into(), |m| mib(m.resident.anonymous_bytes)),
+            compute.map_or("-".into(), |(a, b)| format!("{a:.1} / {b:.1}")),
+            hop.map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}")),
         );
+        match heaps {
+            // The leak check: live bytes do not depend on what the allocator keeps. Between
+            // frames a node holds its buffers and the last frame's results, which vary a
+            // little with the scene.
+            (Some((first, _)), Some((last, _))) if first > 0 => {
+                let allowed = first + (first / 20).max(2 << 20);
+                if last > allowed {
+                    failures.push(format!(
+                        "{node}: heap live grew from {first} B to {last} B (allowed {allowed})"
+                    ));
+                }
+            }
+            _ => failures.push(format!(
+                "{node}: no heap counters on health after warm-up ({heaps:?})"
+            )),
+        }
         if let (Some(first), Some(last)) = (first, last) {
-            // Flat: allocator pools and caches settle after warm-up; a leak grows with the
-            // frames served. The bound is loose (a quarter, at least 16 MB) because the CI
-            // window is short and the first minutes still grow (the affordance node: +8 MB
-            // in the first 2 minutes); a slow leak shows in the documented 1-hour run, where
-            // the same bound applies (docs/reliability.md).
-            let allowed = first + (first / 4).max(16 * 1024);
+            // Bounded, not flat: glibc and mimalloc keep freed pages (mimalloc purges what
+            // stays unused for a second), the sensor's reserved buffers are touched as far
+            // as the largest frame so far, and iceoryx2's pools as far as its queues filled.
+            let (first, last) = (first.resident_bytes(), last.resident_bytes());
+            let allowed = first + (first / 4).max(16 << 20);
             if last > allowed {
-                failures.push(format!("{node}: RSS grew from {first} kB to {last} kB"));
+                failures.push(format!("{node}: RSS grew from {first} B to {last} B"));
             }
         }
         if PERCEPTION.contains(&node) {
-            match (windows.first(), windows.last()) {
-                (Some(&a), Some(&b)) if b > 2.0 * a + 5.0 => failures.push(format!(
-                    "{node}: compute p50 {a:.1} ms in the first window, {b:.1} ms in the last"
-                )),
-                (None, _) => failures.push(format!("{node}: no summary with work in it")),
-                _ => {}
+            for (what, ends) in [("compute", compute), ("input hop", hop)] {
+                match ends {
+                    Some((a, b)) if b > 2.0 * a + 5.0 => failures.push(format!(
+                        "{node}: {what} p50 {a:.2} ms in the first sixth, {b:.2} ms in the last"
+                    )),
+                    None => failures.push(format!("{node}: no summary with work in it")),
+                    _ => {}
+                }
             }
             let stop = launch.seen.iter().find(|l| {
                 l.starts_with(&format!("[{node}] ")) && l.contains(&format!("{node} stopping:"))

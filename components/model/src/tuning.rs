@@ -1,10 +1,16 @@
 //! Allocator and threading settings of the processes that run the networks, set by the
 //! project itself so a user's shell does not decide how fast perception runs.
 //!
-//! - **mimalloc without purging** (`purge_delay = -1`): candle allocates fresh tensors every
-//!   step; glibc malloc maps and unmaps the large ones each time (page faults, 2.4× slower
-//!   training in `../shared/notes/candle-cpu.md`), and mimalloc's default purge returns them to
-//!   the OS after 10 ms, just before the next frame needs them again. The binaries install
+//! - **mimalloc purging after 1 s** (`purge_delay = 1000`): candle allocates fresh tensors
+//!   every step; glibc malloc maps and unmaps the large ones each time (page faults, 2.4×
+//!   slower training in `../shared/notes/candle-cpu.md`), and mimalloc's default purge returns
+//!   them to the OS after 10 ms, just before the next frame needs them again. Never purging
+//!   (−1, what this was until 2026-12-18) is as fast but lets resident memory climb: the
+//!   spans a frame's tensors land in wander through mimalloc's segments, each stays touched,
+//!   and the affordance node held 47 MB resident for 5 MB of live heap after 4 minutes
+//!   (69 MB after an hour). A second is longer than any frame or training step, so memory in
+//!   use is never purged, and memory left unused goes back (docs/reliability.md, soak; the
+//!   cost, within run-to-run noise, in docs/benchmarks.md). The binaries install
 //!   `mimalloc::MiMalloc` as their global allocator; [`apply`] sets the option.
 //! - **`CANDLE_BARRIER_POOL_SPIN_LIMIT=0`**: candle's worker pool spins 25 000 times before it
 //!   parks; on 2 cores shared by six processes the spinning worker takes the core the other
@@ -26,8 +32,8 @@ use std::ffi::c_long;
 /// `mi_option_purge_delay` in mimalloc's `mi_option_e` (`mimalloc.h`, v2 and v3; the Rust
 /// bindings do not export it). A test checks the index against the environment variable.
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
-/// The purge delay [`apply`] sets: never purge.
-pub const PURGE_DELAY: c_long = -1;
+/// The purge delay [`apply`] sets, ms: longer than a frame or a training step.
+pub const PURGE_DELAY: c_long = 1000;
 const PURGE_ENV: &str = "MIMALLOC_PURGE_DELAY";
 /// The environment variable candle's worker pool reads when it starts.
 pub const SPIN_LIMIT_ENV: &str = "CANDLE_BARRIER_POOL_SPIN_LIMIT";

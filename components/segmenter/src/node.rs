@@ -275,6 +275,7 @@ impl Core {
                 "oracle={} clouds={} published={} dropped={} unlabelled={}",
                 r.oracle, r.clouds, r.published, r.dropped, r.unlabelled
             ),
+            clouds.take_hop_interval(),
             &mut self.frames,
             &mut self.monitor,
         );

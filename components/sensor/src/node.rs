@@ -252,6 +252,7 @@ impl Core {
                 "frames={} clouds={} dropped={}",
                 r.frames, r.clouds, r.dropped
             ),
+            depth.take_hop_interval(),
             &mut self.compute,
             &mut self.monitor,
         );

@@ -1,8 +1,10 @@
 //! `parta-affordance`: `perception/cloud` + `perception/parts` in, `perception/affordance` out.
 //! See [`parta_affordance::node`]; settings are [`parta_affordance::node::AffordanceSettings`].
 
+// Counted, so the summary lines say what the node holds live (`parta_runtime::heap`).
 #[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOCATOR: parta_runtime::heap::Counting<mimalloc::MiMalloc> =
+    parta_runtime::heap::Counting::new(mimalloc::MiMalloc);
 
 fn main() -> std::process::ExitCode {
     // SAFETY: first statement of main, no other thread yet.

@@ -4,6 +4,11 @@
 
 use std::process::ExitCode;
 
+// Counted, so the node can say what it holds live (`parta_runtime::heap`).
+#[global_allocator]
+static ALLOCATOR: parta_runtime::heap::Counting<std::alloc::System> =
+    parta_runtime::heap::Counting::new(std::alloc::System);
+
 fn main() -> ExitCode {
     parta_runtime::node_main("policy", |rt, settings: parta_policy::PolicySettings| {
         parta_policy::node::run(rt, &settings)

@@ -1,8 +1,10 @@
 //! `parta-segmenter`: `perception/cloud` in, `perception/parts` out. See
 //! [`parta_segmenter::node`]; settings are [`parta_segmenter::node::SegmenterSettings`].
 
+// Counted, so the summary lines say what the node holds live (`parta_runtime::heap`).
 #[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOCATOR: parta_runtime::heap::Counting<mimalloc::MiMalloc> =
+    parta_runtime::heap::Counting::new(mimalloc::MiMalloc);
 
 fn main() -> std::process::ExitCode {
     // SAFETY: first statement of main, no other thread yet.

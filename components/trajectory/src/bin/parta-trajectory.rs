@@ -1,6 +1,11 @@
 //! `parta-trajectory`: goals in, jerk-limited setpoints at the control rate out. See
 //! [`parta_trajectory::node`]; settings are [`parta_trajectory::node::TrajectorySettings`].
 
+// Counted, so the node can say what it holds live (`parta_runtime::heap`).
+#[global_allocator]
+static ALLOCATOR: parta_runtime::heap::Counting<std::alloc::System> =
+    parta_runtime::heap::Counting::new(std::alloc::System);
+
 fn main() -> std::process::ExitCode {
     parta_runtime::node_main(
         "trajectory",
