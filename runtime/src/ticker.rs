@@ -112,22 +112,31 @@ impl Ticker {
         }
     }
 
-    /// Sleeps until at least one period has expired, or a signal interrupts the wait; returns
-    /// the expirations (0 when interrupted, e.g. by SIGTERM: check
-    /// [`termination_requested`](crate::termination_requested)). Never allocates.
-    pub fn wait(&self) -> u64 {
-        let mut pollfd = libc::pollfd {
-            // SAFETY: the descriptor lives as long as `self`.
-            fd: unsafe { self.fd.native_handle() },
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        // SAFETY: one valid pollfd; poll returns early (EINTR) on a signal, never restarted.
-        let ready = unsafe { libc::poll(&mut pollfd, 1, -1) };
-        if ready > 0 {
-            self.take_expirations()
-        } else {
-            0
+    /// Sleeps until at least one period has expired and returns the expirations (≥ 1), or
+    /// `None` once SIGINT/SIGTERM has arrived (before or during the sleep; the request is
+    /// consumed, as by [`termination_requested`](crate::termination_requested)). Any other
+    /// signal that cuts the sleep short (a SIGSTOP/SIGCONT, a profiler's) resumes it, so a
+    /// wake is always a period boundary. Never allocates.
+    pub fn wait(&self) -> Option<u64> {
+        loop {
+            if crate::termination_requested() {
+                return None;
+            }
+            let mut pollfd = libc::pollfd {
+                // SAFETY: the descriptor lives as long as `self`.
+                fd: unsafe { self.fd.native_handle() },
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            // SAFETY: one valid pollfd; poll returns early (EINTR) on a signal, never restarted.
+            let ready = unsafe { libc::poll(&mut pollfd, 1, -1) };
+            if ready > 0 {
+                // Readable but read as 0 only if another reader raced us; sleep again then.
+                let expirations = self.take_expirations();
+                if expirations > 0 {
+                    return Some(expirations);
+                }
+            }
         }
     }
 
@@ -198,9 +207,48 @@ mod tests {
     fn wait_sleeps_until_the_next_expiry() {
         let ticker = Ticker::new(Duration::from_millis(3)).unwrap();
         let before = now_ns();
-        assert_eq!(ticker.wait(), 1);
+        assert_eq!(ticker.wait(), Some(1));
         let waited = now_ns() - before;
         assert!(waited >= 2_500_000, "woke after {waited} ns");
+    }
+
+    extern "C" fn ignore(_: libc::c_int) {}
+
+    /// A signal that is not a termination request (here SIGUSR2 with a handler, installed
+    /// without `SA_RESTART`, so poll fails with EINTR) does not end the sleep early.
+    #[test]
+    fn a_signal_that_interrupts_the_sleep_resumes_it() {
+        // SAFETY: installs a handler that does nothing for SIGUSR2, which nothing else in the
+        // test binary uses; `action` is fully initialised before the call.
+        unsafe {
+            let mut action: libc::sigaction = core::mem::zeroed();
+            action.sa_sigaction = ignore as extern "C" fn(libc::c_int) as libc::sighandler_t;
+            libc::sigemptyset(&mut action.sa_mask);
+            assert_eq!(
+                libc::sigaction(libc::SIGUSR2, &action, core::ptr::null_mut()),
+                0
+            );
+        }
+        let period = Duration::from_millis(200);
+        let ticker = Ticker::new(period).unwrap();
+        // SAFETY: the id of the calling thread, which outlives the signaller (joined below).
+        let waiter = unsafe { libc::pthread_self() };
+        let signaller = std::thread::spawn(move || {
+            for _ in 0..5 {
+                std::thread::sleep(Duration::from_millis(10));
+                // SAFETY: `waiter` is alive: it joins this thread after its wait.
+                unsafe { libc::pthread_kill(waiter, libc::SIGUSR2) };
+            }
+        });
+        let before = now_ns();
+        let expirations = ticker.wait();
+        let waited = now_ns() - before;
+        signaller.join().unwrap();
+        assert!(matches!(expirations, Some(n) if n >= 1), "{expirations:?}");
+        assert!(
+            waited >= 190_000_000,
+            "woke after {waited} ns, before the period"
+        );
     }
 
     #[test]

@@ -103,8 +103,7 @@ pub(super) fn run(
     )?;
     Ok(loop {
         // The due times come from the grid; the expiration count only clears the readiness.
-        ticker.wait();
-        if parta_runtime::termination_requested() {
+        if ticker.wait().is_none() {
             break "termination request";
         }
         if stop_requested(stop) {
