@@ -98,6 +98,7 @@ struct RawNode {
     restart: Option<RestartPolicy>,
     max_restarts: Option<Spanned<i64>>,
     backoff_ms: Option<Spanned<i64>>,
+    restart_window_ms: Option<Spanned<i64>>,
     stop_timeout_ms: Option<Spanned<i64>>,
     on_exit: Option<OnExit>,
     #[serde(default)]
@@ -119,10 +120,16 @@ pub struct NodeSpec {
     pub env: BTreeMap<String, String>,
     /// Restart policy (default `never`).
     pub restart: RestartPolicy,
-    /// Most restarts before the node is given up (default 5).
+    /// Most restarts within [`restart_window`](Self::restart_window) before the node is given
+    /// up (default 5).
     pub max_restarts: u32,
-    /// Wait before the first restart; doubles per consecutive failure, at most 8× (default 100 ms).
+    /// Wait before a restart; doubles per failure within the restart window, at most 8×
+    /// (default 100 ms).
     pub backoff: Duration,
+    /// How far back restarts and failures count (default 60 s): a node that failed long ago
+    /// is restarted at once and with its whole budget, as a long-running robot needs, while
+    /// one that keeps failing is still given up.
+    pub restart_window: Duration,
     /// How long a stop waits after SIGTERM before SIGKILL (default 2 s).
     pub stop_timeout: Duration,
     /// What the graph does when this node ends for good (default `stop-graph`).
@@ -336,6 +343,20 @@ impl LaunchFile {
                     &field("backoff_ms"),
                     Duration::from_millis(100),
                 )?,
+                restart_window: match &node.restart_window_ms {
+                    Some(v) if *v.get_ref() == 0 => {
+                        return Err(at.error(
+                            Some(v.span()),
+                            &field("restart_window_ms"),
+                            "must be at least 1 ms: restarts are counted within this window",
+                        ));
+                    }
+                    value => at.non_negative_ms(
+                        value,
+                        &field("restart_window_ms"),
+                        Duration::from_secs(60),
+                    )?,
+                },
                 stop_timeout: at.non_negative_ms(
                     &node.stop_timeout_ms,
                     &field("stop_timeout_ms"),
@@ -566,6 +587,24 @@ rate_hz = 30
         assert_eq!(e.field, "node[1].backoff_ms", "{e}");
         assert!(e.message.contains("non-negative"), "{e}");
         assert_eq!(e.line, 18, "{e}");
+    }
+
+    #[test]
+    fn the_restart_window_defaults_to_a_minute_and_is_at_least_a_millisecond() {
+        // Dependency order: the source (file order node[1]) starts first.
+        let file = parse(GOOD).expect("valid");
+        assert_eq!(file.nodes[0].restart_window, Duration::from_secs(60));
+        let set = GOOD.replace(
+            "backoff_ms = 50",
+            "backoff_ms = 50\nrestart_window_ms = 250",
+        );
+        let file = parse(&set).expect("valid");
+        assert_eq!(file.nodes[0].restart_window, Duration::from_millis(250));
+        for bad in ["restart_window_ms = 0", "restart_window_ms = -3"] {
+            let e = error_of(&GOOD.replace("backoff_ms = 50", &format!("backoff_ms = 50\n{bad}")));
+            assert_eq!(e.field, "node[1].restart_window_ms", "{e}");
+            assert_eq!(e.line, 19, "{e}");
+        }
     }
 
     #[test]

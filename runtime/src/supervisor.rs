@@ -74,7 +74,9 @@ struct NodeState {
     running: Option<Running>,
     generation: u32,
     restarts: u32,
-    consecutive_failures: u32,
+    /// The exits that led to a restart within the restart window, oldest first: when, and
+    /// whether the exit was a failure (failures double the backoff, clean exits do not).
+    recent_restarts: std::collections::VecDeque<(Instant, bool)>,
     restart_at: Option<Instant>,
     finished: bool,
 }
@@ -138,7 +140,7 @@ impl Supervisor {
                 running: None,
                 generation: 0,
                 restarts: 0,
-                consecutive_failures: 0,
+                recent_restarts: std::collections::VecDeque::new(),
                 restart_at: None,
                 finished: false,
             })
@@ -207,10 +209,8 @@ impl Supervisor {
                     let name = state.spec.name.clone();
                     if ok {
                         info!(node = %name, "exited: {}", describe(status));
-                        state.consecutive_failures = 0;
                     } else {
                         warn!(node = %name, "exited: {}", describe(status));
-                        state.consecutive_failures += 1;
                     }
                     // Wrong settings fail the same way every time: never restarted.
                     let config_error =
@@ -224,14 +224,38 @@ impl Supervisor {
                     if config_error {
                         error!(node = %name, "configuration error: not restarted (fix its settings)");
                     }
-                    if wants_restart && state.restarts < state.spec.max_restarts {
-                        let factor = 1u32 << state.consecutive_failures.saturating_sub(1).min(3);
+                    let now = Instant::now();
+                    while state
+                        .recent_restarts
+                        .front()
+                        .is_some_and(|&(at, _)| now.duration_since(at) > state.spec.restart_window)
+                    {
+                        state.recent_restarts.pop_front();
+                    }
+                    if wants_restart
+                        && state.recent_restarts.len() < state.spec.max_restarts as usize
+                    {
+                        let failures =
+                            state.recent_restarts.iter().filter(|r| r.1).count() + usize::from(!ok);
+                        let factor = 1u32 << failures.saturating_sub(1).min(3);
                         let delay = state.spec.backoff * factor;
-                        state.restart_at = Some(Instant::now() + delay);
+                        state.recent_restarts.push_back((now, !ok));
+                        info!(
+                            node = %name,
+                            delay_ms = delay.as_millis() as u64,
+                            recent = state.recent_restarts.len(),
+                            "restart scheduled"
+                        );
+                        state.restart_at = Some(now + delay);
                         continue;
                     }
                     if wants_restart {
-                        error!(node = %name, restarts = state.restarts, "gave up: restart limit reached");
+                        error!(
+                            node = %name,
+                            restarts = state.restarts,
+                            window_s = state.spec.restart_window.as_secs_f64(),
+                            "gave up: restart limit reached"
+                        );
                     }
                     state.finished = true;
                     failed |= !ok;

@@ -163,6 +163,87 @@ backoff_ms = 10
     );
 }
 
+/// Restarts are budgeted per window, not per life: a node failing every 0.3 s with a 0.2 s
+/// window is restarted past `max_restarts`, and its backoff never doubles, since no earlier
+/// failure is still in the window. The same node with the default minute-long window is given
+/// up after its budget.
+#[test]
+fn failures_older_than_the_restart_window_neither_spend_the_budget_nor_double_the_backoff() {
+    let flaky = |window: &str| {
+        format!(
+            r#"
+[graph]
+name = "flaky-window"
+
+[[node]]
+name = "flaky"
+executable = "/bin/sh"
+args = ["-c", "echo attempt; sleep 0.3; exit 3"]
+restart = "on-failure"
+max_restarts = 2
+backoff_ms = 10
+{window}
+"#
+        )
+    };
+    let file = write_launch("flaky-window", &flaky("restart_window_ms = 200"));
+    let mut launch = Launch::start(&file, &unique_namespace("flaky-window"));
+    let attempts = |launch: &Launch| {
+        launch
+            .seen
+            .iter()
+            .filter(|l| *l == "[flaky] attempt")
+            .count()
+    };
+    let counted = std::cell::Cell::new(0);
+    let enough = launch.wait_for(Duration::from_secs(20), |line| {
+        counted.set(counted.get() + usize::from(line == "[flaky] attempt"));
+        counted.get() >= 6
+    });
+    assert!(
+        enough.is_some(),
+        "fewer than 6 attempts:\n{}",
+        launch.transcript()
+    );
+    launch.signal(libc::SIGINT);
+    launch.finish(Duration::from_secs(10));
+    assert!(attempts(&launch) >= 6);
+    let transcript = launch.transcript();
+    assert!(
+        !transcript.contains("restart limit reached"),
+        "gave up although every earlier failure had left the window:\n{transcript}"
+    );
+    let scheduled: Vec<&String> = launch
+        .seen
+        .iter()
+        .filter(|l| l.contains("restart scheduled"))
+        .collect();
+    assert!(scheduled.len() >= 5, "{transcript}");
+    for line in &scheduled {
+        assert!(
+            line.contains("delay_ms=10 ") && line.contains("recent=1"),
+            "the backoff grew or a failure stayed in the window: {line}"
+        );
+    }
+
+    let file = write_launch("flaky-minute", &flaky(""));
+    let mut launch = Launch::start(&file, &unique_namespace("flaky-minute"));
+    assert_eq!(launch.finish(Duration::from_secs(20)), Some(1));
+    assert_eq!(attempts(&launch), 3, "{}", launch.transcript());
+    let delays: Vec<bool> = launch
+        .seen
+        .iter()
+        .filter(|l| l.contains("restart scheduled"))
+        .map(|l| l.contains("delay_ms=20 "))
+        .collect();
+    assert_eq!(
+        delays,
+        [false, true],
+        "10 ms, then doubled:\n{}",
+        launch.transcript()
+    );
+}
+
 #[test]
 fn node_finishing_cleanly_stops_the_graph_with_success() {
     let file = write_launch(
