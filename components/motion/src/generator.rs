@@ -205,9 +205,11 @@ pub struct MotionGenerator {
 }
 
 /// How far a *measured* finger opening may lie outside the finger range and still be taken
-/// (clamped into it): measurements carry rounding and sensor noise, e.g. an f32 0.04 m reads
-/// 0.040000003 m. Goals get no such slack.
-pub const MEASURED_FINGER_TOLERANCE: f64 = 1e-4;
+/// (clamped into it): measurements carry rounding, sensor noise and joint compliance: an f32
+/// 0.04 m reads 0.040000003 m, and a freshly started sim's fingers, pressed open against
+/// their limit, read 0.0406 m while they settle. Farther out than this the range does not
+/// describe the gripper (a configuration error). Goals get no such slack.
+pub const MEASURED_FINGER_TOLERANCE: f64 = 2e-3;
 
 /// Checks a measured pose and returns its normalised orientation and its finger openings
 /// clamped into the finger range.

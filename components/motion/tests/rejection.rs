@@ -201,12 +201,23 @@ fn bad_start_state_and_config_are_typed() {
         MotionGenerator::new(TrajectoryConfig::default(), &pose),
         Err(InitError::State(StateError::OutsideWorkspace(_)))
     ));
-    // A measured opening a hair outside the range (f32 rounding of 0.04 m) is taken, clamped;
-    // one a millimetre outside is refused.
+    // A measured opening a hair outside the range (f32 rounding of 0.04 m) or a settling
+    // sim's 0.6 mm is taken, clamped; one 3 mm outside is refused.
     pose = start();
     pose.fingers = [0.040_000_003, -0.000_000_5];
     assert!(MotionGenerator::new(TrajectoryConfig::default(), &pose).is_ok());
-    pose.fingers[0] = 0.041;
+    pose.fingers = [0.0406, 0.0];
+    let mut generator = MotionGenerator::new(TrajectoryConfig::default(), &pose).expect("taken");
+    let mut held = Setpoint::default();
+    let idle = CycleInput {
+        now: 0.0,
+        contact: false,
+    };
+    generator.update(&idle, &mut held);
+    assert_eq!(held.fingers, [0.04, 0.0], "clamped into the range");
+    pose.fingers = [-0.0019, 0.0];
+    assert!(MotionGenerator::new(TrajectoryConfig::default(), &pose).is_ok());
+    pose.fingers[0] = 0.043;
     assert!(matches!(
         MotionGenerator::new(TrajectoryConfig::default(), &pose),
         Err(InitError::State(StateError::FingerOutOfRange {

@@ -86,6 +86,8 @@ struct Driver {
     health_sub: Subscriber<HealthTopic>,
     robot: RobotState,
     publish_state: bool,
+    /// False: the robot stays where the test put it (a driver that restarted elsewhere).
+    follow_setpoints: bool,
     setpoints: Vec<Rx>,
     statuses: Vec<StatusRx>,
     deadline_miss_reports: usize,
@@ -115,6 +117,7 @@ impl Driver {
             health_sub: rt.subscriber().create().expect("health subscriber"),
             robot,
             publish_state: true,
+            follow_setpoints: true,
             setpoints: Vec::with_capacity(20_000),
             statuses: Vec::new(),
             deadline_miss_reports: 0,
@@ -132,6 +135,9 @@ impl Driver {
                 rx_ns: now_ns(),
                 sp,
             });
+            if !self.follow_setpoints {
+                continue;
+            }
             self.robot.pose = sp.pose;
             self.robot.linear_velocity = sp.linear_velocity;
             self.robot.angular_velocity = sp.angular_velocity;
@@ -443,6 +449,77 @@ fn robot_state_loss_brakes_within_the_limits() {
     check_limits(s);
     println!(
         "state loss: detected after {detect_ms:.1} ms, stopped in {took:.3} s (bound {bound:.3} s)"
+    );
+}
+
+/// A driver that comes back after a loss somewhere else (a restarted sim: another pose,
+/// fingers settling just past their range) is taken as it is before any new goal: goals are
+/// refused while its pose cannot be taken, and the first motion after the resync starts at the
+/// new pose within the limits, with no jump from where the old stream stopped.
+#[test]
+fn a_driver_back_at_another_pose_is_resynchronized_before_the_next_goal() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = namespace("resync");
+    let _node = NodeProcess::start(&ns, &tolerant_settings());
+    let mut driver = Driver::new(&ns);
+    driver.wait_ready();
+    driver.publish_state = false;
+    driver.run_for(Duration::from_millis(400));
+
+    let moved = [START[0] + 0.2, START[1] - 0.1, START[2] + 0.1];
+    driver.follow_setpoints = false;
+    driver.robot.pose.position = moved;
+    // 5 mm past the range: not a gripper this range describes.
+    driver.robot.finger_positions = [0.045, 0.045];
+    driver.publish_state = true;
+    driver.run_for(Duration::from_millis(100));
+    driver.send_goal(21, &[waypoint(START, 0.0, 0.02)], 0);
+    assert!(
+        driver.run_until(Duration::from_secs(1), |d| d
+            .status(21, MotionState::Rejected)
+            .is_some()),
+        "goal not refused before the resync: {:?}",
+        driver.statuses
+    );
+    let refused = driver.status(21, MotionState::Rejected).expect("rejected");
+    assert_eq!(refused.status.reason, MotionReason::RobotStateLost as u8);
+    assert!(
+        driver
+            .setpoints
+            .iter()
+            .rev()
+            .take(50)
+            .all(|r| r.sp.pose.position == START),
+        "the old pose is held while the new one cannot be taken"
+    );
+
+    // A settling sim's fingers: 0.6 mm past the range, taken clamped.
+    driver.robot.finger_positions = [0.0406, 0.0406];
+    driver.run_for(Duration::from_millis(100));
+    let resynced = driver.setpoints.len();
+    let held = driver.setpoints.last().expect("setpoints").sp;
+    assert_eq!(held.pose.position, moved, "holds the measured pose");
+    assert_eq!(
+        held.finger_positions,
+        [0.04, 0.04],
+        "clamped into the range"
+    );
+
+    driver.follow_setpoints = true;
+    driver.send_goal(22, &[waypoint(START, 0.0, 0.02)], 0);
+    assert!(
+        driver.run_until(Duration::from_secs(5), |d| d
+            .status(22, MotionState::Done)
+            .is_some()),
+        "the goal after the resync did not finish: {:?}",
+        driver.statuses
+    );
+    let after = &driver.setpoints[resynced..];
+    check_limits(after);
+    let end = after.last().expect("setpoints").sp.pose.position;
+    assert!(
+        end.iter().zip(START).all(|(a, b)| (a - b).abs() < 1e-9),
+        "ended at {end:?}"
     );
 }
 

@@ -221,7 +221,10 @@ struct Core {
     state: RobotState,
     state_rx_ns: u64,
     state_lost: bool,
+    /// The state is back after a loss and the generator still holds the pose from before it.
     resync_pending: bool,
+    /// The pending resync was refused (a measured pose the generator cannot take).
+    resync_refused: bool,
     running: Option<(u64, u64)>,
     duplicates: u64,
     next_status_ns: u64,
@@ -323,10 +326,21 @@ impl Core {
             return;
         };
         if self.resync_pending && at_rest(generator) {
-            self.resync_pending = false;
             match generator.reset(&wire::pose_from_state(&self.state)) {
-                Ok(()) => info!("re-synchronized to the measured robot pose"),
-                Err(e) => warn!("cannot re-synchronize to the measured pose: {e}"),
+                Ok(()) => {
+                    self.resync_pending = false;
+                    self.resync_refused = false;
+                    info!("re-synchronized to the measured robot pose");
+                }
+                // Planning on from the old pose would hand the driver a jump: goals stay
+                // refused and every new state is tried again. Logged once per streak.
+                Err(e) if !self.resync_refused => {
+                    self.resync_refused = true;
+                    warn!(
+                        "cannot re-synchronize to the measured pose: {e}; goals are refused until it can"
+                    );
+                }
+                Err(_) => {}
             }
         }
     }
@@ -509,6 +523,17 @@ impl Core {
                 &"robot/state lost",
             );
         }
+        // Still at the pose from before a state loss: a plan from there could start far from
+        // where the (possibly restarted) driver's robot now is.
+        self.resync_if_pending();
+        if self.resync_pending {
+            return self.reject(
+                id,
+                origin,
+                MotionReason::RobotStateLost,
+                &"robot/state back, not yet re-synchronized to its pose",
+            );
+        }
         if self.running.map(|(running, _)| running) == Some(id) {
             self.duplicates += 1;
             return;
@@ -643,6 +668,7 @@ pub fn run(
         state_rx_ns: t0,
         state_lost: false,
         resync_pending: false,
+        resync_refused: false,
         running: None,
         duplicates: 0,
         next_status_ns: 0,
