@@ -229,8 +229,29 @@ mod tests {
         }
         assert_eq!(LIVE.load(Ordering::Relaxed), before.0);
         assert_eq!(ALLOCATIONS.load(Ordering::Relaxed), before.1 + 3);
-        assert!(PEAK.load(Ordering::Relaxed) >= before.0 + 4000);
+        // Nothing else in this test binary goes through a `Counting`: the counters started
+        // at zero, and the most live at once was after the realloc (3000 + 1000 bytes).
+        assert_eq!(before, (0, 0));
+        assert_eq!(PEAK.load(Ordering::Relaxed), 4000);
         let usage = usage().expect("installed by the first allocation");
-        assert!(usage.peak_bytes >= 4000 && usage.allocations >= 3);
+        assert_eq!(
+            (usage.live_bytes, usage.peak_bytes, usage.allocations),
+            (0, 4000, 3)
+        );
+    }
+
+    #[test]
+    fn sizes_in_mebibytes() {
+        let usage = HeapUsage {
+            live_bytes: 3 << 19,
+            peak_bytes: 5 << 20,
+            allocations: 1,
+        };
+        assert_eq!((usage.live_mib(), usage.peak_mib()), (1.5, 5.0));
+        let resident = Resident {
+            anonymous_bytes: 7 << 19,
+            ..Resident::default()
+        };
+        assert_eq!(resident.anonymous_mib(), 3.5);
     }
 }
