@@ -1,8 +1,11 @@
 //! Fault injection on the launched main graph (`launch/sim.toml`, a smaller camera, a 3-step
 //! budget, 2 in realtime): every process × {SIGKILL, SIGSTOP for 2 s, killed again and
 //! again}, in lockstep and in realtime. Each case states what must happen and asserts it;
-//! every case also asserts the graph ended on its own, no process of it is left, and
-//! `/dev/shm` holds the files it held before. The table (fault, expected, observed, time to recover) is
+//! every case also asserts the graph ended on its own, no process of it is left,
+//! `/dev/shm` holds the files it held before, and every setpoint the trajectory published
+//! (recorded by an observer in the graph's namespace) kept the velocity, acceleration and
+//! jerk limits, the workspace and the finger range, each brake stopping within the
+//! jerk-limited bound. The table (fault, expected, observed, time to recover) is
 //! printed whether the rows hold or not, and docs/reliability.md keeps a copy.
 //!
 //! The fault lands mid-episode: when the policy starts its second step. In lockstep a
@@ -95,6 +98,276 @@ fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
     doc
 }
 
+/// Every setpoint the trajectory published during a case, and every aborted motion's status,
+/// recorded by an observer in the graph's namespace.
+mod motion {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::thread::JoinHandle;
+    use std::time::Duration;
+
+    use parta_motion::{AxisLimits, TrajectoryConfig};
+    use parta_runtime::{DeadlineMonitor, Runtime};
+    use parta_schemas::topics::{MotionStatusTopic, RobotSetpointTopic};
+    use parta_schemas::{MotionState, RobotSetpoint};
+
+    /// One setpoint: its sequence number and due time (realtime: the cycle's grid time).
+    #[derive(Debug, Clone, Copy)]
+    pub struct Recorded {
+        pub sequence: u64,
+        pub due_ns: u64,
+        pub setpoint: RobotSetpoint,
+    }
+
+    #[derive(Debug, Default)]
+    pub struct Recording {
+        pub setpoints: Vec<Recorded>,
+        /// Publish stamps (ns) of `Aborted` statuses: the trajectory braking.
+        pub aborts_ns: Vec<u64>,
+        /// Setpoints that went by unseen (the observer's queue overflowed).
+        pub lost: u64,
+    }
+
+    pub struct Recorder {
+        stop: Arc<AtomicBool>,
+        thread: Option<JoinHandle<Recording>>,
+    }
+
+    impl Recorder {
+        pub fn start(namespace: &str) -> Self {
+            let stop = Arc::new(AtomicBool::new(false));
+            let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+            let thread = {
+                let (namespace, stop) = (namespace.to_owned(), stop.clone());
+                std::thread::spawn(move || record(&namespace, &stop, ready_tx))
+            };
+            ready_rx
+                .recv_timeout(Duration::from_secs(10))
+                .expect("the setpoint recorder did not start");
+            Self {
+                stop,
+                thread: Some(thread),
+            }
+        }
+
+        /// Stops it and returns what it saw; its iceoryx2 node is gone when this returns.
+        pub fn finish(mut self) -> Recording {
+            self.stop.store(true, Ordering::Release);
+            self.thread
+                .take()
+                .expect("running")
+                .join()
+                .expect("the setpoint recorder panicked")
+        }
+    }
+
+    fn record(namespace: &str, stop: &AtomicBool, ready: std::sync::mpsc::Sender<()>) -> Recording {
+        let rt = Runtime::builder("faults-motion-observer")
+            .namespace(namespace)
+            .create()
+            .expect("observer runtime");
+        let setpoints = rt
+            .subscriber::<RobotSetpointTopic>()
+            .polling()
+            .create()
+            .expect("setpoint subscriber");
+        let status = rt
+            .subscriber::<MotionStatusTopic>()
+            .polling()
+            .create()
+            .expect("status subscriber");
+        let _ = ready.send(());
+        let mut monitor = DeadlineMonitor::new(None);
+        let mut out = Recording::default();
+        loop {
+            let stopping = stop.load(Ordering::Acquire);
+            while let Some(s) = setpoints.try_next_valid(&mut monitor).expect("setpoints") {
+                out.setpoints.push(Recorded {
+                    sequence: s.header().message.sequence,
+                    due_ns: s.header().message.origin_stamp_ns,
+                    setpoint: s.payload()[0],
+                });
+            }
+            while let Some(s) = status.try_next_valid(&mut monitor).expect("status") {
+                if s.payload()[0].state == MotionState::Aborted as u8 {
+                    out.aborts_ns.push(s.header().message.publish_stamp_ns);
+                }
+            }
+            if stopping {
+                break;
+            }
+            // 1 kHz setpoints into a queue of several: polling at 2 kHz keeps up.
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        out.lost = setpoints.stats().lost;
+        out
+    }
+
+    fn at_rest(s: &RobotSetpoint) -> bool {
+        s.linear_velocity
+            .iter()
+            .chain(&s.angular_velocity)
+            .all(|&v| v == 0.0)
+    }
+
+    /// Upper bound (s) on a jerk-limited stop of one axis from speed `v` with any acceleration
+    /// within the limits: ramp the acceleration to −a_max, decelerate, ramp back to 0.
+    fn stop_time_bound(v: f64, l: AxisLimits) -> f64 {
+        let (a, j) = (l.max_acceleration, l.max_jerk);
+        3.0 * a / j + (v.abs() + a * a / (2.0 * j)) / a
+    }
+
+    /// What the stream did against the trajectory's limits (its default settings, which the
+    /// fault graph keeps).
+    #[derive(Debug, Default)]
+    pub struct Verdict {
+        pub setpoints: usize,
+        /// Re-synchronisations to a measured pose: the stream jumps between two setpoints at
+        /// rest (a restarted driver's robot is elsewhere). Not motions, so not checked as one.
+        pub resyncs: usize,
+        /// Brakes and the longest stop against its bound, s.
+        pub brakes: usize,
+        pub worst_brake: Option<(f64, f64)>,
+        pub failures: Vec<String>,
+    }
+
+    /// `period_ns`: lockstep's control period, where a setpoint's time is its sequence
+    /// number times the period (driver time, one cycle per setpoint); `None` in realtime,
+    /// where it is the due time the trajectory stamps on it.
+    pub fn check(recording: &Recording, period_ns: Option<u64>) -> Verdict {
+        let c = TrajectoryConfig::default();
+        let mut v = Verdict {
+            setpoints: recording.setpoints.len(),
+            ..Verdict::default()
+        };
+        let time = |r: &Recorded| match period_ns {
+            Some(p) => (r.sequence * p) as f64 * 1e-9,
+            None => r.due_ns as f64 * 1e-9,
+        };
+        let s = &recording.setpoints;
+        for r in s {
+            let p = r.setpoint.pose.position;
+            if !c.workspace.contains(&p, 0.0) {
+                v.failures.push(format!(
+                    "setpoint {} at {p:?}: outside the workspace",
+                    r.sequence
+                ));
+                break;
+            }
+            let f = r.setpoint.finger_positions;
+            if f.iter()
+                .any(|&x| x < c.finger_range.min - 1e-9 || x > c.finger_range.max + 1e-9)
+            {
+                v.failures.push(format!(
+                    "setpoint {}: fingers {f:?} outside their range",
+                    r.sequence
+                ));
+                break;
+            }
+        }
+        // Segments between resyncs.
+        let mut segments = Vec::new();
+        let mut start = 0;
+        for i in 1..s.len() {
+            let (a, b) = (&s[i - 1].setpoint, &s[i].setpoint);
+            if at_rest(a) && at_rest(b) && (a.pose != b.pose) {
+                let dt = time(&s[i]) - time(&s[i - 1]);
+                let moved = (0..3)
+                    .map(|k| (b.pose.position[k] - a.pose.position[k]).abs())
+                    .fold(0.0, f64::max);
+                // A motion from rest moves by at most j·dt³/6 in its first cycle.
+                if moved > c.linear.max_jerk * dt.powi(3)
+                    || a.pose.orientation != b.pose.orientation
+                {
+                    v.resyncs += 1;
+                    segments.push(&s[start..i]);
+                    start = i;
+                }
+            }
+        }
+        segments.push(&s[start..]);
+        let limits = |dof: usize| if dof < 3 { c.linear } else { c.finger };
+        let x = |r: &Recorded, dof: usize| {
+            if dof < 3 {
+                r.setpoint.pose.position[dof]
+            } else {
+                r.setpoint.finger_positions[dof - 3]
+            }
+        };
+        'segments: for seg in segments {
+            for w in seg.windows(2) {
+                if time(&w[1]) <= time(&w[0]) {
+                    v.failures.push(format!(
+                        "setpoint {}: time does not increase",
+                        w[1].sequence
+                    ));
+                    continue 'segments;
+                }
+            }
+            for dof in 0..5 {
+                let l = limits(dof);
+                for w in seg.windows(4) {
+                    let t = |r: &Recorded| time(r);
+                    let d1 = |a: &Recorded, b: &Recorded| (x(b, dof) - x(a, dof)) / (t(b) - t(a));
+                    let d2 = |a: &Recorded, b: &Recorded, c: &Recorded| {
+                        (d1(b, c) - d1(a, b)) / (t(c) - t(a))
+                    };
+                    let vel = d1(&w[0], &w[1]);
+                    let acc = 2.0 * d2(&w[0], &w[1], &w[2]);
+                    let jerk = 6.0 * (d2(&w[1], &w[2], &w[3]) - d2(&w[0], &w[1], &w[2]))
+                        / (t(&w[3]) - t(&w[0]));
+                    // The slack of the trajectory's own limit tests (tests/node.rs): rounding,
+                    // and the 1.3e-4 relative jerk overshoot at a brake's switch.
+                    let over = vel.abs() > l.max_velocity * (1.0 + 1e-6) + 1e-9
+                        || acc.abs() > l.max_acceleration * (1.0 + 1e-6) + 1e-6
+                        || jerk.abs() > l.max_jerk * (1.0 + 5e-4) + 1e-3;
+                    if over {
+                        v.failures.push(format!(
+                            "dof {dof} at setpoint {}: v {vel:.4}, a {acc:.4}, j {jerk:.2} \
+                             (limits {}, {}, {})",
+                            w[0].sequence, l.max_velocity, l.max_acceleration, l.max_jerk
+                        ));
+                        continue 'segments;
+                    }
+                }
+            }
+        }
+        // Brakes (realtime: the abort's publish stamp and the setpoints' due times share the
+        // monotonic clock): from the last setpoint due before the abort to the first at rest.
+        if period_ns.is_none() {
+            for &abort in &recording.aborts_ns {
+                let Some(from) = s.iter().rposition(|r| r.due_ns <= abort) else {
+                    continue;
+                };
+                let v0 = s[from].setpoint.linear_velocity;
+                if v0.iter().all(|&x| x == 0.0) {
+                    continue;
+                }
+                let bound = v0
+                    .iter()
+                    .map(|&x| stop_time_bound(x, c.linear))
+                    .fold(0.0, f64::max);
+                v.brakes += 1;
+                // None: the graph stopped mid-brake, nothing after it to judge.
+                if let Some(rest) = s[from..].iter().find(|r| at_rest(&r.setpoint)) {
+                    let took = (rest.due_ns - s[from].due_ns) as f64 * 1e-9;
+                    if v.worst_brake.is_none_or(|(t, _)| took > t) {
+                        v.worst_brake = Some((took, bound));
+                    }
+                    if took > bound + 0.01 {
+                        let speed = v0.iter().map(|x| x * x).sum::<f64>().sqrt();
+                        v.failures.push(format!(
+                            "a brake from {speed:.3} m/s took {took:.3} s, the limits allow \
+                             {bound:.3} s"
+                        ));
+                    }
+                }
+            }
+        }
+        v
+    }
+}
+
 /// What one case did.
 struct Observed {
     exit: Option<i32>,
@@ -109,6 +382,8 @@ struct Observed {
     /// iceoryx2 files present after the case that were not there before it.
     leftover: Vec<String>,
     kills: u32,
+    /// The trajectory's setpoints against its limits, its workspace and its braking bound.
+    motion: motion::Verdict,
 }
 
 impl Observed {
@@ -196,7 +471,9 @@ fn run_case(clock: Clock, node: Option<&str>, fault: Fault) -> Observed {
     let file = write_launch_doc("e2e-faults", &fault_graph(clock, &summary), &tag);
     warm_up_iceoryx2(&tag);
     let files_before = iceoryx2_files();
-    let mut launch = Launch::start(&file, &unique_namespace(&tag));
+    let namespace = unique_namespace(&tag);
+    let recorder = motion::Recorder::start(&namespace);
+    let mut launch = Launch::start(&file, &namespace);
     let step2 = launch.wait_for(GRAPH_TIMEOUT, acting(2));
     assert!(
         step2.is_some(),
@@ -284,6 +561,26 @@ fn run_case(clock: Clock, node: Option<&str>, fault: Fault) -> Observed {
         .filter_map(|l| NODES.iter().find_map(|n| started_pid(l, n)))
         .filter(|&p| process_alive(p))
         .collect();
+    let recording = recorder.finish();
+    let period_ns = match clock {
+        Clock::Realtime => None,
+        // Lockstep: one setpoint per control cycle of driver time, at the rate `parta launch`
+        // derived (the trajectory logs it when it starts).
+        Clock::Lockstep => {
+            let rate_hz: f64 = launch
+                .seen
+                .iter()
+                .filter(|l| l.starts_with("[trajectory]"))
+                .find_map(|l| {
+                    l.split_whitespace()
+                        .find_map(|w| w.strip_prefix("rate_hz="))
+                        .and_then(|v| v.parse().ok())
+                })
+                .unwrap_or_else(|| panic!("{tag}: the trajectory logged no rate_hz"));
+            Some((1e9 / rate_hz).round() as u64)
+        }
+    };
+    let motion = motion::check(&recording, period_ns);
     let files_after = iceoryx2_files();
     let leftover = files_after
         .into_iter()
@@ -301,6 +598,7 @@ fn run_case(clock: Clock, node: Option<&str>, fault: Fault) -> Observed {
         orphans,
         leftover,
         kills,
+        motion,
     }
 }
 
@@ -346,6 +644,14 @@ fn judge(clock: Clock, node: &str, fault: Fault, o: &Observed, baseline: &Baseli
         &mut f,
         o.summary.is_some(),
         "the policy wrote no summary (it must end its episode with a reason)",
+    );
+    for failure in &o.motion.failures {
+        check(&mut f, false, format!("motion: {failure}"));
+    }
+    check(
+        &mut f,
+        o.motion.setpoints > 0,
+        "no setpoint was recorded: the motion was not checked",
     );
     let restarts = o.restarts(node);
     let gave_up = o
@@ -472,8 +778,30 @@ fn judge(clock: Clock, node: &str, fault: Fault, o: &Observed, baseline: &Baseli
             }
         }
     }
+    let m = &o.motion;
+    let motion = format!(
+        "{} setpoints{}{}{}",
+        m.setpoints,
+        if m.failures.is_empty() {
+            " within the limits and the workspace"
+        } else {
+            " OVER A LIMIT"
+        },
+        match m.worst_brake {
+            Some((took, bound)) => format!(
+                ", {} brake(s), the longest {took:.2} s (bound {bound:.2} s)",
+                m.brakes
+            ),
+            None => String::new(),
+        },
+        if m.resyncs > 0 {
+            format!(", {} resync(s) to the measured pose", m.resyncs)
+        } else {
+            String::new()
+        }
+    );
     let observed = format!(
-        "{} kill(s), {} restart(s){}; {}; exit {}; episode {}: {}{}",
+        "{} kill(s), {} restart(s){}; {}; exit {}; episode {}: {}; {motion}{}",
         o.kills,
         restarts,
         if gave_up { ", gave up" } else { "" },
@@ -493,7 +821,10 @@ fn judge(clock: Clock, node: &str, fault: Fault, o: &Observed, baseline: &Baseli
     );
     Row {
         fault: format!("{node}: {}", fault.describe()),
-        expected,
+        expected: format!(
+            "{expected}; every setpoint within the trajectory's limits and workspace, every \
+             brake within its jerk-limited bound"
+        ),
         observed,
         recovery: match o.recovered_after {
             Some(d) => format!("{:.1} s", d.as_secs_f64()),

@@ -592,7 +592,12 @@ impl MotionGenerator {
         let (w, a) = rotation::angular_rates(&r, &rd, &rdd);
         out.angular_velocity = [w.x, w.y, w.z];
         out.angular_acceleration = [a.x, a.y, a.z];
-        out.fingers.copy_from_slice(&q[6..]);
+        // Ruckig lands within float rounding of a target at the range's edge (-1.8e-9 m was
+        // published once): a driver never gets an opening outside the range.
+        let range = self.config.finger_range;
+        for (published, &planned) in out.fingers.iter_mut().zip(&q[6..]) {
+            *published = planned.clamp(range.min, range.max);
+        }
         out.finger_velocity.copy_from_slice(&qd[6..]);
         out.finger_acceleration.copy_from_slice(&qdd[6..]);
         out.coordinates = *q;

@@ -244,3 +244,58 @@ fn slow_preemption_near_the_wall_stays_inside() {
     check_stream(&config, &stream).expect("limits and workspace");
     assert!((stream.last().expect("stream").position[0] - 0.95).abs() < 1e-6);
 }
+
+/// Fingers driven to the ends of their range (closing on nothing, opening fully), from
+/// openings and speeds all over, and braked on the way: every published opening lies inside
+/// the range, with no slack. Ruckig lands within float rounding of a target at the edge
+/// (−1.8e-9 m was seen in the fault table); the generator clamps what it publishes.
+#[test]
+fn fingers_at_the_ends_of_their_range_never_publish_an_opening_outside_it() {
+    let config = TrajectoryConfig::default();
+    let range = config.finger_range;
+    let mut outside = Vec::new();
+    let mut published = 0;
+    for case in 0..200u32 {
+        let mut g = MotionGenerator::new(config, &start()).expect("generator");
+        let mut stream = Vec::new();
+        let mut now = 0.0;
+        let from = 0.001 + 0.038 * f64::from(case % 20) / 19.0;
+        let speed = 0.3 + 0.7 * f64::from(case / 20) / 9.0;
+        let mut wp = Waypoint {
+            position: [0.0, 0.0, 0.7],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            fingers: [from, 0.04 - from],
+            speed_scaling: 1.0,
+            stop_on_contact: false,
+        };
+        g.set_goal(&goal(1, now, &[wp]), now).expect("to the start");
+        run(&mut g, &mut now, 20_000, true, &mut stream);
+        wp.fingers = [range.min, range.max];
+        wp.speed_scaling = speed;
+        g.set_goal(&goal(2, now, &[wp]), now).expect("to the ends");
+        if case % 2 == 1 {
+            // Braked shortly before arriving: the stop must not carry a finger past its end.
+            run(
+                &mut g,
+                &mut now,
+                40 + (case as usize % 7) * 10,
+                true,
+                &mut stream,
+            );
+            g.brake(BrakeReason::RobotStateLost);
+        }
+        run(&mut g, &mut now, 20_000, true, &mut stream);
+        for sp in &stream {
+            published += 1;
+            if sp.fingers.iter().any(|&f| f < range.min || f > range.max) {
+                outside.push((case, sp.fingers));
+            }
+        }
+    }
+    assert!(
+        outside.is_empty(),
+        "{} of {published} setpoints outside the range, e.g. {:?}",
+        outside.len(),
+        &outside[..outside.len().min(3)]
+    );
+}
