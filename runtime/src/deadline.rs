@@ -6,20 +6,24 @@ use parta_schemas::topics::HealthTopic;
 use parta_schemas::{HealthKind, HealthReport, PlainHeader, wire_name};
 use tracing::warn;
 
+use crate::stats::{Stage, StatsReporter};
 use crate::{Publisher, Runtime, RuntimeError, now_ns};
 
-/// Publishes this node's [`HealthReport`]s: heartbeats and deadline misses.
+/// Publishes this node's [`HealthReport`]s (heartbeats and deadline misses) and its `stats`
+/// (latency histograms per report interval).
 pub struct HealthReporter {
     publisher: Publisher<HealthTopic>,
+    stats: StatsReporter,
     node: [u8; parta_schemas::WIRE_NAME_LEN],
     clock: parta_schemas::GraphClock,
 }
 
 impl HealthReporter {
-    /// Opens the `health` publisher for this node.
+    /// Opens the `health` and `stats` publishers for this node.
     pub fn new(rt: &Runtime) -> Result<Self, RuntimeError> {
         Ok(Self {
             publisher: rt.publisher::<HealthTopic>().create()?,
+            stats: StatsReporter::new(rt)?,
             node: wire_name(rt.name()),
             clock: rt.clock(),
         })
@@ -112,6 +116,15 @@ impl DeadlineMonitor {
     pub fn heartbeat_every(&mut self, period: Duration) {
         if self.last_heartbeat.is_none_or(|t| t.elapsed() >= period) {
             self.heartbeat();
+        }
+    }
+
+    /// Publishes the report interval's latency histograms on `stats` (nothing without a
+    /// reporter). Encodes into a buffer reserved at start: for report intervals, not for a
+    /// real-time cycle.
+    pub fn publish_stats(&mut self, stages: &[Stage<'_>]) {
+        if let Some(health) = &mut self.health {
+            health.stats.publish(stages);
         }
     }
 

@@ -282,6 +282,11 @@ impl FrameTimer {
         self.misses
     }
 
+    /// The topic the timed frames' results go out on.
+    pub fn subject(&self) -> &'static str {
+        self.subject
+    }
+
     /// The deadline.
     pub fn deadline(&self) -> Duration {
         self.deadline
@@ -343,21 +348,35 @@ impl FrameCounts {
         self.compute = frames.summary();
     }
 
-    /// Ends a report interval: logs `label`, the node's own counts (`own`, `key=value`
-    /// words) and these counts with the interval's compute quantiles (`compute_p50_ms` …
-    /// `compute_max_ms`), the pacing input's hop latency over the interval (`pacing_hop`, from
-    /// [`Subscriber::take_hop_interval`]: `hop_p50_ms`, `hop_p99_ms`, `hop_max_ms`) and the
-    /// process's memory (`heap_live_mib`, `heap_peak_mib` where the binary counts its heap, see
-    /// [`crate::heap`]; `rss_anon_mib`) at info, starts the next interval and beats on
-    /// `health`.
-    pub fn end_interval(
+    /// Ends a report interval: publishes the interval's compute histogram and the pacing
+    /// input's hop latency histogram on `stats` (what `parta profile` reads); logs `label`,
+    /// the node's own counts (`own`, `key=value` words) and these counts with the interval's
+    /// compute quantiles (`compute_p50_ms` … `compute_max_ms`), the pacing input's hop latency
+    /// (`hop_p50_ms`, `hop_p99_ms`, `hop_max_ms`) and the process's memory (`heap_live_mib`,
+    /// `heap_peak_mib` where the binary counts its heap, see [`crate::heap`]; `rss_anon_mib`)
+    /// at info; starts the next interval and beats on `health`.
+    pub fn end_interval<T: Topic>(
         &self,
         label: &str,
         own: &dyn std::fmt::Display,
-        pacing_hop: LatencySummary,
+        pacing: &Subscriber<T>,
         frames: &mut FrameTimer,
         monitor: &mut DeadlineMonitor,
     ) {
+        let ((), pacing_hop) = pacing.end_hop_interval(|hop| {
+            monitor.publish_stats(&[
+                crate::stats::Stage {
+                    kind: parta_schemas::StageKind::Compute,
+                    topic: frames.subject(),
+                    histogram: frames.interval(),
+                },
+                crate::stats::Stage {
+                    kind: parta_schemas::StageKind::Receive,
+                    topic: T::NAME,
+                    histogram: hop,
+                },
+            ]);
+        });
         let h = frames.interval();
         let heap = crate::heap::usage();
         let ms = |ns: u64| ns as f64 / 1e6;

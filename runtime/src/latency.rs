@@ -41,6 +41,12 @@ impl LatencyRecorder {
         self.end_to_end.saturating_record(end_to_end_ns.max(1));
     }
 
+    /// Hop latency since the last [`take_hop_interval`](Self::take_hop_interval) (or the
+    /// start).
+    pub fn hop_interval(&self) -> &Histogram<u64> {
+        &self.hop_interval
+    }
+
     /// Hop latency since the previous call (or the start), and starts the next interval.
     pub fn take_hop_interval(&mut self) -> LatencySummary {
         let summary = LatencySummary::of(&self.hop_interval);

@@ -15,6 +15,8 @@
 //!   [`Subscriber::newest_valid`], which count invalid messages on `health`;
 //! - [`DeadlineMonitor`] and [`HealthReporter`]: count missed deadlines, log them and publish
 //!   them on the `health` service;
+//! - [`stats`]: every node's latency histograms per report interval on the `stats`
+//!   service, what `parta profile` merges into a graph's profile;
 //! - [`heap`]: the [`heap::Counting`] global allocator every node binary installs, so a
 //!   node reports what it holds live next to its resident memory;
 //! - [`telemetry`]: tracing setup (env filter, optional Chrome/Perfetto trace file);
@@ -66,6 +68,7 @@ pub mod launch;
 mod node;
 mod pubsub;
 pub mod settings;
+pub mod stats;
 pub mod supervisor;
 pub mod telemetry;
 mod ticker;

@@ -629,6 +629,17 @@ impl<T: Topic> Subscriber<T> {
         }
     }
 
+    /// Publishers and subscribers registered at the topic's service right now (this
+    /// subscriber included; a killed process's ports stay until someone cleans up dead nodes,
+    /// see [`live_publishers`](Self::live_publishers)).
+    pub fn registered_ports(&self) -> (usize, usize) {
+        let config = self.data.dynamic_config();
+        (
+            config.number_of_publishers(),
+            config.number_of_subscribers(),
+        )
+    }
+
     /// How many processes that publish on this topic are alive. A publisher whose process
     /// was killed stays registered until someone cleans up dead nodes (the supervisor at
     /// graph stop, or a node that starts), so the registered count alone overstates it; each
@@ -692,6 +703,18 @@ impl<T: Topic> Subscriber<T> {
     /// and starts the next interval; [`stats`](Self::stats) keeps the whole run's.
     pub fn take_hop_interval(&self) -> LatencySummary {
         self.latency.borrow_mut().take_hop_interval()
+    }
+
+    /// Hands the hop latency histogram of the messages received since the previous
+    /// [`take_hop_interval`](Self::take_hop_interval) to `f` (to publish it on `stats`), then
+    /// starts the next interval and returns `f`'s result with the interval's summary.
+    pub fn end_hop_interval<R>(
+        &self,
+        f: impl FnOnce(&hdrhistogram::Histogram<u64>) -> R,
+    ) -> (R, LatencySummary) {
+        let mut latency = self.latency.borrow_mut();
+        let result = f(latency.hop_interval());
+        (result, latency.take_hop_interval())
     }
 
     /// Forgets the latency recorded so far (counters keep running), e.g. after a report.

@@ -38,7 +38,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// The version of every wire type in this crate. Bump it whenever a layout or a meaning changes:
 /// a receiver rejects messages whose header carries another version.
-pub const SCHEMA_VERSION: u32 = 4;
+pub const SCHEMA_VERSION: u32 = 5;
 
 /// The header every message starts with (inside each topic's user header).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]

@@ -696,6 +696,78 @@ pub struct HealthReport {
     pub heap_peak_bytes: u64,
 }
 
+/// The most stages one `stats` message describes.
+pub const MAX_STAGES: usize = 8;
+
+/// What a stage of a [`StatsHeader`] measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum StageKind {
+    /// The node's own work per frame, from taking its input to publishing the result; the
+    /// stage's name is the topic the result goes out on.
+    Compute = 0,
+    /// Publish-to-receive latency (the IPC of one hop) of the messages the node took from the
+    /// topic the stage names.
+    Receive = 1,
+}
+
+impl TryFrom<u8> for StageKind {
+    type Error = u8;
+    fn try_from(value: u8) -> Result<Self, u8> {
+        match value {
+            0 => Ok(Self::Compute),
+            1 => Ok(Self::Receive),
+            other => Err(other),
+        }
+    }
+}
+
+/// One stage of a `stats` message: what it measures and where its histogram lies in the
+/// payload.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct StageHistogram {
+    /// Topic the stage is about, NUL-padded UTF-8 (see [`StageKind`]).
+    pub name: [u8; WIRE_NAME_LEN],
+    /// [`StageKind`] as `u8`.
+    pub kind: u8,
+    /// Reserved, always 0.
+    pub reserved: [u8; 3],
+    /// First payload byte of the stage's histogram.
+    pub offset: u32,
+    /// Bytes of the stage's histogram.
+    pub len: u32,
+    /// Reserved, always 0.
+    pub reserved2: u32,
+    /// Values the histogram holds (also inside the encoding; here so a reader can skip empty
+    /// stages without decoding).
+    pub count: u64,
+}
+
+/// Header of `stats`: one node's latency histograms over one report interval, so a profiler
+/// merges the intervals of a window exactly instead of averaging percentiles. Payload: bytes;
+/// stage `i`'s histogram of nanosecond durations, in HdrHistogram's V2 encoding (uncompressed,
+/// the format every HdrHistogram implementation reads), at
+/// `stages[i].offset .. stages[i].offset + stages[i].len`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct StatsHeader {
+    /// Common header.
+    pub message: MessageHeader,
+    /// Node name, NUL-padded UTF-8.
+    pub node: [u8; WIRE_NAME_LEN],
+    /// Process id of the node.
+    pub pid: u32,
+    /// Stages in use (`stages[..stage_count]`), at most [`MAX_STAGES`].
+    pub stage_count: u32,
+    /// Start of the interval the histograms cover (ns, `CLOCK_MONOTONIC`).
+    pub interval_start_ns: u64,
+    /// End of the interval (ns, `CLOCK_MONOTONIC`).
+    pub interval_end_ns: u64,
+    /// The stages.
+    pub stages: [StageHistogram; MAX_STAGES],
+}
+
 /// Header of fixed-size topics (setpoint, state, status, health): the common header only.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
@@ -712,6 +784,7 @@ stamped!(
     AffordanceHeader,
     MotionGoalHeader,
     ObjectStateHeader,
+    StatsHeader,
     PlainHeader,
 );
 

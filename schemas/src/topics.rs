@@ -346,6 +346,62 @@ impl Topic for HealthTopic {
     }
 }
 
+/// The payload capacity of `stats`: 8 stages of HdrHistogram V2 (a few hundred bytes each
+/// for latencies spread over three decades; 2 KiB for the widest spread a 10-minute range
+/// at 3 significant digits can take).
+pub const MAX_STATS_BYTES: usize = MAX_STAGES * 2048;
+
+/// `stats`: every node's latency histograms per report interval (compute and receive
+/// stages), what `parta profile` reads.
+pub struct StatsTopic;
+impl Topic for StatsTopic {
+    const NAME: &'static str = "stats";
+    const DEFAULT_MAX_LEN: usize = MAX_STATS_BYTES;
+    // As `health`: every node of a graph reports here.
+    const MAX_PUBLISHERS: usize = 32;
+    type Header = StatsHeader;
+    type Item = u8;
+
+    fn validate(header: &StatsHeader, items: &[u8]) -> Result<(), ValidationError> {
+        const T: &str = StatsTopic::NAME;
+        validate::schema_version(T, header.message())?;
+        name_from_wire(&header.node).map_err(|_| ValidationError::NotUtf8 {
+            topic: T,
+            field: "node",
+        })?;
+        validate::in_range(
+            T,
+            "stage_count",
+            header.stage_count as f64,
+            header.stage_count as usize <= MAX_STAGES,
+            "0..=MAX_STAGES",
+        )?;
+        validate::in_range(
+            T,
+            "interval_end_ns",
+            header.interval_end_ns as f64,
+            header.interval_end_ns >= header.interval_start_ns,
+            ">= interval_start_ns",
+        )?;
+        for stage in &header.stages[..header.stage_count as usize] {
+            name_from_wire(&stage.name).map_err(|_| ValidationError::NotUtf8 {
+                topic: T,
+                field: "stages[].name",
+            })?;
+            validate::enum_value::<StageKind>(T, "stages[].kind", stage.kind)?;
+            let end = stage.offset as u64 + stage.len as u64;
+            validate::in_range(
+                T,
+                "stages[].offset + len",
+                end as f64,
+                end <= items.len() as u64,
+                "within the payload",
+            )?;
+        }
+        Ok(())
+    }
+}
+
 /// `bench/ipc`: opaque bytes for `parta bench ipc` (not part of the manipulation graph).
 pub struct BenchTopic;
 impl Topic for BenchTopic {
@@ -777,5 +833,74 @@ mod tests {
             PartClass::try_from(PartClass::COUNT as u8),
             Err(PartClass::COUNT as u8)
         );
+    }
+
+    #[test]
+    fn stats_rejects_stages_outside_the_payload_and_unknown_kinds() {
+        let mut header = StatsHeader {
+            message: msg(),
+            node: wire_name("segmenter"),
+            stage_count: 2,
+            interval_start_ns: 10,
+            interval_end_ns: 20,
+            ..Default::default()
+        };
+        header.stages[0] = StageHistogram {
+            name: wire_name("perception/parts"),
+            kind: StageKind::Compute as u8,
+            offset: 0,
+            len: 40,
+            ..Default::default()
+        };
+        header.stages[1] = StageHistogram {
+            name: wire_name("perception/cloud"),
+            kind: StageKind::Receive as u8,
+            offset: 40,
+            len: 60,
+            ..Default::default()
+        };
+        let payload = [0u8; 100];
+        assert_eq!(StatsTopic::validate(&header, &payload), Ok(()));
+        assert!(matches!(
+            StatsTopic::validate(&header, &payload[..99]),
+            Err(ValidationError::OutOfRange {
+                field: "stages[].offset + len",
+                ..
+            })
+        ));
+        let mut bad = header;
+        bad.stages[1].kind = 2;
+        assert!(matches!(
+            StatsTopic::validate(&bad, &payload),
+            Err(ValidationError::UnknownEnum {
+                field: "stages[].kind",
+                ..
+            })
+        ));
+        let mut bad = header;
+        bad.stage_count = MAX_STAGES as u32 + 1;
+        assert!(matches!(
+            StatsTopic::validate(&bad, &payload),
+            Err(ValidationError::OutOfRange {
+                field: "stage_count",
+                ..
+            })
+        ));
+        let mut bad = header;
+        bad.interval_end_ns = 9;
+        assert!(matches!(
+            StatsTopic::validate(&bad, &payload),
+            Err(ValidationError::OutOfRange {
+                field: "interval_end_ns",
+                ..
+            })
+        ));
+        // Stages past stage_count are not looked at.
+        let mut unused = header;
+        unused.stages[2].kind = 9;
+        assert_eq!(StatsTopic::validate(&unused, &payload), Ok(()));
+        for kind in [StageKind::Compute, StageKind::Receive] {
+            assert_eq!(StageKind::try_from(kind as u8), Ok(kind));
+        }
     }
 }

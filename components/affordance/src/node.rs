@@ -420,7 +420,7 @@ impl Core {
                 "parts={} published={} oracle={} unpaired={} dropped={}",
                 r.parts, r.published, r.oracle, r.unpaired, r.dropped
             ),
-            parts.take_hop_interval(),
+            parts,
             &mut self.frames,
             &mut self.monitor,
         );

@@ -10,6 +10,7 @@ mod episodes;
 mod evaluate;
 pub mod graph_rules;
 pub mod inprocess;
+mod inspect;
 mod launch_cmd;
 mod methods;
 mod model_cmd;
@@ -43,6 +44,13 @@ enum Command {
         #[arg(long)]
         namespace: Option<String>,
     },
+    /// Topics of running graphs: publishers, subscribers, rate, message size, loss.
+    Topics(inspect::WatchArgs),
+    /// Nodes of running graphs: pid, liveness, deadline misses, heap (from `health`).
+    Nodes(inspect::WatchArgs),
+    /// Latency of a graph per hop and end to end, camera frame to setpoint, with each node's
+    /// compute and IPC (attach with --namespace, or --launch a file).
+    Profile(inspect::ProfileArgs),
     /// Remove the shared memory and files that dead parta processes left (a SIGKILLed
     /// launcher's graph, a crashed node); live graphs are not touched.
     Clean,
@@ -87,6 +95,8 @@ enum BenchCommand {
     Train(bench_model::TrainBenchArgs),
     /// Per-cycle compute and jitter of the parta-trajectory process at its control rate.
     Trajectory(bench_trajectory::TrajectoryBenchArgs),
+    /// What attaching `parta profile` costs a launched graph (nodes' own medians, CPU).
+    Profile(inspect::ProfileBenchArgs),
     /// Receiving side of `bench ipc` (started by it; not for direct use).
     #[command(hide = true)]
     IpcPeer(bench_ipc::PeerArgs),
@@ -126,6 +136,9 @@ pub fn main() -> ExitCode {
             namespace,
         } => launch_cmd::run(&file, check, namespace),
         Command::Clean => launch_cmd::clean(),
+        Command::Topics(args) => inspect::run_topics(args),
+        Command::Nodes(args) => inspect::run_nodes(args),
+        Command::Profile(args) => inspect::run_profile(args),
         Command::Probe { node } => probe::run(node),
         Command::Render(args) => render::run(args),
         Command::Collect(args) => parta_collect::cli::run_collect(&args),
@@ -139,6 +152,7 @@ pub fn main() -> ExitCode {
             BenchCommand::Ipc(args) => bench_ipc::run(args),
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),
             BenchCommand::Trajectory(args) => bench_trajectory::run(args),
+            BenchCommand::Profile(args) => inspect::run_profile_bench(args),
             BenchCommand::Collect(args) => parta_collect::cli::run_bench_collect(&args),
             BenchCommand::Perception(args) => bench_model::run_perception(args),
             BenchCommand::Train(args) => bench_model::run_train(args),

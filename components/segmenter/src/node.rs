@@ -275,7 +275,7 @@ impl Core {
                 "oracle={} clouds={} published={} dropped={} unlabelled={}",
                 r.oracle, r.clouds, r.published, r.dropped, r.unlabelled
             ),
-            clouds.take_hop_interval(),
+            clouds,
             &mut self.frames,
             &mut self.monitor,
         );

@@ -252,7 +252,7 @@ impl Core {
                 "frames={} clouds={} dropped={}",
                 r.frames, r.clouds, r.dropped
             ),
-            depth.take_hop_interval(),
+            depth,
             &mut self.compute,
             &mut self.monitor,
         );
