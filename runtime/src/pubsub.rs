@@ -198,6 +198,12 @@ impl<T: Topic> Publisher<T> {
         self.max_len
     }
 
+    /// Subscribers registered at the topic's service right now (a killed process's stay
+    /// until someone cleans up dead nodes).
+    pub fn subscriber_count(&self) -> usize {
+        self.data.dynamic_config().number_of_subscribers()
+    }
+
     /// Sequence number the next message will carry.
     pub fn next_sequence(&self) -> u64 {
         self.sequence

@@ -402,6 +402,22 @@ impl Topic for StatsTopic {
     }
 }
 
+/// Every topic of a manipulation graph (the driver's, perception's, motion's and `health`),
+/// in the order of the chain from camera to setpoint; tools (recorders, profilers) iterate it.
+pub const GRAPH_TOPICS: [&str; 11] = [
+    DepthTopic::NAME,
+    LabelTopic::NAME,
+    CloudTopic::NAME,
+    PartsTopic::NAME,
+    AffordanceTopic::NAME,
+    MotionGoalTopic::NAME,
+    MotionStatusTopic::NAME,
+    RobotSetpointTopic::NAME,
+    RobotStateTopic::NAME,
+    ObjectStateTopic::NAME,
+    HealthTopic::NAME,
+];
+
 /// `bench/ipc`: opaque bytes for `parta bench ipc` (not part of the manipulation graph).
 pub struct BenchTopic;
 impl Topic for BenchTopic {

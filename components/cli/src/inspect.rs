@@ -368,3 +368,64 @@ pub fn run_profile_bench(args: ProfileBenchArgs) -> anyhow::Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+/// `parta record`.
+#[derive(clap::Args, Debug)]
+pub struct RecordArgs {
+    /// The MCAP file to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// The graph's namespace (the only running graph when omitted).
+    #[arg(long)]
+    namespace: Option<String>,
+    /// Topics to record, comma-separated (default: all but camera/labels).
+    #[arg(long, value_delimiter = ',')]
+    topics: Option<Vec<String>>,
+    /// Stop after this many seconds (default: until Ctrl-C or the graph ends).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Leave out the Foxglove depth image (the raw depth frame stays; halves the file).
+    #[arg(long)]
+    no_depth_image: bool,
+}
+
+/// `parta record`: a running graph to MCAP.
+pub fn run_record(args: RecordArgs) -> anyhow::Result<ExitCode> {
+    use parta_record::writer::{RecordOptions, default_topics, record};
+    let namespace = choose_namespace(&services()?, args.namespace.as_deref())?;
+    let duration = args.duration_s.map(window).transpose()?;
+    let options = RecordOptions {
+        topics: args
+            .topics
+            .unwrap_or_else(|| default_topics().iter().map(|t| t.to_string()).collect()),
+        depth_image: !args.no_depth_image,
+        duration,
+        until_graph_ends: true,
+    };
+    // The recorder's event loop returns on SIGINT/SIGTERM (the runtime's signal handling) and
+    // when the graph's publishers are gone.
+    let stop = AtomicBool::new(false);
+    eprintln!(
+        "recording {namespace} to {} (Ctrl-C stops)",
+        args.out.display()
+    );
+    let summary = record(&namespace, &args.out, &options, &stop)?;
+    let total: u64 = summary.messages.values().sum();
+    let raw: u64 = summary.raw_bytes.values().sum();
+    println!(
+        "{}: {total} messages in {:.1} s, {:.1} MB raw, file {:.1} MB ({:.2} MB/s to disk)",
+        args.out.display(),
+        summary.seconds,
+        raw as f64 / 1e6,
+        summary.file_bytes as f64 / 1e6,
+        summary.file_bytes as f64 / 1e6 / summary.seconds.max(1e-9)
+    );
+    for (topic, n) in &summary.messages {
+        println!(
+            "  {topic:<24} {n:>8} messages {:>10.1} MB raw {:>6} lost",
+            summary.raw_bytes.get(topic).copied().unwrap_or(0) as f64 / 1e6,
+            summary.lost.get(topic).copied().unwrap_or(0)
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -51,6 +51,8 @@ enum Command {
     /// Latency of a graph per hop and end to end, camera frame to setpoint, with each node's
     /// compute and IPC (attach with --namespace, or --launch a file).
     Profile(inspect::ProfileArgs),
+    /// Record a running graph to an MCAP file (Foxglove schemas beside the exact wire bytes).
+    Record(inspect::RecordArgs),
     /// Remove the shared memory and files that dead parta processes left (a SIGKILLed
     /// launcher's graph, a crashed node); live graphs are not touched.
     Clean,
@@ -139,6 +141,7 @@ pub fn main() -> ExitCode {
         Command::Topics(args) => inspect::run_topics(args),
         Command::Nodes(args) => inspect::run_nodes(args),
         Command::Profile(args) => inspect::run_profile(args),
+        Command::Record(args) => inspect::run_record(args),
         Command::Probe { node } => probe::run(node),
         Command::Render(args) => render::run(args),
         Command::Collect(args) => parta_collect::cli::run_collect(&args),

@@ -7,22 +7,19 @@ use parta_schemas::{MotionState, Stamped, Topic};
 
 use crate::IntrospectError;
 
-/// Every topic a parta graph may carry, in chain order first.
-pub const KNOWN_TOPICS: [&str; 13] = [
-    DepthTopic::NAME,
-    LabelTopic::NAME,
-    CloudTopic::NAME,
-    PartsTopic::NAME,
-    AffordanceTopic::NAME,
-    MotionGoalTopic::NAME,
-    MotionStatusTopic::NAME,
-    RobotSetpointTopic::NAME,
-    RobotStateTopic::NAME,
-    ObjectStateTopic::NAME,
-    HealthTopic::NAME,
-    StatsTopic::NAME,
-    BenchTopic::NAME,
-];
+/// Every topic a parta graph may carry: the graph's in chain order, then `stats` and
+/// `bench/ipc`.
+pub const KNOWN_TOPICS: [&str; GRAPH_TOPICS.len() + 2] = {
+    let mut all = [""; GRAPH_TOPICS.len() + 2];
+    let mut i = 0;
+    while i < GRAPH_TOPICS.len() {
+        all[i] = GRAPH_TOPICS[i];
+        i += 1;
+    }
+    all[i] = StatsTopic::NAME;
+    all[i + 1] = BenchTopic::NAME;
+    all
+};
 
 /// Index of `name` in [`KNOWN_TOPICS`].
 pub fn topic_index(name: &str) -> Option<usize> {
