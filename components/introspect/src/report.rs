@@ -219,7 +219,8 @@ fn stage_times(records: &[Record]) -> Vec<HashMap<u64, u64>> {
                 e.insert(r.publish_ns);
                 goal_origin.insert(r.key, r.origin_ns);
             }
-        } else if t == status && r.key != NO_KEY {
+        } else if t == status {
+            // Statuses other than Running carry NO_KEY, which no goal has.
             if let Some(&origin) = goal_origin.get(&r.key) {
                 stages[5].entry(origin).or_insert(r.publish_ns);
             }
@@ -289,7 +290,7 @@ pub fn profile(observed: &Observed) -> Profile {
     }
     let ipc_share = (last_stage > 0)
         .then(|| end_to_end[last_stage - 1].1)
-        .filter(|q| q.count > 0 && q.mean_ns > 0.0)
+        .filter(|q| q.mean_ns > 0.0)
         .map(|q| ipc_sum / q.mean_ns);
     // The topics the chain's stages are read from: the known ones up to the setpoints,
     // labels aside.
@@ -599,6 +600,7 @@ mod tests {
         assert_near(e2e[MotionGoalTopic::NAME].summary.max_ns, 50 * MS);
         assert_eq!(p.lost_on_chain, 2);
         assert_eq!(p.ipc_share, None);
+        assert!((p.window_s - 2.0).abs() < 1e-9, "{}", p.window_s);
         let text = p.to_string();
         assert!(
             text.contains("perception/cloud → perception/parts [segmenter]"),
@@ -651,6 +653,11 @@ mod tests {
         );
         o.health
             .insert("policy".into(), vec![health(1, true), health(1, false)]);
+        // A node that received nothing on its input in the window adds no hop to the share.
+        let mut idle = stats(&[], &[]);
+        idle.node = "segmenter".into();
+        idle.stages[1].topic = CloudTopic::NAME.into();
+        o.stats.push(idle);
         let p = profile(&o);
         let sensor = p.nodes.iter().find(|n| n.node == "sensor").unwrap();
         assert_eq!(sensor.intervals, 2);
@@ -664,6 +671,11 @@ mod tests {
         let share = p.ipc_share.unwrap();
         assert!((share - 0.2 / 5.5).abs() < 1e-3, "{share}");
         assert_eq!(p.ipc_hops, vec![format!("{} → sensor", DepthTopic::NAME)]);
+
+        // Receive stats but no frame through the chain: no share (not a division by zero).
+        let mut no_frames = o.clone();
+        no_frames.records.clear();
+        assert_eq!(profile(&no_frames).ipc_share, None);
     }
 
     #[test]
@@ -690,7 +702,7 @@ mod tests {
         assert!(
             topic_rows(&empty)
                 .iter()
-                .all(|r| r.rate_hz == 0.0 && r.mean_bytes == 0.0)
+                .all(|r| r.rate_hz == 0.0 && r.mean_bytes == 0.0 && r.bandwidth_bytes_per_s == 0.0)
         );
     }
 }
