@@ -1,7 +1,8 @@
 //! Record and replay: `parta record` on the launched main graph writes an MCAP file that the
 //! `mcap` crate reads back with the expected channels and schemas; `launch/replay.toml` swaps
 //! the sim for `parta-replay` on that file, and perception on the replay reproduces the live
-//! run's clouds, parts and affordance bit for bit, for every frame both runs processed.
+//! run's clouds, parts and affordance bit for bit, for every frame both runs processed; and
+//! `parta driver-check` passes for the replay driver on that file.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -185,6 +186,33 @@ fn replay_of_a_recording_reproduces_live_perception_bit_for_bit() {
     for (what, n) in ["clouds", "parts", "affordance"].iter().zip(compared) {
         assert!(n >= 10, "only {n} {what} seen in both runs");
     }
+
+    // The replay driver keeps the driver contract; it follows no setpoints (a recording cannot
+    // be pushed), and its states come at the recorded run's rate: a lockstep run's idle
+    // heartbeat is 10 Hz, so the realtime 50 Hz floor (for drivers a trajectory follows) is
+    // lowered to what a sensor-only driver owes its peers.
+    let out = Command::new(binary("parta"))
+        .args(["driver-check", "--min-state-hz", "5", "--launch"])
+        .arg(&replay_file)
+        .current_dir(parta_e2e::workspace_root())
+        .output()
+        .expect("parta driver-check");
+    let report = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "driver-check of the replay:\n{report}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for rule in ["services", "schema-version", "payload", "rates", "stamps"] {
+        assert!(
+            report
+                .lines()
+                .any(|l| l.starts_with("ok ") && l.split_whitespace().nth(1) == Some(rule)),
+            "{rule}:\n{report}"
+        );
+    }
+    assert!(report.contains("skip  follows-setpoints"), "{report}");
+
     for f in [&live, &replayed] {
         let _ = std::fs::remove_file(f);
     }

@@ -6,6 +6,7 @@ pub mod bench_ipc;
 mod bench_model;
 mod bench_trajectory;
 mod chart;
+mod driver_check_cmd;
 mod episodes;
 mod evaluate;
 pub mod graph_rules;
@@ -53,6 +54,9 @@ enum Command {
     Profile(inspect::ProfileArgs),
     /// Record a running graph to an MCAP file (Foxglove schemas beside the exact wire bytes).
     Record(inspect::RecordArgs),
+    /// Check the driver of a launch file against the driver contract: services, schema,
+    /// payloads, rates, stamps, following setpoints, holding when they stop.
+    DriverCheck(driver_check_cmd::DriverCheckArgs),
     /// Remove the shared memory and files that dead parta processes left (a SIGKILLed
     /// launcher's graph, a crashed node); live graphs are not touched.
     Clean,
@@ -142,6 +146,7 @@ pub fn main() -> ExitCode {
         Command::Nodes(args) => inspect::run_nodes(args),
         Command::Profile(args) => inspect::run_profile(args),
         Command::Record(args) => inspect::run_record(args),
+        Command::DriverCheck(args) => driver_check_cmd::run(args),
         Command::Probe { node } => probe::run(node),
         Command::Render(args) => render::run(args),
         Command::Collect(args) => parta_collect::cli::run_collect(&args),

@@ -6,11 +6,13 @@
 //! event-driven, reading in place) and keeps each message's stamps and every node's `stats`
 //! and `health`; [`report`] turns that into per-topic rates and the latency profile of the
 //! chain camera frame → cloud → parts → affordance → goal → first setpoint, per hop and end
-//! to end, beside each node's own compute and receive histograms.
+//! to end, beside each node's own compute and receive histograms; [`driver_check`] checks a
+//! running driver against the driver contract.
 
 #![warn(missing_docs)]
 
 pub mod discover;
+pub mod driver_check;
 pub mod report;
 pub mod topics;
 pub mod watch;

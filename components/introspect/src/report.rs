@@ -9,7 +9,7 @@ use parta_schemas::StageKind;
 use parta_schemas::Topic;
 use parta_schemas::topics::*;
 
-use crate::topics::{NO_KEY, Record, topic_index};
+use crate::topics::{Record, topic_index};
 use crate::watch::Observed;
 
 fn histogram() -> Histogram<u64> {
@@ -490,6 +490,7 @@ pub fn format_topics(namespace: &str, window_s: f64, rows: &[TopicRow]) -> Strin
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::topics::NO_KEY;
     use crate::watch::{NodeHealth, NodeStats, TopicPorts};
     use parta_runtime::stats::DecodedStage;
 

@@ -15,15 +15,18 @@
 
 #![warn(missing_docs)]
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+use parta_driver::{
+    Advance, DeviceError, Driver, DriverError, DriverSpec, Frame, RunOptions, StateSample,
+};
 use parta_record::raw;
 use parta_record::reader::Recording;
-use parta_runtime::{Publisher, Runtime, RuntimeError, now_ns};
+use parta_runtime::{Runtime, now_ns};
 use parta_schemas::topics::{DepthTopic, LabelTopic, RobotStateTopic};
-use parta_schemas::{Stamped, Topic};
+use parta_schemas::{RobotSetpoint, Topic};
 use tracing::{info, warn};
 
 /// Settings of `parta-replay` (`[node.settings]`).
@@ -83,13 +86,11 @@ pub enum ReplayError {
     /// The recording could not be read.
     #[error("{0}")]
     Recording(#[from] parta_record::RecordError),
-    /// A port could not be created.
+    /// The driver loop failed.
     #[error(transparent)]
-    Runtime(#[from] RuntimeError),
-    /// The recording holds no driver message.
-    #[error(
-        "{0}: no camera/depth, camera/labels or robot/state messages (record them with `parta record`)"
-    )]
+    Driver(#[from] DriverError),
+    /// The recording holds no camera frame.
+    #[error("{0}: no camera/depth messages (record them with `parta record`)")]
     Empty(String),
     /// A recorded message is not valid for its topic.
     #[error("{file}: {topic} message at {log_time_ns}: {detail}")]
@@ -108,142 +109,299 @@ pub enum ReplayError {
 /// What a replay did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ReplaySummary {
-    /// Messages published.
-    pub published: u64,
+    /// Depth frames published.
+    pub frames: u64,
+    /// Robot states published.
+    pub states: u64,
+    /// Robot states that came due in the same cycle as a newer one and were passed over (the
+    /// newest state wins, as on a live driver).
+    pub states_passed_over: u64,
+    /// Depth frames whose recorded labels were missing (published with no part labelled).
+    pub frames_without_labels: u64,
     /// Messages of topics a driver does not publish (perception, commands), not replayed.
     pub skipped: u64,
-    /// Wall time, s.
-    pub seconds: f64,
 }
 
-fn republish<T: Topic>(
-    publisher: &mut Publisher<T>,
-    bytes: &[u8],
-    origin_shift_ns: i128,
-) -> Result<(), String> {
-    let (header, items) = raw::decode::<T>(bytes).map_err(|e| e.to_string())?;
-    let origin = header.message().origin_stamp_ns as i128 + origin_shift_ns;
-    publisher
-        .publish_copy(header, &items, origin.max(0) as u64)
-        .map(|_| ())
-        .map_err(|e| e.to_string())
+/// A recording as a [`Driver`]: a realtime driver without a robot (setpoints are ignored).
+pub struct ReplayDriver {
+    file: String,
+    recording: Recording,
+    /// Indices into the recording's messages, driver topics only, in log order.
+    driver_messages: Vec<usize>,
+    rate: f64,
+    width: u32,
+    height: u32,
+    labels: bool,
+    first_log_ns: u64,
+    /// The smallest (log time − origin stamp) of the driver's messages, ns.
+    log_minus_origin_ns: i128,
+    /// Replay's monotonic clock minus the recording's, ns: added to every origin stamp.
+    /// When the replay started, this host's CLOCK_MONOTONIC ns.
+    replay_start_ns: Option<i128>,
+    cursor: usize,
+    pending_depth: VecDeque<usize>,
+    pending_labels: VecDeque<usize>,
+    pending_state: VecDeque<usize>,
+    summary: ReplaySummary,
 }
 
-/// Plays `settings.file` until its end (or until `stop` is set, or SIGINT/SIGTERM).
-pub fn run(
-    rt: &Runtime,
-    settings: &ReplaySettings,
-    stop: Option<&AtomicBool>,
-) -> Result<ReplaySummary, ReplayError> {
-    let file = settings.file.display().to_string();
-    let recording = Recording::open(&settings.file)?;
-    let driver_topics = [DepthTopic::NAME, LabelTopic::NAME, RobotStateTopic::NAME];
-    let messages: Vec<_> = recording
-        .messages
-        .iter()
-        .filter(|m| driver_topics.contains(&m.topic.as_str()))
-        .collect();
-    let skipped = (recording.messages.len() - messages.len()) as u64;
-    let Some(first) = messages.first() else {
-        return Err(ReplayError::Empty(file));
-    };
-    let has = |topic: &str| messages.iter().any(|m| m.topic == topic);
-    let mut depth = rt
-        .publisher::<DepthTopic>()
-        .max_len(settings.max_depth_pixels)
-        .create()?;
-    let mut labels = if has(LabelTopic::NAME) {
-        Some(
-            rt.publisher::<LabelTopic>()
-                .max_len(settings.max_depth_pixels)
-                .create()?,
-        )
-    } else {
-        None
-    };
-    let mut state = rt.publisher::<RobotStateTopic>().create()?;
-    let mut monitor =
-        parta_runtime::DeadlineMonitor::new(Some(parta_runtime::HealthReporter::new(rt)?));
-    let stopped = || {
-        parta_runtime::termination_requested() || stop.is_some_and(|s| s.load(Ordering::Relaxed))
-    };
-
-    let waited = Instant::now();
-    while depth.subscriber_count() < settings.wait_for_subscribers
-        && waited.elapsed().as_secs_f64() < settings.wait_for_subscribers_s
-        && !stopped()
-    {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    info!(
-        file,
-        messages = messages.len(),
-        skipped,
-        subscribers = depth.subscriber_count(),
-        rate = settings.rate,
-        "replay starts"
-    );
-    // The recording's log times are Unix ns of its publish stamps; its origin stamps are
-    // CLOCK_MONOTONIC of the recording host. One shift for all keeps their spacing.
-    let start_wall = Instant::now();
-    let start_mono = now_ns();
-    let first_origin = match first.topic.as_str() {
-        DepthTopic::NAME => {
-            raw::decode::<DepthTopic>(&first.bytes).map(|(h, _)| h.message.origin_stamp_ns)
-        }
-        LabelTopic::NAME => {
-            raw::decode::<LabelTopic>(&first.bytes).map(|(h, _)| h.message.origin_stamp_ns)
-        }
-        _ => raw::decode::<RobotStateTopic>(&first.bytes).map(|(h, _)| h.message.origin_stamp_ns),
-    }
-    .map_err(|e| ReplayError::Message {
-        file: file.clone(),
-        topic: first.topic.clone(),
-        log_time_ns: first.log_time_ns,
-        detail: e.to_string(),
-    })?;
-    let origin_shift_ns = start_mono as i128 - first_origin as i128;
-    let mut summary = ReplaySummary {
-        skipped,
-        ..Default::default()
-    };
-    for m in &messages {
-        let due = Duration::from_nanos(
-            ((m.log_time_ns - first.log_time_ns) as f64 / settings.rate) as u64,
-        );
-        loop {
-            if stopped() {
-                summary.seconds = start_wall.elapsed().as_secs_f64();
-                return Ok(summary);
-            }
-            let left = due.saturating_sub(start_wall.elapsed());
-            if left.is_zero() {
-                break;
-            }
-            std::thread::sleep(left.min(Duration::from_millis(20)));
-        }
-        let sent = match m.topic.as_str() {
-            DepthTopic::NAME => republish(&mut depth, &m.bytes, origin_shift_ns),
-            LabelTopic::NAME => match &mut labels {
-                Some(p) => republish(p, &m.bytes, origin_shift_ns),
-                None => Ok(()),
-            },
-            _ => republish(&mut state, &m.bytes, origin_shift_ns),
-        };
-        sent.map_err(|detail| ReplayError::Message {
+impl ReplayDriver {
+    /// Opens `settings.file` and reads what it holds.
+    pub fn open(settings: &ReplaySettings) -> Result<Self, ReplayError> {
+        let file = settings.file.display().to_string();
+        let recording = Recording::open(&settings.file)?;
+        let driver_topics = [DepthTopic::NAME, LabelTopic::NAME, RobotStateTopic::NAME];
+        let driver_messages: Vec<usize> = (0..recording.messages.len())
+            .filter(|&i| driver_topics.contains(&recording.messages[i].topic.as_str()))
+            .collect();
+        let skipped = (recording.messages.len() - driver_messages.len()) as u64;
+        let first_depth = driver_messages
+            .iter()
+            .map(|&i| &recording.messages[i])
+            .find(|m| m.topic == DepthTopic::NAME)
+            .ok_or_else(|| ReplayError::Empty(file.clone()))?;
+        let bad = |m: &parta_record::reader::RawMessage, detail: String| ReplayError::Message {
             file: file.clone(),
             topic: m.topic.clone(),
             log_time_ns: m.log_time_ns,
             detail,
-        })?;
-        summary.published += 1;
-        monitor.heartbeat_every(Duration::from_secs(1));
+        };
+        let (depth_header, _) = raw::decode::<DepthTopic>(&first_depth.bytes)
+            .map_err(|e| bad(first_depth, e.to_string()))?;
+        let pixels = depth_header.width as usize * depth_header.height as usize;
+        if pixels > settings.max_depth_pixels {
+            return Err(bad(
+                first_depth,
+                format!(
+                    "a {}×{} frame is larger than max_depth_pixels = {}",
+                    depth_header.width, depth_header.height, settings.max_depth_pixels
+                ),
+            ));
+        }
+        let first = &recording.messages[driver_messages[0]];
+        // Log times are the recording host's Unix time of each publish, origin stamps its
+        // CLOCK_MONOTONIC: the smallest (log − origin) over the driver's messages converts
+        // one into the other (the clock offset plus the fastest message's latency), so no
+        // replayed origin stamp lands after its message is published again.
+        let mut log_minus_origin_ns = i128::MAX;
+        for &i in &driver_messages {
+            let m = &recording.messages[i];
+            let origin = origin_of(&m.bytes).map_err(|e| bad(m, e))?;
+            log_minus_origin_ns = log_minus_origin_ns.min(m.log_time_ns as i128 - origin as i128);
+        }
+        let labels = driver_messages
+            .iter()
+            .any(|&i| recording.messages[i].topic == LabelTopic::NAME);
+        Ok(Self {
+            first_log_ns: first.log_time_ns,
+            log_minus_origin_ns,
+            file,
+            driver_messages,
+            rate: settings.rate,
+            width: depth_header.width,
+            height: depth_header.height,
+            labels,
+            replay_start_ns: None,
+            cursor: 0,
+            pending_depth: VecDeque::new(),
+            pending_labels: VecDeque::new(),
+            pending_state: VecDeque::new(),
+            summary: ReplaySummary {
+                skipped,
+                ..Default::default()
+            },
+            recording,
+        })
     }
-    if summary.published == 0 {
-        warn!(file, "nothing published");
+
+    /// What the replay has done so far.
+    pub fn summary(&self) -> &ReplaySummary {
+        &self.summary
     }
-    summary.seconds = start_wall.elapsed().as_secs_f64();
-    Ok(summary)
+
+    fn error(&self, index: usize, detail: String) -> DeviceError {
+        let m = &self.recording.messages[index];
+        ReplayError::Message {
+            file: self.file.clone(),
+            topic: m.topic.clone(),
+            log_time_ns: m.log_time_ns,
+            detail,
+        }
+        .into()
+    }
+
+    /// A recorded origin stamp on this host's clock: on the replay's timeline (log times
+    /// relative to the first, at `rate`), where it is never after its message's release.
+    fn shifted(&self, origin_ns: u64) -> u64 {
+        let Some(start) = self.replay_start_ns else {
+            return origin_ns;
+        };
+        let on_log_clock = origin_ns as i128 + self.log_minus_origin_ns - self.first_log_ns as i128;
+        (start + (on_log_clock as f64 / self.rate) as i128).max(0) as u64
+    }
+}
+
+/// The origin stamp of a recorded driver message, read in place: every topic's header begins
+/// with its `MessageHeader` (the payload is validated when the message is replayed).
+fn origin_of(bytes: &[u8]) -> Result<u64, String> {
+    let at = std::mem::offset_of!(parta_schemas::MessageHeader, origin_stamp_ns);
+    bytes
+        .get(at..at + 8)
+        .map(|b| u64::from_ne_bytes(b.try_into().expect("8 bytes")))
+        .ok_or_else(|| format!("{} bytes, too short for a message header", bytes.len()))
+}
+
+impl Driver for ReplayDriver {
+    fn spec(&self) -> DriverSpec {
+        DriverSpec {
+            width: self.width,
+            height: self.height,
+            labels: self.labels,
+            cycle: CYCLE,
+            cycle_subject: "replay cycle",
+            lockstep: false,
+            heartbeat: Duration::from_secs(1),
+            // A recording cannot be pushed: nothing subscribes to robot/setpoint.
+            actuated: false,
+            setpoint_timeout: Duration::ZERO,
+        }
+    }
+
+    fn apply(&mut self, _setpoint: &RobotSetpoint) -> Result<(), DeviceError> {
+        // A recording cannot be pushed.
+        Ok(())
+    }
+
+    fn advance(&mut self, since_start: Duration) -> Result<Advance, DeviceError> {
+        if self.replay_start_ns.is_none() {
+            self.replay_start_ns = Some(now_ns() as i128 - since_start.as_nanos() as i128);
+            info!(
+                file = self.file,
+                messages = self.driver_messages.len(),
+                skipped = self.summary.skipped,
+                rate = self.rate,
+                "replay starts"
+            );
+        }
+        let replay_ns = since_start.as_nanos() as f64 * self.rate;
+        while let Some(&index) = self.driver_messages.get(self.cursor) {
+            let m = &self.recording.messages[index];
+            if (m.log_time_ns.saturating_sub(self.first_log_ns)) as f64 > replay_ns {
+                break;
+            }
+            match m.topic.as_str() {
+                DepthTopic::NAME => self.pending_depth.push_back(index),
+                LabelTopic::NAME => self.pending_labels.push_back(index),
+                _ => self.pending_state.push_back(index),
+            }
+            self.cursor += 1;
+        }
+        Ok(Advance::OnTime)
+    }
+
+    fn frame_due(&mut self) -> bool {
+        !self.pending_depth.is_empty()
+    }
+
+    fn capture(
+        &mut self,
+        depth: &mut [f32],
+        labels: Option<&mut [u16]>,
+    ) -> Result<Frame, DeviceError> {
+        let index = self
+            .pending_depth
+            .pop_front()
+            .ok_or("capture without a due frame")?;
+        let (header, items) = raw::decode::<DepthTopic>(&self.recording.messages[index].bytes)
+            .map_err(|e| self.error(index, e.to_string()))?;
+        if items.len() != depth.len() {
+            return Err(self.error(
+                index,
+                format!(
+                    "{} pixels, but the recording's first frame has {}",
+                    items.len(),
+                    depth.len()
+                ),
+            ));
+        }
+        depth.copy_from_slice(&items);
+        let origin = header.message.origin_stamp_ns;
+        if let Some(labels) = labels {
+            // The recorded labels of this frame carry its origin stamp; older ones belong to
+            // frames the recorder missed.
+            let mut found = false;
+            while let Some(&l) = self.pending_labels.front() {
+                let (label_header, label_items) =
+                    raw::decode::<LabelTopic>(&self.recording.messages[l].bytes)
+                        .map_err(|e| self.error(l, e.to_string()))?;
+                if label_header.message.origin_stamp_ns > origin {
+                    break;
+                }
+                self.pending_labels.pop_front();
+                if label_header.message.origin_stamp_ns == origin
+                    && label_items.len() == labels.len()
+                {
+                    labels.copy_from_slice(&label_items);
+                    found = true;
+                    break;
+                }
+            }
+            if !found {
+                labels.fill(0);
+                self.summary.frames_without_labels += 1;
+            }
+        }
+        self.summary.frames += 1;
+        Ok(Frame {
+            header,
+            exposure_ns: self.shifted(origin),
+        })
+    }
+
+    fn state(&mut self) -> Result<Option<StateSample>, DeviceError> {
+        let Some(index) = self.pending_state.pop_back() else {
+            return Ok(None);
+        };
+        self.summary.states_passed_over += self.pending_state.len() as u64;
+        self.pending_state.clear();
+        let (header, items) = raw::decode::<RobotStateTopic>(&self.recording.messages[index].bytes)
+            .map_err(|e| self.error(index, e.to_string()))?;
+        let state = *items
+            .first()
+            .ok_or_else(|| self.error(index, "no state in the message".into()))?;
+        self.summary.states += 1;
+        Ok(Some(StateSample {
+            state,
+            origin_ns: self.shifted(header.message.origin_stamp_ns),
+        }))
+    }
+
+    fn driver_time_ns(&self) -> u64 {
+        0
+    }
+
+    fn finished(&self) -> bool {
+        self.cursor == self.driver_messages.len()
+            && self.pending_depth.is_empty()
+            && self.pending_state.is_empty()
+    }
+}
+
+/// How often the replay looks for messages that came due: its timing resolution.
+const CYCLE: Duration = Duration::from_millis(1);
+
+/// Plays `settings.file` until its end (or SIGINT/SIGTERM).
+pub fn run(rt: &Runtime, settings: &ReplaySettings) -> Result<ReplaySummary, ReplayError> {
+    let mut replay = ReplayDriver::open(settings)?;
+    let options = RunOptions {
+        wait_for_subscribers: settings.wait_for_subscribers,
+        wait_for: Duration::from_secs_f64(settings.wait_for_subscribers_s),
+    };
+    parta_driver::run(rt, &mut replay, &options)?;
+    if replay.summary.frames == 0 {
+        warn!(file = replay.file, "no frame published");
+    }
+    Ok(replay.summary)
 }
 
 #[cfg(test)]
@@ -283,7 +441,7 @@ mod tests {
             file: "/nonexistent/run.mcap".into(),
             ..Default::default()
         };
-        let err = run(&rt, &settings, None).unwrap_err().to_string();
+        let err = run(&rt, &settings).unwrap_err().to_string();
         assert!(err.contains("/nonexistent/run.mcap"), "{err}");
     }
 }

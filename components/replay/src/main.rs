@@ -8,11 +8,13 @@ static ALLOCATOR: parta_runtime::heap::Counting<std::alloc::System> =
 
 fn main() -> std::process::ExitCode {
     parta_runtime::node_main("replay", |rt, settings| {
-        parta_replay::run(rt, &settings, None).map(|summary| {
+        parta_replay::run(rt, &settings).map(|summary| {
             tracing::info!(
-                published = summary.published,
-                skipped_topics = summary.skipped,
-                seconds = summary.seconds,
+                frames = summary.frames,
+                states = summary.states,
+                states_passed_over = summary.states_passed_over,
+                frames_without_labels = summary.frames_without_labels,
+                skipped_messages = summary.skipped,
                 "replay done"
             );
             std::process::ExitCode::SUCCESS

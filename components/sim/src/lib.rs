@@ -1,8 +1,9 @@
 //! # parta-sim
 //!
 //! The physics process and the reference implementation of the driver contract
-//! (`docs/driver-contract.md`): it publishes `camera/depth` (+ `camera/labels`), `robot/state`
-//! and `sim/object_state`, and follows `robot/setpoint`.
+//! (`docs/driver-contract.md`): a [`Driver`] (`parta-driver`) that publishes `camera/depth`
+//! (+ `camera/labels`), `robot/state` and its own `sim/object_state`, and follows
+//! `robot/setpoint`.
 //!
 //! Two clocks, the graph's ([`GraphClock`](parta_schemas::GraphClock), `[graph] clock` in the
 //! launch file):
@@ -27,21 +28,19 @@
 mod convert;
 mod scene;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use parta_runtime::{
-    CallbackProgression, DeadlineMonitor, EventLoop, HealthReporter, Publisher, ReceiveError,
-    Runtime, RuntimeError, SendError, Stopped, Subscriber, now_ns,
+use parta_driver::{
+    Advance, DeviceError, Driver, DriverError, DriverSpec, Frame, RunOptions, StateSample,
 };
-use parta_schemas::topics::{
-    DepthTopic, LabelTopic, ObjectStateTopic, RobotSetpointTopic, RobotStateTopic,
-};
+use parta_runtime::{Publisher, Runtime, RuntimeError, SendError, Stopped, now_ns};
+use parta_schemas::topics::ObjectStateTopic;
 use parta_schemas::{
-    DepthFrameHeader, GraphClock, Intrinsics as WireIntrinsics, JointKind as WireJointKind,
-    LabelFrameHeader, ObjectStateHeader, PartJointState, PlainHeader, RobotSetpoint, RobotState,
+    DepthFrameHeader, Intrinsics as WireIntrinsics, JointKind as WireJointKind, ObjectStateHeader,
+    PartJointState, RobotSetpoint, RobotState,
 };
 use parta_world::{Camera, JointKind, World, WorldError};
-use tracing::{info, warn};
+use tracing::info;
 
 pub use convert::{pose_from_wire, pose_to_wire};
 pub use scene::{CameraSettings, ObjectSettings, Scene, SimSettings};
@@ -66,9 +65,9 @@ pub enum SimError {
     /// Publishing failed.
     #[error(transparent)]
     Send(#[from] SendError),
-    /// Receiving failed (other than an invalid message, which is dropped and counted).
+    /// The driver loop failed.
     #[error(transparent)]
-    Receive(#[from] ReceiveError),
+    Driver(#[from] DriverError),
 }
 
 /// Runs the sim process: settings from the launcher, until SIGINT/SIGTERM.
@@ -88,34 +87,30 @@ pub fn run_node(rt: &Runtime, settings: &SimSettings) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Publishers and the world: what one sim step touches.
-struct Core {
+/// The sim as a [`Driver`]: the world, its camera, and the sim's own `sim/object_state`.
+pub struct SimDriver {
     scene: Scene,
-    depth: Publisher<DepthTopic>,
-    labels: Option<Publisher<LabelTopic>>,
-    state: Publisher<RobotStateTopic>,
     object_state: Publisher<ObjectStateTopic>,
+    publish_labels: bool,
     steps: u64,
     dt: f64,
+    steps_per_setpoint: u64,
+    max_catch_up_steps: u64,
+    heartbeat: Duration,
+    setpoint_timeout: Duration,
+    /// Realtime: physics steps given up on to re-anchor the clock after falling too far behind.
+    skipped_steps: u64,
     camera_period_steps: u64,
     next_frame_step: u64,
-    /// Step count at the last published frame.
-    last_frame_step: Option<u64>,
     previous_positions: Vec<f64>,
     joint_states: Vec<PartJointState>,
     label_scratch: Vec<u16>,
 }
 
-impl Core {
-    fn new(rt: &Runtime, settings: &SimSettings, scene: Scene) -> Result<Self, SimError> {
-        let pixels = settings.camera.width as usize * settings.camera.height as usize;
-        let depth = rt.publisher::<DepthTopic>().max_len(pixels).create()?;
-        let labels = if settings.publish_labels {
-            Some(rt.publisher::<LabelTopic>().max_len(pixels).create()?)
-        } else {
-            None
-        };
-        let state = rt.publisher::<RobotStateTopic>().create()?;
+impl SimDriver {
+    /// The sim of `scene` with `settings`, publishing `sim/object_state` on `rt`.
+    pub fn new(rt: &Runtime, settings: &SimSettings, scene: Scene) -> Result<Self, SimError> {
+        settings.validate()?;
         let object_state = rt.publisher::<ObjectStateTopic>().create()?;
         let dt = 1.0 / settings.physics_hz;
         let camera_period_steps =
@@ -124,15 +119,17 @@ impl Core {
         let previous_positions = joint_states.iter().map(|j| j.position).collect();
         Ok(Self {
             scene,
-            depth,
-            labels,
-            state,
             object_state,
+            publish_labels: settings.publish_labels,
             steps: 0,
             dt,
+            steps_per_setpoint: u64::from(settings.steps_per_setpoint.max(1)),
+            max_catch_up_steps: u64::from(settings.max_catch_up_steps.max(1)),
+            heartbeat: Duration::from_millis(settings.heartbeat_ms.max(1)),
+            setpoint_timeout: Duration::from_millis(settings.setpoint_timeout_ms),
+            skipped_steps: 0,
             camera_period_steps,
             next_frame_step: 0,
-            last_frame_step: None,
             previous_positions,
             joint_states,
             label_scratch: Vec::new(),
@@ -142,92 +139,106 @@ impl Core {
     fn sim_time_ns(&self) -> u64 {
         sim_time_ns(self.steps, self.dt)
     }
+}
 
-    fn apply(&mut self, setpoint: &RobotSetpoint) {
-        apply_setpoint(&mut self.scene.world, setpoint);
-    }
-
-    fn step(&mut self) {
-        self.scene.world.step();
-        self.steps += 1;
-    }
-
-    /// Publishes a camera frame (labels first, then depth) if one is due or `force`d.
-    fn publish_frame_if_due(&mut self, force: bool) -> Result<(), SimError> {
-        if !force && self.steps < self.next_frame_step {
-            return Ok(());
-        }
-        self.next_frame_step = self.steps + self.camera_period_steps;
-        self.publish_frame()
-    }
-
-    /// Lockstep: gives a subscriber that connected since the last frame (a sensor restarted
-    /// while the scene is frozen) that frame; labels first, as in [`Self::publish_frame`].
-    fn serve_late_subscribers(&mut self) {
-        if let Some(labels) = &mut self.labels {
-            labels.serve_late_subscribers();
-        }
-        self.depth.serve_late_subscribers();
-    }
-
-    /// Lockstep idle: publishes a frame of the current state unless the last frame already
-    /// shows it, without moving the periodic schedule.
-    fn publish_frame_if_stale(&mut self) -> Result<(), SimError> {
-        if self.last_frame_step == Some(self.steps) {
-            return Ok(());
-        }
-        self.publish_frame()
-    }
-
-    fn publish_frame(&mut self) -> Result<(), SimError> {
-        self.last_frame_step = Some(self.steps);
+impl Driver for SimDriver {
+    fn spec(&self) -> DriverSpec {
         let k = self.scene.camera.intrinsics;
-        let pixels = k.width as usize * k.height as usize;
-        let exposure = now_ns();
-        let sim_time_ns = self.sim_time_ns();
-        let mut depth = self.depth.loan(pixels)?;
-        match &mut self.labels {
-            Some(label_publisher) => {
-                let mut labels = label_publisher.loan(pixels)?;
-                self.scene.camera.render_into(
-                    &self.scene.world,
-                    depth.payload_mut(),
-                    labels.payload_mut(),
-                );
-                *labels.user_header_mut() = LabelFrameHeader {
-                    width: k.width,
-                    height: k.height,
-                    ..Default::default()
-                };
-                label_publisher.send(labels, exposure)?;
-            }
-            None => {
-                // The ray caster produces labels anyway; without a publisher they go nowhere.
-                self.label_scratch.resize(pixels, 0);
-                self.scene.camera.render_into(
-                    &self.scene.world,
-                    depth.payload_mut(),
-                    &mut self.label_scratch,
-                );
-            }
+        DriverSpec {
+            width: k.width,
+            height: k.height,
+            labels: self.publish_labels,
+            cycle: Duration::from_secs_f64(self.dt),
+            cycle_subject: "physics step",
+            lockstep: true,
+            heartbeat: self.heartbeat,
+            actuated: true,
+            setpoint_timeout: self.setpoint_timeout,
         }
-        *depth.user_header_mut() = depth_header(&self.scene.camera, sim_time_ns);
-        if tracing::enabled!(tracing::Level::DEBUG) {
-            // A fingerprint of the rendered frame: two runs that should see the same scene can
-            // be compared frame by frame from their logs.
-            let hash = depth
-                .payload()
-                .iter()
-                .fold(0xcbf2_9ce4_8422_2325u64, |h, d| {
-                    (h ^ d.to_bits() as u64).wrapping_mul(0x0100_0000_01b3)
-                });
-            tracing::debug!(sim_time_ns, hash = format_args!("{hash:016x}"), "frame");
-        }
-        self.depth.send(depth, exposure)?;
+    }
+
+    fn apply(&mut self, setpoint: &RobotSetpoint) -> Result<(), DeviceError> {
+        apply_setpoint(&mut self.scene.world, setpoint);
         Ok(())
     }
 
-    fn publish_object_state(&mut self) -> Result<(), SimError> {
+    fn advance(&mut self, since_start: Duration) -> Result<Advance, DeviceError> {
+        let due = ((since_start.as_secs_f64() / self.dt) as u64).saturating_sub(self.skipped_steps);
+        let mut stepped = 0;
+        while self.steps < due && stepped < self.max_catch_up_steps {
+            self.scene.world.step();
+            self.steps += 1;
+            stepped += 1;
+        }
+        if self.steps < due {
+            // Too far behind to catch up (a slow render): re-anchor the clock instead of
+            // racing it.
+            self.skipped_steps += due - self.steps;
+            return Ok(Advance::Behind);
+        }
+        Ok(Advance::OnTime)
+    }
+
+    fn step(&mut self) -> Result<(), DeviceError> {
+        for _ in 0..self.steps_per_setpoint {
+            self.scene.world.step();
+            self.steps += 1;
+        }
+        Ok(())
+    }
+
+    fn frame_due(&mut self) -> bool {
+        if self.steps < self.next_frame_step {
+            return false;
+        }
+        self.next_frame_step = self.steps + self.camera_period_steps;
+        true
+    }
+
+    fn capture(
+        &mut self,
+        depth: &mut [f32],
+        labels: Option<&mut [u16]>,
+    ) -> Result<Frame, DeviceError> {
+        let exposure_ns = now_ns();
+        let labels = match labels {
+            Some(labels) => labels,
+            None => {
+                // The ray caster produces labels anyway; without a publisher they go nowhere.
+                self.label_scratch.resize(depth.len(), 0);
+                &mut self.label_scratch
+            }
+        };
+        self.scene
+            .camera
+            .render_into(&self.scene.world, depth, labels);
+        let sim_time_ns = self.sim_time_ns();
+        if tracing::enabled!(tracing::Level::DEBUG) {
+            // A fingerprint of the rendered frame: two runs that should see the same scene can
+            // be compared frame by frame from their logs.
+            let hash = depth.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, d| {
+                (h ^ d.to_bits() as u64).wrapping_mul(0x0100_0000_01b3)
+            });
+            tracing::debug!(sim_time_ns, hash = format_args!("{hash:016x}"), "frame");
+        }
+        Ok(Frame {
+            header: depth_header(&self.scene.camera, sim_time_ns),
+            exposure_ns,
+        })
+    }
+
+    fn state(&mut self) -> Result<Option<StateSample>, DeviceError> {
+        Ok(Some(StateSample {
+            state: robot_state(&self.scene.world, self.sim_time_ns()),
+            origin_ns: now_ns(),
+        }))
+    }
+
+    fn driver_time_ns(&self) -> u64 {
+        self.sim_time_ns()
+    }
+
+    fn publish_extras(&mut self) -> Result<(), DeviceError> {
         let world = &self.scene.world;
         for (state, previous) in self
             .joint_states
@@ -245,14 +256,6 @@ impl Core {
         };
         self.object_state
             .publish_copy(header, &self.joint_states, now_ns())?;
-        Ok(())
-    }
-
-    fn publish_robot_state(&mut self) -> Result<(), SimError> {
-        let state = robot_state(&self.scene.world, self.sim_time_ns());
-        let now = now_ns();
-        self.state
-            .publish_copy(PlainHeader::default(), &[state], now)?;
         Ok(())
     }
 }
@@ -330,130 +333,8 @@ fn joint_states(world: &World) -> Vec<PartJointState> {
         .collect()
 }
 
-/// How often the sim beats on `health`.
-const HEALTH_PERIOD: Duration = Duration::from_secs(1);
-
-/// Runs the sim loop on `rt` until a termination request; returns how it ended.
+/// Runs the sim on `rt` until a termination request; returns how it ended.
 pub fn run(rt: &Runtime, settings: &SimSettings, scene: Scene) -> Result<Stopped, SimError> {
-    settings.validate()?;
-    let mut core = Core::new(rt, settings, scene)?;
-    // Realtime takes the newest setpoint at its own physics tick: a polling subscriber, so the
-    // 1 kHz setpoint stream costs its publisher no wake-up syscalls. Lockstep waits for them.
-    let setpoints = match rt.clock() {
-        GraphClock::Realtime => rt.subscriber::<RobotSetpointTopic>().polling().create()?,
-        GraphClock::Lockstep => rt.subscriber::<RobotSetpointTopic>().create()?,
-    };
-    let mut monitor = DeadlineMonitor::new(Some(HealthReporter::new(rt)?));
-    let events = EventLoop::new()?;
-    let mut failure: Option<SimError> = None;
-
-    core.publish_frame_if_due(true)?;
-    core.publish_object_state()?;
-    core.publish_robot_state()?;
-
-    let stopped = match rt.clock() {
-        GraphClock::Realtime => {
-            let tick = events.every(Duration::from_secs_f64(core.dt))?;
-            let mut clock_zero = Instant::now();
-            let max_catch_up = settings.max_catch_up_steps.max(1) as u64;
-            events.run(None, |woken| {
-                if !woken.by(&tick) {
-                    return CallbackProgression::Continue;
-                }
-                monitor.heartbeat_every(HEALTH_PERIOD);
-                match newest_setpoint(&setpoints, &mut monitor) {
-                    Ok(Some(setpoint)) => core.apply(&setpoint),
-                    Ok(None) => {}
-                    Err(e) => {
-                        failure = Some(e);
-                        return CallbackProgression::Stop;
-                    }
-                }
-                let due = (clock_zero.elapsed().as_secs_f64() / core.dt) as u64;
-                let mut stepped = 0;
-                while core.steps < due && stepped < max_catch_up {
-                    core.step();
-                    stepped += 1;
-                }
-                if core.steps < due {
-                    // Too far behind to catch up: re-anchor the clock instead of racing.
-                    monitor.missed("physics step", Duration::from_secs_f64(core.dt));
-                    clock_zero += Duration::from_secs_f64((due - core.steps) as f64 * core.dt);
-                }
-                let published = core
-                    .publish_frame_if_due(false)
-                    .and_then(|_| core.publish_object_state())
-                    .and_then(|_| core.publish_robot_state());
-                if let Err(e) = published {
-                    failure = Some(e);
-                    return CallbackProgression::Stop;
-                }
-                CallbackProgression::Continue
-            })
-        }
-        GraphClock::Lockstep => {
-            let on_setpoint = events.on_message(&setpoints)?;
-            let heartbeat = events.every(Duration::from_millis(settings.heartbeat_ms.max(1)))?;
-            let mut stepped_since_heartbeat = false;
-            events.run(None, |woken| {
-                let outcome = (|| -> Result<(), SimError> {
-                    if woken.by(&on_setpoint) {
-                        while let Some(sample) = setpoints.try_next_valid(&mut monitor)? {
-                            let setpoint = sample.payload()[0];
-                            drop(sample);
-                            core.apply(&setpoint);
-                            for _ in 0..settings.steps_per_setpoint.max(1) {
-                                core.step();
-                            }
-                            core.publish_frame_if_due(false)?;
-                            core.publish_object_state()?;
-                            core.publish_robot_state()?;
-                            stepped_since_heartbeat = true;
-                        }
-                    }
-                    if woken.by(&heartbeat) {
-                        monitor.heartbeat_every(HEALTH_PERIOD);
-                        core.serve_late_subscribers();
-                        if !stepped_since_heartbeat {
-                            // Idle: repeat the state (and, before the first step, the first
-                            // frame) so peers that connected late can start. After steps, a
-                            // frame of the state the sim stopped in first, so the newest frame
-                            // shows it (a peer that froze the sim waits for that one).
-                            if core.steps == 0 {
-                                core.publish_frame_if_due(true)?;
-                            } else {
-                                core.publish_frame_if_stale()?;
-                            }
-                            core.publish_robot_state()?;
-                        }
-                        stepped_since_heartbeat = false;
-                    }
-                    Ok(())
-                })();
-                match outcome {
-                    Ok(()) => CallbackProgression::Continue,
-                    Err(e) => {
-                        failure = Some(e);
-                        CallbackProgression::Stop
-                    }
-                }
-            })
-        }
-    }?;
-    if let Some(e) = failure {
-        return Err(e);
-    }
-    if monitor.misses() > 0 {
-        warn!(misses = monitor.misses(), "sim fell behind the wall clock");
-    }
-    Ok(stopped)
-}
-
-fn newest_setpoint(
-    setpoints: &Subscriber<RobotSetpointTopic>,
-    monitor: &mut DeadlineMonitor,
-) -> Result<Option<RobotSetpoint>, SimError> {
-    Ok(setpoints
-        .try_newest_valid(monitor)?
-        .map(|sample| sample.payload()[0]))
+    let mut sim = SimDriver::new(rt, settings, scene)?;
+    Ok(parta_driver::run(rt, &mut sim, &RunOptions::default())?)
 }

@@ -108,6 +108,9 @@ pub struct SimSettings {
     /// Lockstep: while no setpoint arrives, `robot/state` is repeated this often (ms) so late
     /// peers can start.
     pub heartbeat_ms: u64,
+    /// Realtime: after this long without a `robot/setpoint` (once one came) the gripper holds
+    /// its pose and `health` reports the stop (ms).
+    pub setpoint_timeout_ms: u64,
     /// The object.
     pub object: ObjectSettings,
     /// The camera.
@@ -124,6 +127,7 @@ impl Default for SimSettings {
             steps_per_setpoint: 1,
             max_catch_up_steps: 48,
             heartbeat_ms: 100,
+            setpoint_timeout_ms: 200,
             object: ObjectSettings::default(),
             camera: CameraSettings::default(),
         }
@@ -185,6 +189,9 @@ impl SimSettings {
             .map_err(|e| invalid("camera.view", e.to_string()))?;
         if self.object.spec_file.is_some() && self.object.urdf_file.is_some() {
             return Err(invalid("object", "give spec_file or urdf_file, not both"));
+        }
+        if self.setpoint_timeout_ms == 0 {
+            return Err(invalid("setpoint_timeout_ms", "must be at least 1"));
         }
         if self.steps_per_setpoint == 0 {
             return Err(invalid("steps_per_setpoint", "must be at least 1"));
