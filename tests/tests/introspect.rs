@@ -1,4 +1,4 @@
-//! `parta topics`, `parta nodes` and `parta profile` against the launched main graph
+//! `parta topics`, `parta nodes` and `parta profile` (and its `--trace`) against the launched main graph
 //! (`launch/sim.toml`, lockstep, shipped weights): what a user sees of a running graph.
 
 use std::process::Command;
@@ -121,6 +121,7 @@ fn topics_nodes_and_profile_see_the_running_main_graph() {
     );
 
     let profile_file = parta_e2e::scratch_file("e2e-introspect", "profile.json");
+    let trace_file = parta_e2e::scratch_file("e2e-introspect", "trace.json");
     let out = Command::new(binary("parta"))
         .args([
             "profile",
@@ -131,6 +132,8 @@ fn topics_nodes_and_profile_see_the_running_main_graph() {
             "--json",
         ])
         .arg(&profile_file)
+        .arg("--trace")
+        .arg(&trace_file)
         .output()
         .expect("parta profile");
     let text = String::from_utf8_lossy(&out.stdout);
@@ -178,6 +181,53 @@ fn topics_nodes_and_profile_see_the_running_main_graph() {
     }
     let share = profile["ipc_share"].as_f64().expect("ipc share");
     assert!(share > 0.0 && share < 1.0, "{share}");
+
+    // The merged trace: a process per node, and a frame that was decided on followed by one
+    // flow id from the camera through the sensor, segmenter, affordance and policy to the
+    // trajectory's first setpoint.
+    let trace: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&trace_file).expect("trace JSON"))
+            .expect("JSON");
+    let events = trace["traceEvents"].as_array().expect("traceEvents");
+    let process = |pid: &serde_json::Value| {
+        events
+            .iter()
+            .find(|e| e["ph"] == "M" && e["name"] == "process_name" && &e["pid"] == pid)
+            .and_then(|e| e["args"]["name"].as_str())
+            .map(|n| n.split(' ').next().unwrap_or(n).to_owned())
+            .unwrap_or_default()
+    };
+    let decided = events
+        .iter()
+        .find(|e| {
+            e["ph"] == "X"
+                && e["name"] == "motion/status (goal accepted) → robot/setpoint (first after)"
+        })
+        .unwrap_or_else(|| panic!("no frame went through to a setpoint in the trace"));
+    let frame = &decided["args"]["origin_ns"];
+    let mut through: Vec<String> = events
+        .iter()
+        .filter(|e| e["ph"] == "X" && &e["args"]["origin_ns"] == frame)
+        .map(|e| process(&e["pid"]))
+        .collect();
+    through.dedup();
+    assert_eq!(
+        through,
+        [
+            "driver",
+            "sensor",
+            "segmenter",
+            "affordance",
+            "policy",
+            "trajectory"
+        ],
+        "{frame}"
+    );
+    let arrows = events
+        .iter()
+        .filter(|e| e["ph"] == "f" && &e["id"] == frame)
+        .count();
+    assert_eq!(arrows, 6, "one arrow per process boundary of frame {frame}");
 
     graph.signal(libc::SIGTERM);
     graph.finish(Duration::from_secs(30));

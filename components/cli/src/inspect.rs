@@ -40,6 +40,10 @@ pub struct ProfileArgs {
     /// Also write the profile as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Also write a Chrome / Perfetto trace of the window (one process per node, flow arrows
+    /// that follow each camera frame through every process) to this file.
+    #[arg(long)]
+    trace: Option<PathBuf>,
 }
 
 fn window(seconds: f64) -> anyhow::Result<Duration> {
@@ -247,6 +251,16 @@ pub fn run_profile(args: ProfileArgs) -> anyhow::Result<ExitCode> {
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&profile)?)
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = &args.trace {
+        let trace = parta_introspect::report::chrome_trace(&observed);
+        std::fs::write(path, serde_json::to_string(&trace)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!(
+            "trace: {} ({} frames; open in ui.perfetto.dev or chrome://tracing)",
+            path.display(),
+            trace["otherData"]["frames"]
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -238,6 +238,134 @@ fn stage_times(records: &[Record]) -> Vec<HashMap<u64, u64>> {
     stages
 }
 
+/// The driver's node, which exposes the frame and publishes `camera/depth`.
+const DRIVER_TRACK: &str = "driver";
+
+/// A Chrome / Perfetto trace (JSON object format) of a watch: one process per node, one
+/// slice per hop of every camera frame that went through it (from the upstream message's
+/// publish to the node's own publish, so receive, compute and publish), and flow arrows
+/// (`cat` `frame`, id = the frame's origin stamp) that follow each frame from its exposure
+/// through every process to the first setpoint after its goal was accepted. Slices of one
+/// hop that overlap in time (a node working on a frame while the next waits) go to separate
+/// lanes (threads), so every track nests as the viewers require. Built from the messages'
+/// own stamps: no process writes a trace for it, nothing is read from logs.
+pub fn chrome_trace(observed: &Observed) -> serde_json::Value {
+    use serde_json::json;
+    let stages = stage_times(&observed.records);
+    let mut owners: Vec<&str> = vec![DRIVER_TRACK];
+    for owner in HOP_OWNERS {
+        if !owners.contains(&owner) {
+            owners.push(owner);
+        }
+    }
+    let pid_of = |node: &str| owners.iter().position(|&o| o == node).unwrap_or(0) + 1;
+    let us = |ns: u64| ns as f64 / 1000.0;
+    let mut events = Vec::new();
+    for (i, node) in owners.iter().enumerate() {
+        let real_pid = observed
+            .health
+            .get(*node)
+            .and_then(|h| h.last())
+            .map(|h| format!(" (pid {})", h.pid))
+            .unwrap_or_default();
+        events.push(json!({"ph": "M", "name": "process_name", "pid": i + 1,
+            "args": {"name": format!("{node}{real_pid}")}}));
+        events.push(
+            json!({"ph": "M", "name": "process_sort_index", "pid": i + 1,
+            "args": {"sort_index": i}}),
+        );
+    }
+    // Segments of a frame's path: (node, name, start, end), the first the exposure-to-publish
+    // of the camera frame, then one per hop.
+    let mut frames: Vec<u64> = stages[0].keys().copied().collect();
+    frames.sort_unstable();
+    let mut segments: Vec<Vec<(usize, String, u64, u64)>> = Vec::new();
+    for &origin in &frames {
+        let mut path = vec![(
+            0,
+            format!("expose + capture → {}", CHAIN[0]),
+            origin,
+            stages[0][&origin],
+        )];
+        for hop in 0..HOP_OWNERS.len() {
+            let (Some(&from), Some(&to)) = (stages[hop].get(&origin), stages[hop + 1].get(&origin))
+            else {
+                break;
+            };
+            path.push((
+                pid_of(HOP_OWNERS[hop]) - 1,
+                format!("{} → {}", CHAIN[hop], CHAIN[hop + 1]),
+                from,
+                to.max(from),
+            ));
+        }
+        segments.push(path);
+    }
+    // Lanes: per (node, segment name), the end of the last slice in each lane.
+    let mut lanes: HashMap<(usize, String), Vec<u64>> = HashMap::new();
+    let mut next_tid: HashMap<usize, usize> = HashMap::new();
+    let mut tids: HashMap<(usize, String, usize), usize> = HashMap::new();
+    let mut placed: Vec<Vec<(usize, usize)>> = Vec::new();
+    let mut order: Vec<(u64, usize, usize)> = Vec::new();
+    for (f, path) in segments.iter().enumerate() {
+        for (k, seg) in path.iter().enumerate() {
+            order.push((seg.2, f, k));
+        }
+        placed.push(vec![(0, 0); path.len()]);
+    }
+    order.sort_unstable();
+    for (_, f, k) in order {
+        let (node, name, start, end) = &segments[f][k];
+        let ends = lanes.entry((*node, name.clone())).or_default();
+        let lane = match ends.iter().position(|&e| e <= *start) {
+            Some(lane) => lane,
+            None => {
+                ends.push(0);
+                ends.len() - 1
+            }
+        };
+        ends[lane] = *end;
+        let tid = *tids.entry((*node, name.clone(), lane)).or_insert_with(|| {
+            let t = next_tid.entry(*node).or_insert(0);
+            *t += 1;
+            *t
+        });
+        placed[f][k] = (*node + 1, tid);
+    }
+    for ((node, name, lane), tid) in &tids {
+        events.push(json!({"ph": "M", "name": "thread_name", "pid": node + 1, "tid": tid,
+            "args": {"name": if *lane == 0 { name.clone() } else { format!("{name} ({})", lane + 1) }}}));
+    }
+    for (f, path) in segments.iter().enumerate() {
+        let origin = frames[f];
+        for (k, (_, name, start, end)) in path.iter().enumerate() {
+            let (pid, tid) = placed[f][k];
+            events.push(
+                json!({"ph": "X", "name": name, "cat": "hop", "pid": pid, "tid": tid,
+                "ts": us(*start), "dur": us(end - start).max(0.001),
+                "args": {"origin_ns": origin, "latency_ms": (end - start) as f64 * 1e-6}}),
+            );
+            // The arrow leaves each slice at its end and enters the next at its start (its
+            // upstream message's publish): the same instant, one process to the next.
+            if k + 1 < path.len() {
+                // Just inside the slice's end: a flow binds to the slice enclosing it.
+                let leave = us(*start) + us(end - start) * 0.999;
+                events.push(
+                    json!({"ph": "s", "name": "frame", "cat": "frame", "id": origin,
+                    "pid": pid, "tid": tid, "ts": leave}),
+                );
+                let (next_pid, next_tid) = placed[f][k + 1];
+                events.push(
+                    json!({"ph": "f", "bp": "e", "name": "frame", "cat": "frame",
+                    "id": origin, "pid": next_pid, "tid": next_tid, "ts": us(path[k + 1].2)}),
+                );
+            }
+        }
+    }
+    json!({"traceEvents": events, "displayTimeUnit": "ms",
+        "otherData": {"namespace": observed.namespace, "frames": frames.len()}})
+}
+
 /// The profile of a watch.
 pub fn profile(observed: &Observed) -> Profile {
     let stages = stage_times(&observed.records);
@@ -608,6 +736,132 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("missed 2 chain messages"), "{text}");
+    }
+
+    /// The events of `trace` of phase `ph`.
+    fn phase<'a>(trace: &'a serde_json::Value, ph: &str) -> Vec<&'a serde_json::Value> {
+        trace["traceEvents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["ph"] == ph)
+            .collect()
+    }
+
+    #[test]
+    fn the_trace_follows_each_frame_through_every_process_with_one_flow_id() {
+        let trace = chrome_trace(&observed());
+        let slices = phase(&trace, "X");
+        // Frame 1: capture, sensor, segmenter, affordance (no decision on it); frame 2 the
+        // whole chain: capture, four hops, the goal's acceptance and the first setpoint.
+        assert_eq!(slices.len(), 4 + 7);
+        let o2 = 1_100 * MS;
+        let path: Vec<(&str, f64, f64)> = slices
+            .iter()
+            .filter(|e| e["args"]["origin_ns"] == o2)
+            .map(|e| {
+                (
+                    e["name"].as_str().unwrap(),
+                    e["ts"].as_f64().unwrap(),
+                    e["dur"].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        let us = |ms: u64| (o2 + ms * MS) as f64 / 1000.0;
+        assert_eq!(path.len(), 7);
+        assert_eq!(path[0], ("expose + capture → camera/depth", us(0), 2_000.0));
+        assert_eq!(path[1], ("camera/depth → perception/cloud", us(2), 5_000.0));
+        assert_eq!(path[4].0, "perception/affordance → motion/goal");
+        assert_eq!((path[4].1, path[4].2), (us(40), 10_000.0));
+        assert_eq!(
+            (path[6].1, path[6].2),
+            (us(52), 3_000.0),
+            "the first setpoint after"
+        );
+        // Each node is a process; the hops run on the owners' tracks.
+        let process = |name: &str| {
+            phase(&trace, "M")
+                .iter()
+                .find(|e| e["name"] == "process_name" && e["args"]["name"] == name)
+                .map(|e| e["pid"].clone())
+                .unwrap_or_else(|| panic!("no process {name}"))
+        };
+        let on = |hop: usize| {
+            slices
+                .iter()
+                .filter(|e| e["args"]["origin_ns"] == o2)
+                .nth(hop)
+                .unwrap()["pid"]
+                .clone()
+        };
+        assert_eq!(on(0), process("driver"));
+        assert_eq!(on(1), process("sensor"));
+        assert_eq!(on(4), process("policy"));
+        assert_eq!(on(5), process("trajectory"));
+        assert_eq!(on(6), process("trajectory"));
+        assert_ne!(process("sensor"), process("segmenter"));
+        // Flows: one arrow per hop boundary, each start inside its slice and each finish at
+        // the start of a slice on its track, all with the frame's origin as the id.
+        let starts = phase(&trace, "s");
+        let finishes = phase(&trace, "f");
+        assert_eq!((starts.len(), finishes.len()), (3 + 6, 3 + 6));
+        for (s, f) in starts.iter().zip(&finishes) {
+            assert_eq!(s["id"], f["id"]);
+            assert_eq!(f["bp"], "e");
+            let inside = |e: &&&serde_json::Value, ts: f64, strict_end: bool| {
+                e["pid"] == s["pid"] && e["tid"] == s["tid"] && {
+                    let (t0, d) = (e["ts"].as_f64().unwrap(), e["dur"].as_f64().unwrap());
+                    ts >= t0
+                        && if strict_end {
+                            ts < t0 + d
+                        } else {
+                            ts <= t0 + d
+                        }
+                }
+            };
+            let ts = s["ts"].as_f64().unwrap();
+            assert!(slices.iter().any(|e| inside(&e, ts, true)), "{s}");
+            let ft = f["ts"].as_f64().unwrap();
+            assert!(
+                slices.iter().any(|e| e["pid"] == f["pid"]
+                    && e["tid"] == f["tid"]
+                    && e["ts"].as_f64() == Some(ft)),
+                "{f}"
+            );
+        }
+        assert!(
+            starts
+                .iter()
+                .all(|s| s["id"] == 1_000 * MS || s["id"] == o2)
+        );
+        assert_eq!(trace["otherData"]["frames"], 2);
+    }
+
+    #[test]
+    fn overlapping_slices_of_one_hop_go_to_separate_lanes() {
+        let (o1, o2) = (1_000 * MS, 1_005 * MS);
+        let o = Observed {
+            records: vec![
+                rec(DepthTopic::NAME, o1, o1 + MS, NO_KEY),
+                rec(DepthTopic::NAME, o2, o2 + MS, NO_KEY),
+                rec(CloudTopic::NAME, o2, o2 + 10 * MS, NO_KEY),
+                rec(CloudTopic::NAME, o1, o1 + 30 * MS, NO_KEY),
+            ],
+            ..Default::default()
+        };
+        let trace = chrome_trace(&o);
+        let sensor: Vec<_> = phase(&trace, "X")
+            .into_iter()
+            .filter(|e| e["name"] == "camera/depth → perception/cloud")
+            .collect();
+        assert_eq!(sensor.len(), 2);
+        assert_eq!(sensor[0]["pid"], sensor[1]["pid"]);
+        assert_ne!(
+            sensor[0]["tid"], sensor[1]["tid"],
+            "[1, 30] and [6, 15] ms overlap"
+        );
+        assert!(phase(&trace, "M").iter().any(|e| e["name"] == "thread_name"
+            && e["args"]["name"] == "camera/depth → perception/cloud (2)"));
     }
 
     #[test]
