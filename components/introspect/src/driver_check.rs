@@ -1272,9 +1272,169 @@ mod tests {
             (at(0.5).linear_velocity[2] - 0.045).abs() < 1e-12,
             "1.5 × mean speed at the middle"
         );
+        assert_eq!(
+            at(0.5).linear_velocity[..2],
+            [0.0, 0.0],
+            "no velocity across the move"
+        );
         assert_eq!(at(2.0).pose.position, [0.0, 0.0, 0.03]);
         assert_eq!(at(2.0).linear_velocity, [0.0; 3]);
         assert_eq!(at(0.3).finger_positions, [0.01, 0.02]);
         assert_eq!(at(0.3).pose.orientation, from.pose.orientation);
+    }
+
+    #[test]
+    fn distance_is_euclidean_over_all_three_axes() {
+        assert_eq!(distance([1.0, 2.0, 3.0], [3.0, 5.0, 9.0]), 7.0);
+        assert_eq!(distance([-1.0, -2.0, -3.0], [1.0, 1.0, 3.0]), 7.0);
+    }
+
+    #[test]
+    fn the_services_verdict_names_the_topics_and_whether_setpoints_are_followed() {
+        let holds =
+            |o: &Observation| match judge(o, &CheckOptions::default()).verdict(Rule::Services) {
+                Verdict::Holds(d) => d.clone(),
+                other => panic!("{other:?}"),
+            };
+        let text = holds(&good(GraphClock::Realtime));
+        assert!(
+            text.contains("camera/labels")
+                && text.contains("3 health reports")
+                && text.contains("followed"),
+            "{text}"
+        );
+        let mut o = good(GraphClock::Realtime);
+        o.seen.retain(|s| s.stream != Stream::Labels);
+        o.setpoint_subscribed = false;
+        let text = holds(&o);
+        assert!(
+            !text.contains("camera/labels") && text.contains("not subscribed"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn limits_are_inclusive_exactly_at_the_minimum_rate_age_and_tolerance() {
+        let options = CheckOptions::default();
+        // Exactly 2 Hz of frames and 50 Hz of states over the 2 s window.
+        let mut o = good(GraphClock::Realtime);
+        o.seen.retain(|s| {
+            s.phase != Phase::Observe
+                || match s.stream {
+                    Stream::Depth | Stream::Labels => s.sequence % 5 == 0,
+                    Stream::State => s.sequence % 5 == 0,
+                }
+        });
+        let report = judge(&o, &options);
+        assert!(
+            matches!(report.verdict(Rule::Rates), Verdict::Holds(d) if d.contains("camera/depth 2.0 Hz") && d.contains("robot/state 50.0 Hz")),
+            "{report}"
+        );
+        // Stamps equal to each other, and an age of exactly the limit.
+        let mut o = good(GraphClock::Realtime);
+        let states: Vec<usize> = (0..o.seen.len())
+            .filter(|&i| o.seen[i].stream == Stream::State)
+            .collect();
+        let (a, b) = (states[10], states[11]);
+        o.seen[b].origin_ns = o.seen[a].origin_ns;
+        o.seen[b].driver_time_ns = o.seen[a].driver_time_ns;
+        o.seen[b].publish_ns = o.seen[b].origin_ns;
+        o.seen[b].receive_ns = o.seen[b].publish_ns;
+        let c = states[12];
+        o.seen[c].receive_ns = o.seen[c].origin_ns + options.max_age.as_nanos() as u64;
+        o.seen[c].publish_ns = o.seen[c].receive_ns;
+        let report = judge(&o, &options);
+        assert!(
+            matches!(report.verdict(Rule::Stamps), Verdict::Holds(_)),
+            "{report}"
+        );
+        // A final error of exactly the tolerance.
+        let mut o = good(GraphClock::Realtime);
+        if let Some(f) = &mut o.follow {
+            f.final_error_m = options.tolerance_m;
+        }
+        assert!(matches!(
+            judge(&o, &options).verdict(Rule::FollowsSetpoints),
+            Verdict::Holds(_)
+        ));
+    }
+
+    #[test]
+    fn the_stamps_verdict_gives_the_oldest_frame_on_arrival() {
+        let mut o = good(GraphClock::Realtime);
+        // One frame 40 ms old on arrival, one state older still (states do not count).
+        let frame = o
+            .seen
+            .iter()
+            .position(|s| s.stream == Stream::Depth && s.sequence == 3)
+            .unwrap();
+        o.seen[frame].receive_ns = o.seen[frame].origin_ns + 40 * MS;
+        o.seen[frame].publish_ns = o.seen[frame].receive_ns;
+        let state = o
+            .seen
+            .iter()
+            .position(|s| s.stream == Stream::State && s.sequence == 3)
+            .unwrap();
+        o.seen[state].receive_ns = o.seen[state].origin_ns + 90 * MS;
+        match judge(&o, &CheckOptions::default()).verdict(Rule::Stamps) {
+            Verdict::Holds(d) => assert!(d.contains("at most 40.0 ms old"), "{d}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_hold_rate_is_over_the_hold_window_and_its_limits_are_inclusive() {
+        // Half a second of holding, states every 4 ms: 250 Hz.
+        let mut o = good(GraphClock::Realtime);
+        o.hold_window = Some((BASE + 5000 * MS, BASE + 5500 * MS));
+        o.seen
+            .retain(|s| !(s.phase == Phase::Hold && s.origin_ns >= BASE + 5500 * MS));
+        let options = CheckOptions {
+            min_state_hz: 200.0,
+            ..CheckOptions::default()
+        };
+        match judge(&o, &options).verdict(Rule::HoldsWhenSetpointsStop) {
+            Verdict::Holds(d) => assert!(d.contains("at 250 Hz"), "{d}"),
+            other => panic!("{other:?}"),
+        }
+        // Exactly the minimum rate, and a drift of exactly the tolerance, still hold.
+        let at_limit = CheckOptions {
+            min_state_hz: 250.0,
+            // A power of two: the drift below is exactly it, no rounding either way.
+            tolerance_m: 1.0 / 128.0,
+            ..CheckOptions::default()
+        };
+        for s in o
+            .seen
+            .iter_mut()
+            .filter(|s| s.phase == Phase::Hold && s.stream == Stream::State)
+        {
+            s.position[0] += at_limit.tolerance_m;
+        }
+        assert!(
+            matches!(
+                judge(&o, &at_limit).verdict(Rule::HoldsWhenSetpointsStop),
+                Verdict::Holds(_)
+            ),
+            "{}",
+            judge(&o, &at_limit)
+        );
+    }
+
+    #[test]
+    fn the_ramp_is_a_smoothstep_over_its_duration() {
+        assert_eq!(ramp(0.0, 2.0), (0.0, 0.0));
+        let (s, ds) = ramp(1.0, 2.0);
+        assert!(
+            (s - 0.5).abs() < 1e-12 && (ds - 0.75).abs() < 1e-12,
+            "{s} {ds}"
+        );
+        let (s, ds) = ramp(0.5, 2.0);
+        assert!(
+            (s - 0.15625).abs() < 1e-12 && (ds - 0.5625).abs() < 1e-12,
+            "{s} {ds}"
+        );
+        assert_eq!(ramp(2.0, 2.0), (1.0, 0.0));
+        assert_eq!(ramp(-1.0, 2.0), (0.0, 0.0));
     }
 }
