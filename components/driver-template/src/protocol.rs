@@ -408,4 +408,59 @@ mod tests {
             ProtocolError::BadLength { expected: 44, .. }
         ));
     }
+
+    #[test]
+    fn the_largest_frame_fits_and_one_byte_more_does_not() {
+        let mut bytes = Vec::new();
+        encode_frame(&mut bytes, 0, 1280, 1024, &vec![7; 1280 * 1024]);
+        assert_eq!(bytes.len(), HEADER_LEN + MAX_PAYLOAD);
+        assert!(matches!(
+            decode(&bytes).unwrap(),
+            Some((
+                Message::Frame {
+                    width: 1280,
+                    height: 1024,
+                    ..
+                },
+                _
+            ))
+        ));
+        let mut header = bytes[..HEADER_LEN].to_vec();
+        header[4..8].copy_from_slice(&(MAX_PAYLOAD as u32 + 1).to_le_bytes());
+        assert_eq!(
+            decode(&header).unwrap_err(),
+            ProtocolError::TooLarge(MAX_PAYLOAD + 1)
+        );
+    }
+
+    #[test]
+    fn a_frame_payload_too_short_for_its_fields_is_an_error_and_an_empty_frame_is_not() {
+        let mut bytes = Vec::new();
+        encode_hold(&mut bytes);
+        bytes[2] = 0x11;
+        bytes[4..8].copy_from_slice(&5u32.to_le_bytes());
+        bytes.extend_from_slice(&[0; 5]);
+        assert_eq!(
+            decode(&bytes).unwrap_err(),
+            ProtocolError::BadLength {
+                kind: 0x11,
+                len: 5,
+                expected: 12
+            }
+        );
+        let mut empty = Vec::new();
+        encode_frame(&mut empty, 9, 0, 0, &[]);
+        assert!(matches!(
+            decode(&empty).unwrap(),
+            Some((
+                Message::Frame {
+                    exposure_device_ns: 9,
+                    width: 0,
+                    height: 0,
+                    depth_mm_le: &[],
+                },
+                20
+            ))
+        ));
+    }
 }
