@@ -135,7 +135,6 @@ pub struct ReplayDriver {
     first_log_ns: u64,
     /// The smallest (log time − origin stamp) of the driver's messages, ns.
     log_minus_origin_ns: i128,
-    /// Replay's monotonic clock minus the recording's, ns: added to every origin stamp.
     /// When the replay started, this host's CLOCK_MONOTONIC ns.
     replay_start_ns: Option<i128>,
     cursor: usize,
