@@ -230,13 +230,42 @@ impl ReplayDriver {
     }
 
     /// A recorded origin stamp on this host's clock: on the replay's timeline (log times
-    /// relative to the first, at `rate`), where it is never after its message's release.
+    /// relative to the first, at `rate`), where it is never after its message's release, and
+    /// never after now (it is stamped just before publishing).
     fn shifted(&self, origin_ns: u64) -> u64 {
         let Some(start) = self.replay_start_ns else {
             return origin_ns;
         };
+        let timeline = Timeline {
+            log_minus_origin_ns: self.log_minus_origin_ns,
+            first_log_ns: self.first_log_ns,
+            replay_start_ns: start,
+            rate: self.rate,
+        };
+        timeline.origin(origin_ns, now_ns())
+    }
+}
+
+/// How recorded stamps map onto the replay's clock.
+struct Timeline {
+    /// The smallest (log time − origin stamp) of the recording's driver messages.
+    log_minus_origin_ns: i128,
+    first_log_ns: u64,
+    /// This host's CLOCK_MONOTONIC when the replay's elapsed time was zero.
+    replay_start_ns: i128,
+    rate: f64,
+}
+
+impl Timeline {
+    /// A recorded origin stamp on the replay's clock, at most `now_ns`.
+    fn origin(&self, origin_ns: u64, now_ns: u64) -> u64 {
         let on_log_clock = origin_ns as i128 + self.log_minus_origin_ns - self.first_log_ns as i128;
-        (start + (on_log_clock as f64 / self.rate) as i128).max(0) as u64
+        let on_replay_clock =
+            (self.replay_start_ns + (on_log_clock as f64 / self.rate) as i128).max(0) as u64;
+        // The replay's start is read a moment after the loop measured its elapsed time, so it
+        // can lie a preemption late; the message whose origin maps onto its own release would
+        // then be stamped after its publish (seen under load).
+        on_replay_clock.min(now_ns)
     }
 }
 
@@ -428,6 +457,42 @@ mod tests {
             assert!(err.contains(key), "{text:?}: {err}");
         }
         assert!(ok.check().is_ok());
+    }
+
+    #[test]
+    fn origins_keep_their_distance_to_the_log_at_the_rate_and_never_pass_now() {
+        // Recorded: origin 1_000, logged (Unix) 5_000_300, the first log time 5_000_000.
+        let timeline = |rate| Timeline {
+            log_minus_origin_ns: 5_000_300 - 1_000,
+            first_log_ns: 5_000_000,
+            replay_start_ns: 70_000,
+            rate,
+        };
+        assert_eq!(timeline(1.0).origin(1_000, u64::MAX), 70_300);
+        assert_eq!(
+            timeline(1.0).origin(900, u64::MAX),
+            70_200,
+            "100 ns earlier"
+        );
+        assert_eq!(
+            timeline(2.0).origin(1_000, u64::MAX),
+            70_150,
+            "twice as fast"
+        );
+        assert_eq!(
+            timeline(1.0).origin(1_000, 70_250),
+            70_250,
+            "a late replay start never stamps an origin after now"
+        );
+        assert_eq!(
+            Timeline {
+                replay_start_ns: -1_000_000,
+                ..timeline(1.0)
+            }
+            .origin(1_000, u64::MAX),
+            0,
+            "never before the clock's zero"
+        );
     }
 
     #[test]
