@@ -46,10 +46,16 @@ pub struct Launch {
 impl Launch {
     /// Starts `parta launch FILE --namespace NS` (relative files are taken from the workspace root).
     pub fn start(file: &Path, namespace: &str) -> Self {
+        Self::start_with(file, namespace, &[])
+    }
+
+    /// [`Launch::start`] with more arguments to `parta launch`.
+    pub fn start_with(file: &Path, namespace: &str, args: &[&str]) -> Self {
         let mut child = Command::new(binary("parta"))
             .arg("launch")
             .arg(workspace_root().join(file))
             .args(["--namespace", namespace])
+            .args(args)
             .env("RUST_LOG", "info")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())

@@ -46,7 +46,7 @@ pub struct ProfileArgs {
     trace: Option<PathBuf>,
 }
 
-fn window(seconds: f64) -> anyhow::Result<Duration> {
+pub(crate) fn window(seconds: f64) -> anyhow::Result<Duration> {
     anyhow::ensure!(
         seconds.is_finite() && seconds > 0.0,
         "--window-s {seconds}: must be finite and > 0"
@@ -166,8 +166,65 @@ pub fn run_nodes(args: WatchArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// A launched graph, stopped (SIGTERM, as at a Ctrl-C) when dropped.
-struct Launched {
+/// A graph launched for a benchmark, stopped when dropped.
+pub(crate) struct Launched {
     child: Child,
+    file: PathBuf,
+    started: Instant,
+}
+
+impl Launched {
+    /// Launches `file` in `namespace`, waits for its services and for the nodes' first report
+    /// interval.
+    pub(crate) fn for_bench(file: &std::path::Path, namespace: &str) -> anyhow::Result<Self> {
+        let child = Command::new(std::env::current_exe()?)
+            .args(["launch"])
+            .arg(file)
+            .args(["--namespace", namespace])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .with_context(|| format!("launching {}", file.display()))?;
+        let launched = Launched {
+            child,
+            file: file.to_path_buf(),
+            started: Instant::now(),
+        };
+        while !services()?.contains_key(namespace) {
+            anyhow::ensure!(
+                launched.started.elapsed() < Duration::from_secs(60),
+                "the graph did not start"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        // Let the nodes finish their first report interval before measuring.
+        std::thread::sleep(Duration::from_secs(6));
+        Ok(launched)
+    }
+
+    /// Refuses a round the graph did not run through, or in which no node reported.
+    pub(crate) fn check_round(
+        &mut self,
+        round: usize,
+        observed: &Observed,
+        window: Duration,
+    ) -> anyhow::Result<()> {
+        if let Some(status) = self.child.try_wait()? {
+            anyhow::bail!(
+                "{} ended ({status}) {:.0} s after it started, inside round {round}: measure a \
+                 graph that runs longer, or with shorter windows",
+                self.file.display(),
+                self.started.elapsed().as_secs_f64()
+            );
+        }
+        anyhow::ensure!(
+            !observed.stats.is_empty(),
+            "round {round}: no node published stats in a {:.1} s window (nodes report every 5 s: \
+             use a window of at least that)",
+            window.as_secs_f64()
+        );
+        Ok(())
+    }
 }
 
 impl Drop for Launched {
@@ -194,9 +251,13 @@ pub fn run_profile(args: ProfileArgs) -> anyhow::Result<ExitCode> {
                 .arg(&namespace)
                 .spawn()
                 .with_context(|| format!("launching {}", file.display()))?;
-            let mut launched = Launched { child };
+            let mut launched = Launched {
+                child,
+                file: file.clone(),
+                started: Instant::now(),
+            };
             // The chain starts with the camera: wait until its service is there.
-            let started = Instant::now();
+            let started = launched.started;
             loop {
                 let running = services()?;
                 if running
@@ -279,7 +340,7 @@ pub struct ProfileBenchArgs {
     window_s: f64,
 }
 
-fn cpu_time_s() -> f64 {
+pub(crate) fn cpu_time_s() -> f64 {
     // SAFETY: getrusage fills the struct it is given.
     let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
     unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut usage) };
@@ -288,7 +349,7 @@ fn cpu_time_s() -> f64 {
 }
 
 /// The nodes' own compute and receive medians (sum over nodes, ms) of a window.
-fn node_medians_ms(observed: &Observed) -> (f64, f64) {
+pub(crate) fn node_medians_ms(observed: &Observed) -> (f64, f64) {
     let p = profile(observed);
     let sum = |f: fn(&parta_introspect::report::NodeRow) -> f64| p.nodes.iter().map(f).sum::<f64>();
     (
@@ -315,25 +376,7 @@ pub fn run_profile_bench(args: ProfileBenchArgs) -> anyhow::Result<ExitCode> {
     let window = window(args.window_s)?;
     let stop = AtomicBool::new(false);
     let namespace = format!("parta/profile-bench-{}", std::process::id());
-    let child = Command::new(std::env::current_exe()?)
-        .args(["launch"])
-        .arg(&args.launch)
-        .args(["--namespace", &namespace])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .with_context(|| format!("launching {}", args.launch.display()))?;
-    let mut launched = Launched { child };
-    let started = Instant::now();
-    while !services()?.contains_key(&namespace) {
-        anyhow::ensure!(
-            started.elapsed() < Duration::from_secs(60),
-            "the graph did not start"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    // Let the nodes finish their first report interval before measuring.
-    std::thread::sleep(Duration::from_secs(6));
+    let mut launched = Launched::for_bench(&args.launch, &namespace)?;
     println!(
         "{:<6} {:<12} {:>16} {:>16} {:>18}",
         "round", "watching", "compute p50 ms", "receive p50 ms", "tool CPU % of core"
@@ -344,20 +387,7 @@ pub fn run_profile_bench(args: ProfileBenchArgs) -> anyhow::Result<ExitCode> {
             let cpu = cpu_time_s();
             let observed = watch(&namespace, topics, window, &stop)?;
             let cpu_share = (cpu_time_s() - cpu) / window.as_secs_f64() * 100.0;
-            if let Some(status) = launched.child.try_wait()? {
-                anyhow::bail!(
-                    "{} ended ({status}) {:.0} s after it started, inside round {round}: \
-                     measure a graph that runs longer, or with shorter windows",
-                    args.launch.display(),
-                    started.elapsed().as_secs_f64()
-                );
-            }
-            anyhow::ensure!(
-                !observed.stats.is_empty(),
-                "round {round}: no node published stats in a {:.1} s window (nodes report every \
-                 5 s: use a window of at least that)",
-                window.as_secs_f64()
-            );
+            launched.check_round(round, &observed, window)?;
             let (compute, receive) = node_medians_ms(&observed);
             totals[arm].0 += compute;
             totals[arm].1 += receive;

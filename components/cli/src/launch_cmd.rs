@@ -5,7 +5,12 @@ use anyhow::Context;
 use parta_runtime::launch::LaunchFile;
 use parta_runtime::supervisor::{Supervisor, SupervisorOptions};
 
-pub fn run(file: &Path, check: bool, namespace: Option<String>) -> anyhow::Result<ExitCode> {
+pub fn run(
+    file: &Path,
+    check: bool,
+    namespace: Option<String>,
+    view: Option<String>,
+) -> anyhow::Result<ExitCode> {
     let mut graph = match LaunchFile::load(file) {
         Ok(graph) => graph,
         Err(e) => {
@@ -57,7 +62,25 @@ pub fn run(file: &Path, check: bool, namespace: Option<String>) -> anyhow::Resul
             handle_signals: true,
         },
     );
-    let outcome = supervisor.run()?;
+    let live_view = match view {
+        Some(listen) => match crate::view_cmd::BesideLaunch::start(supervisor.namespace(), &listen)
+        {
+            Ok(view) => Some(view),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                return Ok(ExitCode::from(2));
+            }
+        },
+        None => None,
+    };
+    let outcome = supervisor.run();
+    if let Some(view) = live_view {
+        // The graph's outcome matters more than the view's: report, do not fail, on its error.
+        if let Err(e) = view.finish() {
+            eprintln!("warning: live view: {e:#}");
+        }
+    }
+    let outcome = outcome?;
     Ok(if outcome.success {
         ExitCode::SUCCESS
     } else {

@@ -5,6 +5,7 @@
 pub mod bench_ipc;
 mod bench_model;
 mod bench_trajectory;
+mod bench_view;
 mod chart;
 mod driver_check_cmd;
 mod episodes;
@@ -18,6 +19,7 @@ mod model_cmd;
 mod pictures;
 pub mod probe;
 mod render;
+mod view_cmd;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -44,6 +46,11 @@ enum Command {
         /// Use this namespace instead of the file's (runs side by side with other graphs).
         #[arg(long)]
         namespace: Option<String>,
+        /// Serve the graph live to Foxglove while it runs, on HOST:PORT (default
+        /// 127.0.0.1:8765; see `parta view`).
+        #[arg(long, value_name = "HOST:PORT", num_args = 0..=1,
+              default_missing_value = view_cmd::DEFAULT_LISTEN)]
+        view: Option<String>,
     },
     /// Topics of running graphs: publishers, subscribers, rate, message size, loss.
     Topics(inspect::WatchArgs),
@@ -54,6 +61,9 @@ enum Command {
     Profile(inspect::ProfileArgs),
     /// Record a running graph to an MCAP file (Foxglove schemas beside the exact wire bytes).
     Record(inspect::RecordArgs),
+    /// Serve a running graph live to Foxglove (its WebSocket protocol): point clouds with the
+    /// affordance as colour, part and gripper transforms, joint states, goals, health.
+    View(view_cmd::ViewArgs),
     /// Check the driver of a launch file against the driver contract: services, schema,
     /// payloads, rates, stamps, following setpoints, holding when they stop.
     DriverCheck(driver_check_cmd::DriverCheckArgs),
@@ -103,6 +113,9 @@ enum BenchCommand {
     Trajectory(bench_trajectory::TrajectoryBenchArgs),
     /// What attaching `parta profile` costs a launched graph (nodes' own medians, CPU).
     Profile(inspect::ProfileBenchArgs),
+    /// What a live view with a client on every channel costs a launched graph, and what it
+    /// sends.
+    View(bench_view::ViewBenchArgs),
     /// Receiving side of `bench ipc` (started by it; not for direct use).
     #[command(hide = true)]
     IpcPeer(bench_ipc::PeerArgs),
@@ -140,12 +153,14 @@ pub fn main() -> ExitCode {
             file,
             check,
             namespace,
-        } => launch_cmd::run(&file, check, namespace),
+            view,
+        } => launch_cmd::run(&file, check, namespace, view),
         Command::Clean => launch_cmd::clean(),
         Command::Topics(args) => inspect::run_topics(args),
         Command::Nodes(args) => inspect::run_nodes(args),
         Command::Profile(args) => inspect::run_profile(args),
         Command::Record(args) => inspect::run_record(args),
+        Command::View(args) => view_cmd::run(args),
         Command::DriverCheck(args) => driver_check_cmd::run(args),
         Command::Probe { node } => probe::run(node),
         Command::Render(args) => render::run(args),
@@ -161,6 +176,7 @@ pub fn main() -> ExitCode {
             BenchCommand::IpcPeer(args) => bench_ipc::run_peer(args),
             BenchCommand::Trajectory(args) => bench_trajectory::run(args),
             BenchCommand::Profile(args) => inspect::run_profile_bench(args),
+            BenchCommand::View(args) => bench_view::run(args),
             BenchCommand::Collect(args) => parta_collect::cli::run_bench_collect(&args),
             BenchCommand::Perception(args) => bench_model::run_perception(args),
             BenchCommand::Train(args) => bench_model::run_train(args),

@@ -5,10 +5,14 @@
 //! ([`raw`]: what replay publishes again and tests compare) and its Foxglove view
 //! ([`views`]: point clouds with the affordance as a colour field, the depth image,
 //! transforms of camera, gripper and parts, joint states, goals, status and health as JSON),
-//! lz4-compressed. [`reader::Recording`] reads the raw messages back.
+//! lz4-compressed. [`reader::Recording`] reads the raw messages back. [`live::serve`] serves the
+//! same views live over the Foxglove WebSocket protocol. Both take the graph's messages through
+//! [`capture`].
 
 #![warn(missing_docs)]
 
+pub mod capture;
+pub mod live;
 pub mod raw;
 pub mod reader;
 pub mod views;

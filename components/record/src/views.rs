@@ -144,7 +144,7 @@ impl Views {
             },
             self.meta(h.message.publish_stamp_ns),
         );
-        if self.depth_image {
+        if self.depth_image && self.depth.has_sinks() {
             let bytes: Vec<u8> = depths.iter().flat_map(|d| d.to_le_bytes()).collect();
             self.depth.log_with_meta(
                 &RawImage {
@@ -163,6 +163,10 @@ impl Views {
 
     /// `perception/cloud`: positions and normals, world frame.
     pub fn cloud(&self, h: &CloudHeader, points: &[CloudPoint]) {
+        // A live view with no client on the channel: nothing would be sent.
+        if !self.cloud.has_sinks() {
+            return;
+        }
         let mut data = Vec::with_capacity(points.len() * 24);
         for p in points {
             for v in p.position.iter().chain(&p.normal) {
@@ -200,6 +204,9 @@ impl Views {
     /// `perception/affordance`: the points with their score (colour by `affordance`), first
     /// stage score and primitive.
     pub fn affordance(&self, h: &AffordanceHeader, points: &[PointAffordance]) {
+        if !self.affordance.has_sinks() {
+            return;
+        }
         let mut data = Vec::with_capacity(points.len() * 24);
         for p in points {
             let values = [

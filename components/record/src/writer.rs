@@ -5,33 +5,21 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-
-use std::time::{Duration, Instant};
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
 
 use foxglove::{
     ChannelBuilder, Context, McapCompression, McapWriteOptions, McapWriter, PartialMetadata,
     RawChannel, Schema,
 };
-use parta_runtime::{CallbackProgression, DeadlineMonitor, EventLoop, Runtime, Subscriber, Wake};
+use parta_schemas::Topic;
 use parta_schemas::topics::*;
-use parta_schemas::{Stamped, Topic};
 
 use crate::RecordError;
+use crate::capture::{CaptureOptions, Captured, capture};
+pub use crate::capture::{RECORDABLE_TOPICS, default_topics};
 use crate::raw::{self, RAW_ENCODING};
 use crate::views::Views;
-
-/// Every topic `parta record` can record: the graph's ([`GRAPH_TOPICS`]).
-pub const RECORDABLE_TOPICS: [&str; GRAPH_TOPICS.len()] = GRAPH_TOPICS;
-
-/// Topics recorded by default: the whole graph but the sim's label images (privileged truth,
-/// as large as the depth frames).
-pub fn default_topics() -> Vec<&'static str> {
-    GRAPH_TOPICS
-        .into_iter()
-        .filter(|&t| t != LabelTopic::NAME)
-        .collect()
-}
 
 /// The raw channel name of a topic.
 pub fn raw_channel(topic: &str) -> String {
@@ -53,114 +41,6 @@ pub struct RecordSummary {
     pub seconds: f64,
     /// Size of the file, bytes.
     pub file_bytes: u64,
-}
-
-/// One message taken off a subscriber, on its way to the file.
-struct Captured {
-    topic: &'static str,
-    publish_ns: u64,
-    bytes: Vec<u8>,
-}
-
-/// Messages in flight between the receiving thread and the writing one: ~1.5 s of the main
-/// graph's depth frames (2.56 MB each), far more of the small ones.
-const IN_FLIGHT: usize = 4096;
-
-trait Track {
-    fn topic(&self) -> &'static str;
-    fn attach<'w, 'a>(&'a self, events: &'w EventLoop) -> Result<Wake<'w, 'a>, RecordError>;
-    /// Copies every queued message out of shared memory and hands it to the writer; returns
-    /// how many the writer could not take (it fell behind by [`IN_FLIGHT`] messages).
-    fn drain(
-        &self,
-        monitor: &mut DeadlineMonitor,
-        since_ns: u64,
-        to_writer: &crossbeam::channel::Sender<Captured>,
-    ) -> u64;
-    fn lost(&self) -> u64;
-    fn live_publishers(&self) -> usize;
-}
-
-struct Typed<T: Topic> {
-    subscriber: Subscriber<T>,
-}
-
-impl<T: Topic> Track for Typed<T> {
-    fn topic(&self) -> &'static str {
-        T::NAME
-    }
-
-    fn attach<'w, 'a>(&'a self, events: &'w EventLoop) -> Result<Wake<'w, 'a>, RecordError> {
-        events
-            .on_message(&self.subscriber)
-            .map_err(|e| RecordError::Ipc(format!("{}: {e}", T::NAME)))
-    }
-
-    fn drain(
-        &self,
-        monitor: &mut DeadlineMonitor,
-        since_ns: u64,
-        to_writer: &crossbeam::channel::Sender<Captured>,
-    ) -> u64 {
-        let mut refused = 0;
-        while let Some(m) = self.subscriber.next_valid(monitor) {
-            let stamps = *m.header().message();
-            // A latched topic hands over its newest message, older than the recording.
-            if stamps.publish_stamp_ns < since_ns {
-                continue;
-            }
-            let mut bytes = Vec::with_capacity(size_of::<T::Header>() + size_of_val(m.payload()));
-            raw::encode::<T>(m.header(), m.payload(), &mut bytes);
-            let captured = Captured {
-                topic: T::NAME,
-                publish_ns: stamps.publish_stamp_ns,
-                bytes,
-            };
-            if to_writer.try_send(captured).is_err() {
-                refused += 1;
-            }
-        }
-        refused
-    }
-
-    fn lost(&self) -> u64 {
-        self.subscriber.stats().lost
-    }
-
-    fn live_publishers(&self) -> usize {
-        self.subscriber.live_publishers()
-    }
-}
-
-fn track<T: Topic>(rt: &Runtime) -> Result<Box<dyn Track>, RecordError> {
-    let subscriber = rt
-        .subscriber::<T>()
-        .create()
-        .map_err(|e| RecordError::Ipc(format!("{}: {e}", T::NAME)))?;
-    Ok(Box::new(Typed::<T> { subscriber }))
-}
-
-fn tracks(rt: &Runtime, topics: &[&str]) -> Result<Vec<Box<dyn Track>>, RecordError> {
-    topics
-        .iter()
-        .map(|&topic| match topic {
-            DepthTopic::NAME => track::<DepthTopic>(rt),
-            LabelTopic::NAME => track::<LabelTopic>(rt),
-            CloudTopic::NAME => track::<CloudTopic>(rt),
-            PartsTopic::NAME => track::<PartsTopic>(rt),
-            AffordanceTopic::NAME => track::<AffordanceTopic>(rt),
-            MotionGoalTopic::NAME => track::<MotionGoalTopic>(rt),
-            MotionStatusTopic::NAME => track::<MotionStatusTopic>(rt),
-            RobotSetpointTopic::NAME => track::<RobotSetpointTopic>(rt),
-            RobotStateTopic::NAME => track::<RobotStateTopic>(rt),
-            ObjectStateTopic::NAME => track::<ObjectStateTopic>(rt),
-            HealthTopic::NAME => track::<HealthTopic>(rt),
-            other => Err(RecordError::UnknownTopic(format!(
-                "{other:?}; recordable: {}",
-                RECORDABLE_TOPICS.join(", ")
-            ))),
-        })
-        .collect()
 }
 
 fn raw_channel_for<T: Topic>(ctx: &Arc<Context>) -> Result<Arc<RawChannel>, RecordError> {
@@ -190,33 +70,46 @@ type View<T> = fn(&Views, &<T as Topic>::Header, &[<T as Topic>::Item]);
 /// A count per topic.
 type PerTopic = BTreeMap<String, u64>;
 
-/// The writing side: raw channels by topic, the views, and the typed view of each message.
-struct Sink {
+/// The writing side: raw channels by topic (when `with_raw`), the views, and the typed view of
+/// each message.
+pub(crate) struct Sink {
     ctx: Arc<Context>,
+    with_raw: bool,
     raw: BTreeMap<&'static str, Arc<RawChannel>>,
     views: Views,
 }
 
 impl Sink {
+    pub fn new(ctx: Arc<Context>, views: Views, with_raw: bool) -> Self {
+        Self {
+            ctx,
+            with_raw,
+            raw: BTreeMap::new(),
+            views,
+        }
+    }
+
     fn log<T: Topic>(
         &mut self,
         captured: &Captured,
         view: Option<View<T>>,
     ) -> Result<(), RecordError> {
-        let channel = match self.raw.get(T::NAME) {
-            Some(c) => c.clone(),
-            None => {
-                let c = raw_channel_for::<T>(&self.ctx)?;
-                self.raw.insert(T::NAME, c.clone());
-                c
-            }
-        };
-        channel.log_with_meta(
-            &captured.bytes,
-            PartialMetadata {
-                log_time: Some(self.views.unix(captured.publish_ns)),
-            },
-        );
+        if self.with_raw {
+            let channel = match self.raw.get(T::NAME) {
+                Some(c) => c.clone(),
+                None => {
+                    let c = raw_channel_for::<T>(&self.ctx)?;
+                    self.raw.insert(T::NAME, c.clone());
+                    c
+                }
+            };
+            channel.log_with_meta(
+                &captured.bytes,
+                PartialMetadata {
+                    log_time: Some(self.views.unix(captured.publish_ns)),
+                },
+            );
+        }
         if let Some(view) = view {
             // The bytes were a valid message a moment ago: decoding cannot fail but for a bug.
             let (header, items) =
@@ -230,7 +123,7 @@ impl Sink {
         Ok(())
     }
 
-    fn write(&mut self, c: &Captured) -> Result<(), RecordError> {
+    pub fn write(&mut self, c: &Captured) -> Result<(), RecordError> {
         match c.topic {
             DepthTopic::NAME => self.log::<DepthTopic>(c, Some(Views::depth)),
             LabelTopic::NAME => self.log::<LabelTopic>(c, None),
@@ -248,7 +141,7 @@ impl Sink {
     }
 }
 
-fn unix_offset_ns() -> i128 {
+pub(crate) fn unix_offset_ns() -> i128 {
     let read = |clock| {
         let mut ts = libc::timespec {
             tv_sec: 0,
@@ -276,8 +169,9 @@ pub struct RecordOptions {
     pub until_graph_ends: bool,
 }
 
-/// How long every publisher must be gone before the graph counts as ended.
-const GRAPH_GONE: Duration = Duration::from_secs(1);
+/// Messages in flight between the receiving thread and the writing one: ~1.5 s of the main
+/// graph's depth frames (2.56 MB each), far more of the small ones.
+const IN_FLIGHT: usize = 4096;
 
 /// Records `namespace` to `path` until `options.duration` passes or `stop` is set.
 pub fn record(
@@ -286,10 +180,7 @@ pub fn record(
     options: &RecordOptions,
     stop: &AtomicBool,
 ) -> Result<RecordSummary, RecordError> {
-    let rt = Runtime::builder(&format!("parta-recorder-{}", std::process::id()))
-        .namespace(namespace)
-        .create()
-        .map_err(|e| RecordError::Ipc(format!("recorder node: {e}")))?;
+    crate::capture::check_topics(&options.topics)?;
     let ctx = Context::new();
     let writer = McapWriter::with_options(
         McapWriteOptions::default().compression(Some(McapCompression::Lz4)),
@@ -299,89 +190,55 @@ pub fn record(
     .map_err(|e| RecordError::Mcap(format!("{}: {e}", path.display())))?;
     let views = Views::new(&ctx, options.depth_image, unix_offset_ns())
         .map_err(|e| RecordError::Mcap(e.to_string()))?;
-    let topics: Vec<&str> = options.topics.iter().map(String::as_str).collect();
-    let tracks = tracks(&rt, &topics)?;
-    let events = EventLoop::new().map_err(|e| RecordError::Ipc(e.to_string()))?;
-    let wakes = tracks
-        .iter()
-        .map(|t| t.attach(&events))
-        .collect::<Result<Vec<_>, _>>()?;
-    let tick = events
-        .every(Duration::from_millis(50))
-        .map_err(|e| RecordError::Ipc(e.to_string()))?;
-    // Receiving and writing run on two threads: compressing a depth frame takes longer than
-    // the high-rate topics' queues (4 messages) last.
-    let (to_writer, from_receiver) = crossbeam::channel::bounded::<Captured>(IN_FLIGHT);
-    let mut sink = Sink {
-        ctx: ctx.clone(),
-        raw: BTreeMap::new(),
-        views,
+    let mut sink = Sink::new(ctx, views, true);
+    let file = path.display().to_string();
+    let write = move |from_receiver: crossbeam::channel::Receiver<Captured>| {
+        let mut counts = Counts::default();
+        for captured in from_receiver {
+            sink.write(&captured)
+                .map_err(|e| RecordError::Mcap(format!("{file}: {e}")))?;
+            counts.add(&captured);
+        }
+        drop(sink);
+        writer
+            .close()
+            .map_err(|e| RecordError::Mcap(format!("{file}: {e}")))?;
+        Ok(counts)
     };
-    let writer_thread = std::thread::Builder::new()
-        .name("mcap-writer".into())
-        .spawn(move || -> Result<(PerTopic, PerTopic), RecordError> {
-            let mut messages: BTreeMap<String, u64> = BTreeMap::new();
-            let mut bytes: BTreeMap<String, u64> = BTreeMap::new();
-            for captured in from_receiver {
-                sink.write(&captured)?;
-                *messages.entry(captured.topic.to_string()).or_default() += 1;
-                *bytes.entry(captured.topic.to_string()).or_default() +=
-                    captured.bytes.len() as u64;
-            }
-            drop(sink);
-            writer
-                .close()
-                .map_err(|e| RecordError::Mcap(e.to_string()))?;
-            Ok((messages, bytes))
-        })
-        .map_err(|e| RecordError::Io(format!("writer thread: {e}")))?;
-    let mut summary = RecordSummary::default();
-    let mut monitor = DeadlineMonitor::new(None);
-    let since = parta_runtime::now_ns();
-    let started = Instant::now();
-    let (mut seen_publishers, mut publishers_gone_since) = (false, None::<Instant>);
-    let run = events.run(Some(stop), |woken| {
-        for (t, wake) in tracks.iter().zip(&wakes) {
-            if woken.by(wake) {
-                let refused = t.drain(&mut monitor, since, &to_writer);
-                if refused > 0 {
-                    *summary
-                        .writer_behind
-                        .entry(t.topic().to_string())
-                        .or_default() += refused;
-                }
-            }
-        }
-        if woken.by(&tick) && options.until_graph_ends {
-            if tracks.iter().any(|t| t.live_publishers() > 0) {
-                seen_publishers = true;
-                publishers_gone_since = None;
-            } else if seen_publishers {
-                let since = *publishers_gone_since.get_or_insert_with(Instant::now);
-                if since.elapsed() >= GRAPH_GONE {
-                    return CallbackProgression::Stop;
-                }
-            }
-        }
-        if options.duration.is_some_and(|d| started.elapsed() >= d) || stop.load(Ordering::Relaxed)
-        {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
-    });
-    summary.seconds = started.elapsed().as_secs_f64();
-    for t in &tracks {
-        summary.lost.insert(t.topic().to_string(), t.lost());
+    let capture_options = CaptureOptions {
+        topics: options.topics.clone(),
+        duration: options.duration,
+        until_graph_ends: options.until_graph_ends,
+        max_rate_hz: None,
+    };
+    let (stats, counts) = capture(
+        &format!("parta-recorder-{}", std::process::id()),
+        namespace,
+        &capture_options,
+        stop,
+        IN_FLIGHT,
+        write,
+    )?;
+    Ok(RecordSummary {
+        messages: counts.messages,
+        raw_bytes: counts.bytes,
+        lost: stats.lost,
+        writer_behind: stats.consumer_behind,
+        seconds: stats.seconds,
+        file_bytes: std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
+    })
+}
+
+/// Messages and raw bytes by topic.
+#[derive(Debug, Default)]
+pub(crate) struct Counts {
+    pub messages: PerTopic,
+    pub bytes: PerTopic,
+}
+
+impl Counts {
+    pub fn add(&mut self, captured: &Captured) {
+        *self.messages.entry(captured.topic.to_string()).or_default() += 1;
+        *self.bytes.entry(captured.topic.to_string()).or_default() += captured.bytes.len() as u64;
     }
-    drop(to_writer);
-    let (messages, raw_bytes) = writer_thread
-        .join()
-        .map_err(|_| RecordError::Io("the writer thread panicked".into()))?
-        .map_err(|e| RecordError::Mcap(format!("{}: {e}", path.display())))?;
-    run.map_err(|e| RecordError::Ipc(e.to_string()))?;
-    summary.messages = messages;
-    summary.raw_bytes = raw_bytes;
-    summary.file_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
-    Ok(summary)
 }
