@@ -79,11 +79,10 @@ pub fn episode_settings(
     let mut s = base.clone();
     s.sim.seed = seed;
     s.sim.object = ObjectSettings {
-        spec_file: None,
-        urdf_file: None,
         category,
         split,
         seed,
+        ..ObjectSettings::default()
     };
     s.policy.seed = seed;
     s.policy.summary_file.clear();

@@ -26,9 +26,13 @@ pub struct RenderArgs {
     /// An object spec file (JSON) instead of a generated object.
     #[arg(long)]
     spec: Option<PathBuf>,
-    /// A URDF instead of a generated object.
+    /// A URDF instead of a generated object (primitives, OBJ and STL meshes).
     #[arg(long)]
     urdf: Option<PathBuf>,
+    /// A directory `package://NAME/...` mesh URIs resolve against (repeatable; before
+    /// `ROS_PACKAGE_PATH`).
+    #[arg(long)]
+    package_path: Vec<PathBuf>,
     /// Seed of the camera viewpoint.
     #[arg(long)]
     view_seed: Option<u64>,
@@ -75,6 +79,7 @@ fn settings(args: &RenderArgs) -> anyhow::Result<SimSettings> {
     if args.urdf.is_some() {
         settings.object.urdf_file = args.urdf.clone();
     }
+    settings.object.package_path = args.package_path.clone();
     if let Some(seed) = args.view_seed {
         settings.seed = seed;
     }

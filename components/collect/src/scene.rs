@@ -118,11 +118,10 @@ impl SceneRecord {
         SimSettings {
             seed: camera_seed,
             object: ObjectSettings {
-                spec_file: None,
-                urdf_file: None,
                 category,
                 split,
                 seed: object_seed,
+                ..ObjectSettings::default()
             },
             ..base.clone()
         }

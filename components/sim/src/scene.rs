@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use parta_schemas::topics::MAX_DEPTH_PIXELS;
 use parta_world::rng::Rng;
 use parta_world::{
-    Camera, Category, Generator, GeneratorConfig, Intrinsics, ObjectSpec, Split, ViewSampler,
-    World, WorldConfig,
+    AssetOptions, Camera, Category, Generator, GeneratorConfig, Intrinsics, ObjectSpec, Split,
+    ViewSampler, World, WorldConfig,
 };
 use serde::{Deserialize, Serialize};
 
@@ -19,8 +19,14 @@ pub struct ObjectSettings {
     /// An object spec saved as JSON (`ObjectSpec::save`).
     pub spec_file: Option<PathBuf>,
     /// A URDF (PartNet-Mobility layout); `link_annotation_gapartnet.json` beside it, if any,
-    /// names the part classes.
+    /// names the part classes. OBJ and STL meshes are read (parta_world::mesh).
     pub urdf_file: Option<PathBuf>,
+    /// Directories `package://NAME/...` mesh URIs resolve against, before those of
+    /// `ROS_PACKAGE_PATH`.
+    pub package_path: Vec<PathBuf>,
+    /// Where convex decompositions of URDF meshes are cached (default: the user's cache
+    /// directory, `~/.cache/parta/convex`).
+    pub decomposition_cache: Option<PathBuf>,
     /// Without a file: the procedural category...
     pub category: Category,
     /// ...its split...
@@ -35,10 +41,27 @@ impl Default for ObjectSettings {
         Self {
             spec_file: None,
             urdf_file: None,
+            package_path: Vec::new(),
+            decomposition_cache: None,
             category: Category::StorageFurniture,
             split: Split::Train,
             seed: 0,
         }
+    }
+}
+
+impl ObjectSettings {
+    /// Where a URDF's meshes are found and their decompositions kept: these settings first,
+    /// then the environment's ([`AssetOptions::from_env`]).
+    pub fn assets(&self) -> AssetOptions {
+        let mut assets = AssetOptions::from_env();
+        assets
+            .package_path
+            .splice(0..0, self.package_path.iter().cloned());
+        if let Some(cache) = &self.decomposition_cache {
+            assets.decomposition_cache = Some(cache.clone());
+        }
+        assets
     }
 }
 
@@ -228,7 +251,7 @@ impl Scene {
                 (World::from_spec(&spec, world_config)?, Some(spec), name)
             }
             (None, Some(path)) => (
-                World::from_urdf(path, world_config)?,
+                World::from_urdf_with(path, world_config, &object.assets())?,
                 None,
                 path.display().to_string(),
             ),

@@ -50,6 +50,18 @@ pub enum WorldError {
         /// What went wrong.
         reason: String,
     },
+    /// A mesh of a URDF link could not be found, read or turned into colliders.
+    #[error("URDF `{urdf}`: link `{link}`: mesh `{uri}`: {reason}")]
+    Mesh {
+        /// The URDF file.
+        urdf: PathBuf,
+        /// The link whose geometry names the mesh.
+        link: String,
+        /// The mesh's filename as the URDF gives it.
+        uri: String,
+        /// What went wrong.
+        reason: String,
+    },
     /// An index or id given to a world query does not exist.
     #[error("unknown {what} {index}")]
     Unknown {

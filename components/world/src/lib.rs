@@ -7,6 +7,7 @@
 //! - [`world`]: the [`World`]: physics, gripper control, joint and contact readings.
 //! - [`camera`]: pinhole [`Camera`], [`DepthFrame`] (depth + labels), [`ViewSampler`].
 //! - [`urdf`]: URDF objects through `rapier3d-urdf`, and the crate's test fixture.
+//! - [`mesh`]: OBJ and STL link meshes: paths (`package://`), convex pieces, their cache.
 //!
 //! Frames: the world is `z`-up (floor at `z = 0`); the object frame has `+x` out of the
 //! object's front; the camera frame is OpenCV's (`z` forward, `y` down). Units: m, rad, s, kg,
@@ -32,6 +33,7 @@
 pub mod camera;
 pub mod error;
 pub mod generator;
+pub mod mesh;
 pub mod rng;
 pub mod spec;
 pub mod urdf;
@@ -43,6 +45,7 @@ pub use generator::{
     CabinetLayout, Cell, Front, FrontJoint, Generator, GeneratorConfig, HandleParams, HingeSide,
     ShapeRanges,
 };
+pub use mesh::AssetOptions;
 pub use spec::{
     Axis, CanonicalFrame, Category, GRIPPER_LABEL, HandleStyle, JointAnnotation, JointKind,
     JointSpec, LinkSpec, ObjectSpec, PartAnnotation, PartClass, PartSpec, ShapeSpec, Split,

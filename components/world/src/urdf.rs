@@ -12,18 +12,26 @@
 //! a zero-velocity motor capped at `<dynamics friction>` (or
 //! [`WorldConfig::urdf_default_friction`]). Roots are fixed; contacts between jointed links are
 //! off. The URDF's frame is taken as the object frame (so a `z`-up asset stands upright).
-//! Mesh geometry needs one of `rapier3d-urdf`'s mesh features, which this crate does not
-//! enable: such links load without colliders.
+//!
+//! Primitive geometry goes through `rapier3d-urdf`; OBJ and STL meshes through [`crate::mesh`]
+//! (paths, `package://`, convex pieces on moving links, triangle meshes on the root, errors
+//! naming the URDF, the link and the URI). A link without `<collision>` takes its `<visual>`
+//! geometry instead (a visual mesh in a format not read is then skipped with a warning).
 
 use std::path::{Path, PathBuf};
 
-use rapier3d::math::{Pose, Vector};
-use rapier3d::prelude::{ColliderBuilder, JointAxis, MotorModel, PhysicsWorld, RigidBodyBuilder};
-use rapier3d_urdf::urdf_rs::{self, JointType, Robot};
+use rapier3d::glamx::EulerRot;
+use rapier3d::math::{Pose, Rotation, Vector};
+use rapier3d::prelude::{
+    ColliderBuilder, ColliderHandle, JointAxis, MotorModel, PhysicsWorld, RigidBodyBuilder,
+    SharedShape,
+};
+use rapier3d_urdf::urdf_rs::{self, Collision, Geometry, JointType, Robot};
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfRobot};
 use serde::Deserialize;
 
 use crate::error::{Result, WorldError};
+use crate::mesh::{AssetOptions, MeshRef};
 use crate::spec::{CanonicalFrame, JointKind, PartAnnotation, PartClass};
 use crate::world::{JointRt, LinkRt, WorldConfig};
 
@@ -183,10 +191,110 @@ fn read_classes(urdf: &Path) -> Result<Vec<(String, PartClass)>> {
 /// A movable URDF joint: child link index, kind, limits (m or rad), friction (N or N·m).
 type JointInfo = (usize, JointKind, [f32; 2], f32);
 
+fn urdf_pose(pose: &urdf_rs::Pose) -> Pose {
+    Pose::from_parts(
+        Vector::new(pose.xyz[0] as f32, pose.xyz[1] as f32, pose.xyz[2] as f32),
+        Rotation::from_euler(
+            EulerRot::ZYX,
+            pose.rpy[2] as f32,
+            pose.rpy[1] as f32,
+            pose.rpy[0] as f32,
+        ),
+    )
+}
+
+/// The geometry a link collides with: its `<collision>` elements, else its `<visual>` ones
+/// (marked `true`: a mesh among them that cannot be read is skipped, not an error).
+fn collision_geometry(link: &urdf_rs::Link) -> Vec<(Collision, bool)> {
+    if !link.collision.is_empty() {
+        return link.collision.iter().map(|c| (c.clone(), false)).collect();
+    }
+    link.visual
+        .iter()
+        .map(|v| {
+            (
+                Collision {
+                    name: v.name.clone(),
+                    origin: v.origin.clone(),
+                    geometry: v.geometry.clone(),
+                },
+                true,
+            )
+        })
+        .collect()
+}
+
+/// The mesh colliders of every link (by URDF link index): shape and pose in the link's frame.
+fn mesh_colliders(
+    path: &Path,
+    robot: &Robot,
+    assets: &AssetOptions,
+) -> Result<Vec<Vec<(SharedShape, Pose)>>> {
+    let is_child: std::collections::HashSet<&str> =
+        robot.joints.iter().map(|j| j.child.link.as_str()).collect();
+    robot
+        .links
+        .iter()
+        .map(|link| {
+            // Roots are fixed to the world: they may keep their exact triangles.
+            let moving = is_child.contains(link.name.as_str());
+            let mut colliders = Vec::new();
+            for (element, from_visual) in collision_geometry(link) {
+                let Geometry::Mesh { filename, scale } = &element.geometry else {
+                    continue;
+                };
+                let mesh = MeshRef {
+                    urdf: path,
+                    link: &link.name,
+                    uri: filename,
+                };
+                let scale = scale.as_ref().map_or(Vector::ONE, |s| {
+                    Vector::new(s[0] as f32, s[1] as f32, s[2] as f32)
+                });
+                if !(scale.is_finite() && scale.cmpgt(Vector::ZERO).all()) {
+                    return Err(mesh.error(format!("scale {scale} must be finite and > 0")));
+                }
+                let file = crate::mesh::resolve(&mesh, &assets.package_path)?;
+                if from_visual && let Err(reason) = crate::mesh::format_of(&file) {
+                    tracing::warn!(urdf = %path.display(), link = link.name, mesh = filename,
+                        "visual mesh skipped: {reason}");
+                    continue;
+                }
+                let pose = urdf_pose(&element.origin);
+                let shapes = crate::mesh::shapes(
+                    &mesh,
+                    &file,
+                    scale,
+                    moving,
+                    assets.decomposition_cache.as_deref(),
+                )?;
+                colliders.extend(shapes.into_iter().map(|shape| (shape, pose)));
+            }
+            Ok(colliders)
+        })
+        .collect()
+}
+
+/// `robot` with every link's collision geometry as [`collision_geometry`] chose it, meshes
+/// left out (they are [`mesh_colliders`]).
+fn without_meshes(robot: &Robot) -> Robot {
+    let mut stripped = robot.clone();
+    for link in &mut stripped.links {
+        link.collision = collision_geometry(link)
+            .into_iter()
+            .map(|(c, _)| c)
+            .filter(|c| !matches!(c.geometry, Geometry::Mesh { .. }))
+            .collect();
+        link.visual.clear();
+    }
+    stripped
+}
+
 /// Loads the URDF at `path` into `phys`; returns the links (in loader order) and annotations.
 pub(crate) fn insert_urdf(
     path: &Path,
     config: &WorldConfig,
+    assets: &AssetOptions,
     phys: &mut PhysicsWorld,
 ) -> Result<(Vec<LinkRt>, Vec<PartAnnotation>)> {
     let text = std::fs::read_to_string(path).map_err(|source| WorldError::Io {
@@ -196,10 +304,16 @@ pub(crate) fn insert_urdf(
     let robot = urdf_rs::read_from_string(&text).map_err(|e| urdf_err(path, e.to_string()))?;
     validate_robot(path, &robot)?;
     let classes = read_classes(path)?;
+    // Every mesh is read (and decomposed) before anything enters the world: a bad one fails the
+    // load, never leaves half an object.
+    let meshes = mesh_colliders(path, &robot, assets)?;
+    let stripped = without_meshes(&robot);
     let object_pose = config.object_pose();
     let options = UrdfLoaderOptions {
         make_roots_fixed: true,
         enable_joint_collisions: false,
+        // A link whose geometry is all meshes looks empty to the loader: keep it a body.
+        squeeze_empty_fixed_links: false,
         shift: object_pose,
         // Links without <inertial> still get a mass from a light, panel-like density.
         collider_blueprint: ColliderBuilder::default()
@@ -213,7 +327,7 @@ pub(crate) fn insert_urdf(
         ..UrdfLoaderOptions::default()
     };
     let mesh_dir: PathBuf = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let loaded = UrdfRobot::from_robot(&robot, options, &mesh_dir);
+    let loaded = UrdfRobot::from_robot(&stripped, options, &mesh_dir);
     let link_names: Vec<String> = loaded
         .links
         .iter()
@@ -226,6 +340,7 @@ pub(crate) fn insert_urdf(
         })
         .collect();
     let rest_poses: Vec<Pose> = loaded.links.iter().map(|l| *l.body.position()).collect();
+    let loaded_link_sources: Vec<usize> = loaded.links.iter().map(|l| l.urdf_link_index).collect();
     // Per loaded joint, in loader order: (child link index, kind, limits, friction).
     let joint_info: Vec<Option<JointInfo>> = loaded
         .joints
@@ -294,17 +409,34 @@ pub(crate) fn insert_urdf(
             });
         }
     }
+    // The meshes, on the bodies the loader made of their links.
+    let link_colliders: Vec<Vec<ColliderHandle>> = handles
+        .links
+        .iter()
+        .zip(&loaded_link_sources)
+        .map(|(l, &source)| {
+            let mut colliders: Vec<ColliderHandle> = l.colliders.iter().map(|c| c.handle).collect();
+            for (shape, pose) in meshes.get(source).into_iter().flatten() {
+                let collider = ColliderBuilder::new(shape.clone())
+                    .position(*pose)
+                    .density(200.0)
+                    .friction(config.part_friction);
+                colliders.push(phys.insert_collider(collider, Some(l.body)));
+            }
+            colliders
+        })
+        .collect();
     // Labels and annotations: one part per link with colliders.
     let mut annotations = Vec::new();
-    for (i, l) in handles.links.iter().enumerate() {
-        if l.colliders.is_empty() {
+    for (i, colliders) in link_colliders.iter().enumerate() {
+        if colliders.is_empty() {
             continue;
         }
         let id = (i + 1) as u16;
         let mut lo = Vector::splat(f32::INFINITY);
         let mut hi = Vector::splat(f32::NEG_INFINITY);
-        for ch in &l.colliders {
-            if let Some(co) = phys.colliders.get_mut(ch.handle) {
+        for &handle in colliders {
+            if let Some(co) = phys.colliders.get_mut(handle) {
                 co.user_data = id as u128;
                 let local = co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
                 let in_object = object_pose.inv_mul(&(rest_poses[i] * local));

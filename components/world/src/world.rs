@@ -36,6 +36,7 @@ use rapier3d::prelude::{
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, WorldError, config_err};
+use crate::mesh::AssetOptions;
 use crate::spec::{
     Axis, CanonicalFrame, GRIPPER_LABEL, JointAnnotation, JointKind, ObjectSpec, PartAnnotation,
     ShapeSpec,
@@ -480,14 +481,25 @@ impl World {
         Ok(world)
     }
 
-    /// Loads a URDF object (PartNet-Mobility / GAPartNet layout) through `rapier3d-urdf`.
+    /// Loads a URDF object (PartNet-Mobility / GAPartNet layout), its meshes found and cached
+    /// as [`AssetOptions::from_env`] says (`ROS_PACKAGE_PATH`, the user's cache directory).
     ///
     /// See [`crate::urdf`] for how links become parts and where classes come from.
     pub fn from_urdf(path: impl AsRef<Path>, config: WorldConfig) -> Result<Self> {
+        Self::from_urdf_with(path, config, &AssetOptions::from_env())
+    }
+
+    /// [`World::from_urdf`] with the mesh search path and cache given.
+    pub fn from_urdf_with(
+        path: impl AsRef<Path>,
+        config: WorldConfig,
+        assets: &AssetOptions,
+    ) -> Result<Self> {
         config.validate()?;
         let mut phys = physics_world(&config);
         let object_pose = config.object_pose();
-        let (links, annotations) = crate::urdf::insert_urdf(path.as_ref(), &config, &mut phys)?;
+        let (links, annotations) =
+            crate::urdf::insert_urdf(path.as_ref(), &config, assets, &mut phys)?;
         let mut world = Self::finish(config, phys, object_pose, links, annotations)?;
         for i in 0..world.annotations.len() {
             let joint = world.link_joint(world.annotations[i].link);
