@@ -3,6 +3,7 @@
 #![warn(missing_docs)]
 
 pub mod bench_ipc;
+mod bench_mesh;
 mod bench_model;
 mod bench_trajectory;
 mod bench_view;
@@ -116,6 +117,9 @@ enum BenchCommand {
     /// What a live view with a client on every channel costs a launched graph, and what it
     /// sends.
     View(bench_view::ViewBenchArgs),
+    /// A mesh asset against its primitive twin: loading (cold and warm decomposition cache),
+    /// an 800×800 render, a physics step.
+    Mesh(bench_mesh::MeshBenchArgs),
     /// Receiving side of `bench ipc` (started by it; not for direct use).
     #[command(hide = true)]
     IpcPeer(bench_ipc::PeerArgs),
@@ -177,6 +181,7 @@ pub fn main() -> ExitCode {
             BenchCommand::Trajectory(args) => bench_trajectory::run(args),
             BenchCommand::Profile(args) => inspect::run_profile_bench(args),
             BenchCommand::View(args) => bench_view::run(args),
+            BenchCommand::Mesh(args) => bench_mesh::run(args),
             BenchCommand::Collect(args) => parta_collect::cli::run_bench_collect(&args),
             BenchCommand::Perception(args) => bench_model::run_perception(args),
             BenchCommand::Train(args) => bench_model::run_train(args),

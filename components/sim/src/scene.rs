@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use parta_schemas::topics::MAX_DEPTH_PIXELS;
+use parta_world::mesh::AssetAxis;
 use parta_world::rng::Rng;
 use parta_world::{
     AssetOptions, Camera, Category, Generator, GeneratorConfig, Intrinsics, ObjectSpec, Split,
@@ -27,6 +28,14 @@ pub struct ObjectSettings {
     /// Where convex decompositions of URDF meshes are cached (default: the user's cache
     /// directory, `~/.cache/parta/convex`).
     pub decomposition_cache: Option<PathBuf>,
+    /// The URDF's up axis (`"+y"` for y-up assets), made the object frame's `+z`.
+    pub up_axis: AssetAxis,
+    /// The URDF's front axis (where its doors open to), made the object frame's `+x`.
+    pub front_axis: AssetAxis,
+    /// Uniform scale of the URDF (0.01 for an asset in centimetres).
+    pub scale: f32,
+    /// Stand the URDF's bounding box on the floor, centred on the object origin.
+    pub place_on_floor: bool,
     /// Without a file: the procedural category...
     pub category: Category,
     /// ...its split...
@@ -43,6 +52,10 @@ impl Default for ObjectSettings {
             urdf_file: None,
             package_path: Vec::new(),
             decomposition_cache: None,
+            up_axis: AssetAxis::PosZ,
+            front_axis: AssetAxis::PosX,
+            scale: 1.0,
+            place_on_floor: false,
             category: Category::StorageFurniture,
             split: Split::Train,
             seed: 0,
@@ -54,7 +67,13 @@ impl ObjectSettings {
     /// Where a URDF's meshes are found and their decompositions kept: these settings first,
     /// then the environment's ([`AssetOptions::from_env`]).
     pub fn assets(&self) -> AssetOptions {
-        let mut assets = AssetOptions::from_env();
+        let mut assets = AssetOptions {
+            up_axis: self.up_axis,
+            front_axis: self.front_axis,
+            scale: self.scale,
+            place_on_floor: self.place_on_floor,
+            ..AssetOptions::from_env()
+        };
         assets
             .package_path
             .splice(0..0, self.package_path.iter().cloned());
@@ -213,6 +232,16 @@ impl SimSettings {
         if self.object.spec_file.is_some() && self.object.urdf_file.is_some() {
             return Err(invalid("object", "give spec_file or urdf_file, not both"));
         }
+        if !(self.object.scale.is_finite() && self.object.scale > 0.0) {
+            return Err(invalid(
+                "object.scale",
+                format!("{} must be finite and > 0", self.object.scale),
+            ));
+        }
+        self.object
+            .assets()
+            .orientation()
+            .map_err(|reason| invalid("object.front_axis", reason))?;
         if self.setpoint_timeout_ms == 0 {
             return Err(invalid("setpoint_timeout_ms", "must be at least 1"));
         }
@@ -293,6 +322,46 @@ mod tests {
                 .any(|a| a.joint.is_some() && a.class.is_actionable())
         );
         assert_eq!(scene.camera.intrinsics.width, 800);
+    }
+
+    #[test]
+    fn urdf_placement_settings_parse_and_are_checked() {
+        let settings: SimSettings = parta_runtime::settings::parse_settings(
+            "[object]\nurdf_file = \"a.urdf\"\nup_axis = \"+y\"\nfront_axis = \"-z\"\nscale = 0.01\nplace_on_floor = true\npackage_path = [\"/opt/pkgs\"]\n",
+        )
+        .expect("placement settings");
+        let assets = settings.object.assets();
+        assert_eq!(assets.up_axis, AssetAxis::PosY);
+        assert_eq!(assets.front_axis, AssetAxis::NegZ);
+        assert_eq!(assets.scale, 0.01);
+        assert!(assets.place_on_floor);
+        assert_eq!(assets.package_path[0], PathBuf::from("/opt/pkgs"));
+        settings.validate().expect("valid");
+        for (object, key) in [
+            (
+                ObjectSettings {
+                    scale: 0.0,
+                    ..Default::default()
+                },
+                "object.scale",
+            ),
+            (
+                ObjectSettings {
+                    up_axis: AssetAxis::PosX,
+                    ..Default::default()
+                },
+                "object.front_axis",
+            ),
+        ] {
+            let err = SimSettings {
+                object,
+                ..Default::default()
+            }
+            .validate()
+            .expect_err(key)
+            .to_string();
+            assert!(err.contains(key), "{key}: {err}");
+        }
     }
 
     #[test]

@@ -28,8 +28,45 @@ use crate::error::{Result, WorldError};
 /// The environment variable ROS users set to their packages' parent directories.
 pub const PACKAGE_PATH_ENV: &str = "ROS_PACKAGE_PATH";
 
-/// Where meshes are found and their decompositions kept.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// A signed axis of an asset's own frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum AssetAxis {
+    /// `+x`
+    #[serde(rename = "+x")]
+    PosX,
+    /// `-x`
+    #[serde(rename = "-x")]
+    NegX,
+    /// `+y`
+    #[serde(rename = "+y")]
+    PosY,
+    /// `-y`
+    #[serde(rename = "-y")]
+    NegY,
+    /// `+z`
+    #[serde(rename = "+z")]
+    PosZ,
+    /// `-z`
+    #[serde(rename = "-z")]
+    NegZ,
+}
+
+impl AssetAxis {
+    /// The axis as a unit vector of the asset's frame.
+    pub fn unit(self) -> Vector {
+        match self {
+            Self::PosX => Vector::X,
+            Self::NegX => -Vector::X,
+            Self::PosY => Vector::Y,
+            Self::NegY => -Vector::Y,
+            Self::PosZ => Vector::Z,
+            Self::NegZ => -Vector::Z,
+        }
+    }
+}
+
+/// Where meshes are found and their decompositions kept, and how an asset is placed.
+#[derive(Debug, Clone, PartialEq)]
 pub struct AssetOptions {
     /// Directories `package://NAME/REST` resolves against, in order: `DIR/NAME/REST`, or
     /// `DIR/REST` when `DIR` itself is named `NAME`. After them, the URDF's own ancestors named
@@ -37,11 +74,33 @@ pub struct AssetOptions {
     pub package_path: Vec<PathBuf>,
     /// Directory of cached convex decompositions; `None` decomposes on every load.
     pub decomposition_cache: Option<PathBuf>,
+    /// The asset's up (`+y` for y-up assets); it becomes the object frame's `+z`.
+    pub up_axis: AssetAxis,
+    /// The asset's front (the side its doors open to); it becomes the object frame's `+x`.
+    pub front_axis: AssetAxis,
+    /// Uniform scale of the whole asset (0.01 for one authored in centimetres).
+    pub scale: f32,
+    /// Move the asset so its bounding box stands on the floor, centred on the object origin
+    /// (for assets whose origin is their centre, as PartNet-Mobility's are).
+    pub place_on_floor: bool,
+}
+
+impl Default for AssetOptions {
+    fn default() -> Self {
+        Self {
+            package_path: Vec::new(),
+            decomposition_cache: None,
+            up_axis: AssetAxis::PosZ,
+            front_axis: AssetAxis::PosX,
+            scale: 1.0,
+            place_on_floor: false,
+        }
+    }
 }
 
 impl AssetOptions {
     /// The package path from [`PACKAGE_PATH_ENV`] and the user's cache directory
-    /// ([`default_cache_dir`]).
+    /// ([`default_cache_dir`]); the asset as authored (z up, x front, metres, not moved).
     pub fn from_env() -> Self {
         Self {
             package_path: std::env::var_os(PACKAGE_PATH_ENV)
@@ -52,7 +111,24 @@ impl AssetOptions {
                 })
                 .unwrap_or_default(),
             decomposition_cache: default_cache_dir(),
+            ..Self::default()
         }
+    }
+
+    /// The rotation from the asset's frame to the object frame (up → `+z`, front → `+x`), or
+    /// why there is none.
+    pub fn orientation(&self) -> std::result::Result<rapier3d::math::Rotation, String> {
+        let (up, front) = (self.up_axis.unit(), self.front_axis.unit());
+        if up.dot(front).abs() > 0.5 {
+            return Err(format!(
+                "up_axis {:?} and front_axis {:?} must be perpendicular",
+                self.up_axis, self.front_axis
+            ));
+        }
+        // The object frame's axes, seen in the asset's frame.
+        let left = up.cross(front);
+        let asset_from_object = rapier3d::math::Mat3::from_cols(front, left, up);
+        Ok(rapier3d::math::Rotation::from_mat3(&asset_from_object).inverse())
     }
 }
 
@@ -528,6 +604,30 @@ mod tests {
         assert_ne!(a, cache_key(b"v 0 0 1", Vector::ONE, 0));
         assert_ne!(a, cache_key(b"v 0 0 0", Vector::new(1.0, 1.0, 2.0), 0));
         assert_ne!(a, cache_key(b"v 0 0 0", Vector::ONE, 1));
+    }
+
+    #[test]
+    fn orientations_take_up_to_z_and_front_to_x() {
+        let y_up = AssetOptions {
+            up_axis: AssetAxis::PosY,
+            front_axis: AssetAxis::PosZ,
+            ..AssetOptions::default()
+        };
+        let r = y_up.orientation().unwrap();
+        assert!((r * Vector::Y - Vector::Z).length() < 1e-6);
+        assert!((r * Vector::Z - Vector::X).length() < 1e-6);
+        assert!((r * Vector::X - Vector::Y).length() < 1e-6, "right-handed");
+        let p = Vector::new(0.1, 0.2, 0.3);
+        let as_authored = AssetOptions::default().orientation().unwrap();
+        assert!((as_authored * p - p).length() < 1e-6);
+        let err = AssetOptions {
+            up_axis: AssetAxis::PosX,
+            front_axis: AssetAxis::NegX,
+            ..AssetOptions::default()
+        }
+        .orientation()
+        .unwrap_err();
+        assert!(err.contains("perpendicular"), "{err}");
     }
 
     #[test]

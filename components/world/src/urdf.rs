@@ -6,7 +6,14 @@
 //!    `{"link_name", "is_gapart", "category"}`), when present;
 //! 2. `semantics.txt` beside the URDF (PartNet-Mobility: lines `link_name joint_type label`),
 //!    where labels containing `drawer`, `door`, `lid`, `handle` or `knob` map to GAPartNet classes;
-//! 3. otherwise [`PartClass::Other`].
+//! 3. `mobility_v2.json` beside it (PartNet-Mobility: `{"id", "joint", "name"}` per `link_<id>`),
+//!    its `name` read as a label the same way;
+//! 4. otherwise the link's and its joint's names read as a label, then the joint's type
+//!    (revolute → hinge door, prismatic → slider drawer, continuous → hinge knob; fixed or none
+//!    → other).
+//!
+//! A `classes.json` beside the URDF (`{"link_name": "hinge_door", ...}`, GAPartNet's class
+//! names) overrides any of these for the links it names.
 //!
 //! Revolute, continuous and prismatic joints get the same dry friction as procedural objects:
 //! a zero-velocity motor capped at `<dynamics friction>` (or
@@ -85,6 +92,16 @@ fn validate_robot(path: &Path, robot: &Robot) -> Result<()> {
                 ),
             ));
         }
+        if let Some(mimic) = &j.mimic {
+            return Err(urdf_err(
+                path,
+                format!(
+                    "joint `{}` mimics `{}`: mimic joints are not simulated (make it an \
+                     independent joint or a fixed one)",
+                    j.name, mimic.joint
+                ),
+            ));
+        }
         if matches!(j.joint_type, JointType::Revolute | JointType::Prismatic)
             && !(j.limit.lower.is_finite()
                 && j.limit.upper.is_finite()
@@ -128,15 +145,86 @@ struct GapartnetLink {
     category: String,
 }
 
-/// Part classes by URDF link name, from the annotation files beside `urdf`.
-fn read_classes(urdf: &Path) -> Result<Vec<(String, PartClass)>> {
+/// The GAPartNet class a PartNet-Mobility label (`rotation_door`, `drawer`, `handle`...) names,
+/// `joint` the label's joint type (`slider` tells a sliding lid).
+fn class_of_label(label: &str, joint: &str) -> Option<PartClass> {
+    let label = label.to_ascii_lowercase();
+    Some(if label.contains("drawer") {
+        PartClass::SliderDrawer
+    } else if label.contains("lid") {
+        if joint.contains("slider") {
+            PartClass::SliderLid
+        } else {
+            PartClass::HingeLid
+        }
+    } else if label.contains("door") {
+        PartClass::HingeDoor
+    } else if label.contains("knob") {
+        PartClass::HingeKnob
+    } else if label.contains("handle") {
+        PartClass::LineFixedHandle
+    } else {
+        return None;
+    })
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|source| WorldError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+#[derive(Deserialize)]
+struct MobilityLink {
+    id: i64,
+    #[serde(default)]
+    joint: String,
+    #[serde(default)]
+    name: String,
+}
+
+/// Part classes by URDF link name, from the annotation files beside `urdf` or, without any,
+/// from the names and joints of `robot`; `classes.json` overrides.
+fn read_classes(urdf: &Path, robot: &Robot) -> Result<Vec<(String, PartClass)>> {
     let dir = urdf.parent().unwrap_or(Path::new("."));
+    let mut classes = found_classes(dir, robot)?;
+    let overrides = dir.join("classes.json");
+    if overrides.is_file() {
+        let text = read_text(&overrides)?;
+        let named: std::collections::BTreeMap<String, String> =
+            serde_json::from_str(&text).map_err(|e| urdf_err(&overrides, e.to_string()))?;
+        for (link, name) in named {
+            if !robot.links.iter().any(|l| l.name == link) {
+                return Err(urdf_err(
+                    &overrides,
+                    format!("link `{link}` is not in {}", urdf.display()),
+                ));
+            }
+            let class = PartClass::from_gapartnet_name(&name).ok_or_else(|| {
+                urdf_err(
+                    &overrides,
+                    format!(
+                        "link `{link}`: unknown class `{name}`; classes: {}",
+                        PartClass::ALL
+                            .iter()
+                            .map(|c| c.gapartnet_name())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                )
+            })?;
+            classes.retain(|(n, _)| *n != link);
+            classes.push((link, class));
+        }
+    }
+    Ok(classes)
+}
+
+fn found_classes(dir: &Path, robot: &Robot) -> Result<Vec<(String, PartClass)>> {
     let gapart = dir.join("link_annotation_gapartnet.json");
     if gapart.is_file() {
-        let text = std::fs::read_to_string(&gapart).map_err(|source| WorldError::Io {
-            path: gapart.clone(),
-            source,
-        })?;
+        let text = read_text(&gapart)?;
         let links: Vec<GapartnetLink> =
             serde_json::from_str(&text).map_err(|e| urdf_err(&gapart, e.to_string()))?;
         return Ok(links
@@ -153,10 +241,7 @@ fn read_classes(urdf: &Path) -> Result<Vec<(String, PartClass)>> {
     }
     let semantics = dir.join("semantics.txt");
     if semantics.is_file() {
-        let text = std::fs::read_to_string(&semantics).map_err(|source| WorldError::Io {
-            path: semantics.clone(),
-            source,
-        })?;
+        let text = read_text(&semantics)?;
         return Ok(text
             .lines()
             .filter_map(|line| {
@@ -164,28 +249,41 @@ fn read_classes(urdf: &Path) -> Result<Vec<(String, PartClass)>> {
                 let name = it.next()?;
                 let joint = it.next().unwrap_or("");
                 let label = it.next().unwrap_or("");
-                let class = if label.contains("drawer") {
-                    PartClass::SliderDrawer
-                } else if label.contains("lid") {
-                    if joint.contains("slider") {
-                        PartClass::SliderLid
-                    } else {
-                        PartClass::HingeLid
-                    }
-                } else if label.contains("door") {
-                    PartClass::HingeDoor
-                } else if label.contains("knob") {
-                    PartClass::HingeKnob
-                } else if label.contains("handle") {
-                    PartClass::LineFixedHandle
-                } else {
-                    PartClass::Other
-                };
+                let class = class_of_label(label, joint).unwrap_or(PartClass::Other);
                 Some((name.to_string(), class))
             })
             .collect());
     }
-    Ok(Vec::new())
+    let mobility = dir.join("mobility_v2.json");
+    if mobility.is_file() {
+        let text = read_text(&mobility)?;
+        let links: Vec<MobilityLink> =
+            serde_json::from_str(&text).map_err(|e| urdf_err(&mobility, e.to_string()))?;
+        return Ok(links
+            .into_iter()
+            .map(|l| {
+                let class = class_of_label(&l.name, &l.joint).unwrap_or(PartClass::Other);
+                (format!("link_{}", l.id), class)
+            })
+            .collect());
+    }
+    // No annotation: what the names say, else what the joint does.
+    Ok(robot
+        .links
+        .iter()
+        .map(|link| {
+            let joint = robot.joints.iter().find(|j| j.child.link == link.name);
+            let named = class_of_label(&link.name, "")
+                .or_else(|| joint.and_then(|j| class_of_label(&j.name, "")));
+            let class = named.unwrap_or(match joint.map(|j| &j.joint_type) {
+                Some(JointType::Revolute) => PartClass::HingeDoor,
+                Some(JointType::Prismatic) => PartClass::SliderDrawer,
+                Some(JointType::Continuous) => PartClass::HingeKnob,
+                _ => PartClass::Other,
+            });
+            (link.name.clone(), class)
+        })
+        .collect())
 }
 
 /// A movable URDF joint: child link index, kind, limits (m or rad), friction (N or N·m).
@@ -248,9 +346,10 @@ fn mesh_colliders(
                     link: &link.name,
                     uri: filename,
                 };
-                let scale = scale.as_ref().map_or(Vector::ONE, |s| {
-                    Vector::new(s[0] as f32, s[1] as f32, s[2] as f32)
-                });
+                let scale = assets.scale
+                    * scale.as_ref().map_or(Vector::ONE, |s| {
+                        Vector::new(s[0] as f32, s[1] as f32, s[2] as f32)
+                    });
                 if !(scale.is_finite() && scale.cmpgt(Vector::ZERO).all()) {
                     return Err(mesh.error(format!("scale {scale} must be finite and > 0")));
                 }
@@ -260,7 +359,8 @@ fn mesh_colliders(
                         "visual mesh skipped: {reason}");
                     continue;
                 }
-                let pose = urdf_pose(&element.origin);
+                let mut pose = urdf_pose(&element.origin);
+                pose.translation *= assets.scale;
                 let shapes = crate::mesh::shapes(
                     &mesh,
                     &file,
@@ -290,6 +390,41 @@ fn without_meshes(robot: &Robot) -> Robot {
     stripped
 }
 
+/// Moves every link so the object's bounding box at rest stands on the floor (`z = 0`),
+/// centred on the object origin in `x` and `y` (object frame).
+fn place_on_floor(
+    phys: &mut PhysicsWorld,
+    object_pose: Pose,
+    links: &mut [LinkRt],
+    link_colliders: &[Vec<ColliderHandle>],
+) {
+    let mut lo = Vector::splat(f32::INFINITY);
+    let mut hi = Vector::splat(f32::NEG_INFINITY);
+    for (link, colliders) in links.iter().zip(link_colliders) {
+        for co in colliders.iter().filter_map(|&h| phys.colliders.get(h)) {
+            let local = co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
+            let aabb = co
+                .shape()
+                .compute_aabb(&object_pose.inv_mul(&(link.rest_pose * local)));
+            lo = lo.min(aabb.mins);
+            hi = hi.max(aabb.maxs);
+        }
+    }
+    if !lo.is_finite() {
+        return;
+    }
+    let shift =
+        object_pose.rotation * Vector::new(-0.5 * (lo.x + hi.x), -0.5 * (lo.y + hi.y), -lo.z);
+    for link in links {
+        link.rest_pose.translation += shift;
+        if let Some(body) = phys.bodies.get_mut(link.body) {
+            let mut pose = *body.position();
+            pose.translation += shift;
+            body.set_position(pose, true);
+        }
+    }
+}
+
 /// Loads the URDF at `path` into `phys`; returns the links (in loader order) and annotations.
 pub(crate) fn insert_urdf(
     path: &Path,
@@ -303,18 +438,30 @@ pub(crate) fn insert_urdf(
     })?;
     let robot = urdf_rs::read_from_string(&text).map_err(|e| urdf_err(path, e.to_string()))?;
     validate_robot(path, &robot)?;
-    let classes = read_classes(path)?;
+    let classes = read_classes(path, &robot)?;
     // Every mesh is read (and decomposed) before anything enters the world: a bad one fails the
     // load, never leaves half an object.
+    let orientation = assets
+        .orientation()
+        .map_err(|reason| urdf_err(path, reason))?;
+    if !(assets.scale.is_finite() && assets.scale > 0.0) {
+        return Err(urdf_err(
+            path,
+            format!("scale {}: must be finite and > 0", assets.scale),
+        ));
+    }
     let meshes = mesh_colliders(path, &robot, assets)?;
     let stripped = without_meshes(&robot);
     let object_pose = config.object_pose();
+    // The asset's frame in the object frame: turned so its up is z and its front x.
+    let asset_pose = Pose::from_parts(Vector::ZERO, orientation);
     let options = UrdfLoaderOptions {
         make_roots_fixed: true,
         enable_joint_collisions: false,
         // A link whose geometry is all meshes looks empty to the loader: keep it a body.
         squeeze_empty_fixed_links: false,
-        shift: object_pose,
+        shift: object_pose * asset_pose,
+        scale: assets.scale,
         // Links without <inertial> still get a mass from a light, panel-like density.
         collider_blueprint: ColliderBuilder::default()
             .density(200.0)
@@ -426,6 +573,10 @@ pub(crate) fn insert_urdf(
             colliders
         })
         .collect();
+    if assets.place_on_floor {
+        place_on_floor(phys, object_pose, &mut links, &link_colliders);
+    }
+    let rest_poses: Vec<Pose> = links.iter().map(|l| l.rest_pose).collect();
     // Labels and annotations: one part per link with colliders.
     let mut annotations = Vec::new();
     for (i, colliders) in link_colliders.iter().enumerate() {

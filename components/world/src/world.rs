@@ -505,6 +505,15 @@ impl World {
             let joint = world.link_joint(world.annotations[i].link);
             world.annotations[i].joint = joint;
         }
+        // A joint whose range excludes 0 starts at its nearest end, not outside it.
+        for link in 0..world.links.len() {
+            if let Some(j) = &world.links[link].joint
+                && !(j.limits[0] <= 0.0 && 0.0 <= j.limits[1])
+            {
+                let start = 0.0f32.clamp(j.limits[0], j.limits[1]);
+                world.set_joint_position(link, start)?;
+            }
+        }
         world.refresh();
         Ok(world)
     }
@@ -671,13 +680,41 @@ impl World {
         let body = l.body;
         let p1 = *self.phys.bodies[b1].position();
         let pose = p1 * f1 * joint_motion(kind, q) * f2.inverse();
-        if let Some(rb) = self.phys.bodies.get_mut(body) {
-            rb.set_position(pose, true);
-            rb.set_linvel(Vector::ZERO, true);
-            rb.set_angvel(Vector::ZERO, true);
+        let Some(old) = self.phys.bodies.get(body).map(|rb| *rb.position()) else {
+            return Ok(());
+        };
+        // Whatever hangs on the link (a knob on a door, a handle on a fixed joint) moves with it.
+        let moved = pose * old.inverse();
+        for handle in std::iter::once(body).chain(self.descendants(body)) {
+            if let Some(rb) = self.phys.bodies.get_mut(handle) {
+                let to = if handle == body {
+                    pose
+                } else {
+                    moved * *rb.position()
+                };
+                rb.set_position(to, true);
+                rb.set_linvel(Vector::ZERO, true);
+                rb.set_angvel(Vector::ZERO, true);
+            }
         }
         self.refresh();
         Ok(())
+    }
+
+    /// The bodies joined below `body` (children, their children, ...), through every joint.
+    fn descendants(&self, body: RigidBodyHandle) -> Vec<RigidBodyHandle> {
+        let mut found = Vec::new();
+        let mut frontier = vec![body];
+        while let Some(parent) = frontier.pop() {
+            for (_, joint) in self.phys.impulse_joints.iter() {
+                let child = joint.body2();
+                if joint.body1() == parent && child != body && !found.contains(&child) {
+                    found.push(child);
+                    frontier.push(child);
+                }
+            }
+        }
+        found
     }
 
     /// The current world pose of a part's canonical frame (rotation columns = canonical axes),

@@ -238,6 +238,7 @@ fn write_asset(name: &str) -> Asset {
         assets: AssetOptions {
             package_path: vec![dir.join("packages")],
             decomposition_cache: Some(cache.clone()),
+            ..AssetOptions::default()
         },
         cache,
     }
@@ -469,6 +470,7 @@ fn a_concave_moving_mesh_is_decomposed_once_and_cached() {
     let assets = AssetOptions {
         package_path: vec![],
         decomposition_cache: Some(cache.clone()),
+        ..AssetOptions::default()
     };
     let load = || World::from_urdf_with(&urdf, WorldConfig::default(), &assets).unwrap();
     let first = load();
