@@ -31,7 +31,7 @@ pub struct MeshBenchArgs {
     steps: usize,
 }
 
-type Cuboid = ([f32; 3], [f32; 3]);
+use parta_world::mesh_fixture::{Cuboid, fixture_boxes};
 
 /// Welded vertices and outward triangles of boxes whose faces are `n` × `n` grids; `dent`
 /// pushes the `+x` face of the first box in by up to that much (m) in its middle.
@@ -96,37 +96,6 @@ impl Tessellated {
         }
         text
     }
-}
-
-/// The fixture's boxes per link (base, door, drawer), in each link's frame.
-fn fixture_boxes() -> [Vec<Cuboid>; 3] {
-    let (d, w, h, t) = (0.45f32, 0.6f32, 0.8f32, 0.018f32);
-    [
-        vec![
-            ([-0.5 * d + 0.5 * t, 0.0, 0.5 * h], [t, w, h]),
-            ([0.0, -0.5 * w + 0.5 * t, 0.5 * h], [d, t, h]),
-            ([0.0, 0.5 * w - 0.5 * t, 0.5 * h], [d, t, h]),
-            ([0.0, 0.0, 0.5 * t], [d, w - 2.0 * t, t]),
-            ([0.0, 0.0, h - 0.5 * t], [d, w - 2.0 * t, t]),
-            ([0.0, 0.0, 0.4], [d, w - 2.0 * t, t]),
-        ],
-        vec![
-            ([0.01, 0.298, 0.0], [0.02, 0.592, 0.392]),
-            ([0.0610, 0.548, 0.0], [0.012, 0.012, 0.14]),
-            ([0.0375, 0.548, 0.063], [0.035, 0.01, 0.01]),
-            ([0.0375, 0.548, -0.063], [0.035, 0.01, 0.01]),
-        ],
-        vec![
-            ([0.01, 0.0, 0.0], [0.02, 0.592, 0.392]),
-            ([-0.18, 0.0, -0.16], [0.36, 0.54, 0.01]),
-            ([-0.18, 0.265, -0.05], [0.36, 0.01, 0.22]),
-            ([-0.18, -0.265, -0.05], [0.36, 0.01, 0.22]),
-            ([-0.355, 0.0, -0.05], [0.01, 0.52, 0.22]),
-            ([0.0610, 0.0, 0.0], [0.012, 0.16, 0.012]),
-            ([0.0375, 0.073, 0.0], [0.035, 0.01, 0.01]),
-            ([0.0375, -0.073, 0.0], [0.035, 0.01, 0.01]),
-        ],
-    ]
 }
 
 /// Writes the tessellated fixture into `dir`; returns its URDF and triangle count.

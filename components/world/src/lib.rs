@@ -34,6 +34,7 @@ pub mod camera;
 pub mod error;
 pub mod generator;
 pub mod mesh;
+pub mod mesh_fixture;
 pub mod rng;
 pub mod spec;
 pub mod urdf;

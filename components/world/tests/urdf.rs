@@ -7,8 +7,7 @@ use std::path::PathBuf;
 
 use common::{hold, move_to};
 use parta_world::{
-    Camera, DepthFrame, Intrinsics, JointKind, PartClass, Pose, Rotation, Vector, World,
-    WorldConfig, WorldError, look_at, urdf,
+    DepthFrame, JointKind, PartClass, Pose, Rotation, Vector, World, WorldConfig, WorldError, urdf,
 };
 use rapier3d::math::Mat3;
 
@@ -115,21 +114,7 @@ fn fixture_simulates_the_drawer_opens_and_stays() {
 #[test]
 fn fixture_renders_every_part() {
     let world = World::from_urdf(fixture(), WorldConfig::default()).unwrap();
-    let k = Intrinsics {
-        width: 200,
-        height: 200,
-        fx: 180.0,
-        fy: 180.0,
-        cx: 99.5,
-        cy: 99.5,
-    };
-    let pose = look_at(
-        Vector::new(1.8, 0.3, 0.9),
-        Vector::new(0.0, 0.0, 0.4),
-        Vector::Z,
-    );
-    let mut camera = Camera::new(k, pose);
-    camera.include_gripper = false;
+    let (camera, k) = common::front_right_camera();
     let mut frame = DepthFrame::new(&k);
     camera.render(&world, &mut frame);
     for a in world.annotations() {

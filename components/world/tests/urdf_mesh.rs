@@ -11,160 +11,12 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use common::{hold, move_to, rotate_about};
+use parta_world::mesh_fixture;
 use parta_world::{
-    AssetOptions, Camera, DepthFrame, Intrinsics, JointKind, PartClass, Pose, Rotation, Vector,
-    World, WorldConfig, WorldError, look_at,
+    AssetOptions, DepthFrame, JointKind, PartClass, Pose, Rotation, Vector, World, WorldConfig,
+    WorldError,
 };
 use rapier3d::math::Mat3;
-
-/// An axis-aligned box: centre and size, m.
-type Cuboid = ([f32; 3], [f32; 3]);
-
-/// The fixture cabinet's boxes (`parta_world::urdf::fixture_cabinet_urdf`), per link, in the
-/// link's frame.
-fn base_boxes() -> Vec<Cuboid> {
-    let (d, w, h, t) = (0.45f32, 0.6f32, 0.8f32, 0.018f32);
-    vec![
-        ([-0.5 * d + 0.5 * t, 0.0, 0.5 * h], [t, w, h]),
-        ([0.0, -0.5 * w + 0.5 * t, 0.5 * h], [d, t, h]),
-        ([0.0, 0.5 * w - 0.5 * t, 0.5 * h], [d, t, h]),
-        ([0.0, 0.0, 0.5 * t], [d, w - 2.0 * t, t]),
-        ([0.0, 0.0, h - 0.5 * t], [d, w - 2.0 * t, t]),
-        ([0.0, 0.0, 0.4], [d, w - 2.0 * t, t]),
-    ]
-}
-
-fn door_boxes() -> Vec<Cuboid> {
-    vec![
-        ([0.01, 0.298, 0.0], [0.02, 0.592, 0.392]),
-        ([0.0610, 0.548, 0.0], [0.012, 0.012, 0.14]),
-        ([0.0375, 0.548, 0.063], [0.035, 0.01, 0.01]),
-        ([0.0375, 0.548, -0.063], [0.035, 0.01, 0.01]),
-    ]
-}
-
-fn drawer_boxes() -> Vec<Cuboid> {
-    vec![
-        ([0.01, 0.0, 0.0], [0.02, 0.592, 0.392]),
-        ([-0.18, 0.0, -0.16], [0.36, 0.54, 0.01]),
-        ([-0.18, 0.265, -0.05], [0.36, 0.01, 0.22]),
-        ([-0.18, -0.265, -0.05], [0.36, 0.01, 0.22]),
-        ([-0.355, 0.0, -0.05], [0.01, 0.52, 0.22]),
-        ([0.0610, 0.0, 0.0], [0.012, 0.16, 0.012]),
-        ([0.0375, 0.073, 0.0], [0.035, 0.01, 0.01]),
-        ([0.0375, -0.073, 0.0], [0.035, 0.01, 0.01]),
-    ]
-}
-
-/// A box's 8 corners and 12 outward triangles (indices from `first`), scaled by `unit`.
-fn box_mesh((c, s): &Cuboid, unit: f32, first: u32) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
-    let corner = |i: u32| {
-        let sign = |bit: u32| if i & bit == 0 { -0.5 } else { 0.5 };
-        [
-            (c[0] + sign(1) * s[0]) / unit,
-            (c[1] + sign(2) * s[1]) / unit,
-            (c[2] + sign(4) * s[2]) / unit,
-        ]
-    };
-    let faces = [
-        [0, 2, 6, 4], // -x
-        [1, 5, 7, 3], // +x
-        [0, 4, 5, 1], // -y
-        [2, 3, 7, 6], // +y
-        [0, 1, 3, 2], // -z
-        [4, 6, 7, 5], // +z
-    ];
-    let triangles = faces
-        .iter()
-        .flat_map(|[a, b, c, d]| [[*a, *b, *c], [*a, *c, *d]])
-        .map(|t| t.map(|v| v + first))
-        .collect();
-    ((0..8).map(corner).collect(), triangles)
-}
-
-/// An OBJ file: one object per group of boxes.
-fn obj(groups: &[(&str, Vec<Cuboid>)], unit: f32) -> String {
-    let mut text = String::from("# written by parta's tests\n");
-    let mut first = 1; // OBJ indices start at 1
-    for (name, boxes) in groups {
-        text += &format!("o {name}\n");
-        for b in boxes {
-            let (vertices, triangles) = box_mesh(b, unit, first);
-            for v in &vertices {
-                text += &format!("v {} {} {}\n", v[0], v[1], v[2]);
-            }
-            for t in &triangles {
-                text += &format!("f {} {} {}\n", t[0], t[1], t[2]);
-            }
-            first += vertices.len() as u32;
-        }
-    }
-    text
-}
-
-/// A binary STL of all `boxes` as one mesh.
-fn stl(boxes: &[Cuboid]) -> Vec<u8> {
-    let mut triangles = Vec::new();
-    for b in boxes {
-        let (vertices, faces) = box_mesh(b, 1.0, 0);
-        triangles.extend(faces.iter().map(|f| f.map(|i| vertices[i as usize])));
-    }
-    let mut out = vec![0u8; 80];
-    out.extend_from_slice(&(triangles.len() as u32).to_le_bytes());
-    for t in &triangles {
-        let (a, b, c) = (
-            Vector::from_array(t[0]),
-            Vector::from_array(t[1]),
-            Vector::from_array(t[2]),
-        );
-        let n = (b - a).cross(c - a).normalize_or_zero();
-        for v in [n, a, b, c] {
-            for x in v.to_array() {
-                out.extend_from_slice(&x.to_le_bytes());
-            }
-        }
-        out.extend_from_slice(&0u16.to_le_bytes());
-    }
-    out
-}
-
-/// The fixture's URDF with every `<collision>` replaced by the given geometry elements.
-fn urdf_text(base: &str, door: &str, drawer: &str) -> String {
-    format!(
-        r#"<?xml version="1.0"?>
-<robot name="mesh_cabinet">
-  <link name="base">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="20"/><inertia ixx="0.05" ixy="0" ixz="0" iyy="0.05" iyz="0" izz="0.05"/></inertial>
-    {base}
-  </link>
-  <link name="link_door">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="2"/><inertia ixx="0.05" ixy="0" ixz="0" iyy="0.05" iyz="0" izz="0.05"/></inertial>
-    {door}
-  </link>
-  <joint name="joint_door" type="revolute">
-    <origin xyz="0.225 -0.298 0.6" rpy="0 0 0"/>
-    <parent link="base"/>
-    <child link="link_door"/>
-    <axis xyz="0 0 -1"/>
-    <limit lower="0" upper="1.57" effort="10" velocity="2"/>
-    <dynamics damping="0" friction="0.5"/>
-  </joint>
-  <link name="link_drawer">
-    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="1.5"/><inertia ixx="0.05" ixy="0" ixz="0" iyy="0.05" iyz="0" izz="0.05"/></inertial>
-    {drawer}
-  </link>
-  <joint name="joint_drawer" type="prismatic">
-    <origin xyz="0.225 0 0.2" rpy="0 0 0"/>
-    <parent link="base"/>
-    <child link="link_drawer"/>
-    <axis xyz="1 0 0"/>
-    <limit lower="0" upper="0.3" effort="10" velocity="1"/>
-    <dynamics damping="0" friction="2"/>
-  </joint>
-</robot>
-"#
-    )
-}
 
 fn collision(filename: &str, scale: Option<f32>) -> String {
     let scale = scale.map_or(String::new(), |s| format!(r#" scale="{s} {s} {s}""#));
@@ -181,8 +33,8 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-/// The asset, PartNet-Mobility style: `mobility.urdf`, `semantics.txt`, meshes in a folder of
-/// their own; the door's mesh in a ROS package elsewhere (`packages/cabinet_meshes`).
+/// The crate's mesh fixture (`parta_world::mesh_fixture`), PartNet-Mobility style, with the
+/// door's mesh in a ROS package elsewhere.
 struct Asset {
     urdf: PathBuf,
     assets: AssetOptions,
@@ -191,47 +43,7 @@ struct Asset {
 
 fn write_asset(name: &str) -> Asset {
     let dir = scratch(name);
-    let meshes = dir.join("textured_objs");
-    let package = dir.join("packages/cabinet_meshes/meshes");
-    std::fs::create_dir_all(&meshes).unwrap();
-    std::fs::create_dir_all(&package).unwrap();
-    // The base in centimetres: the URDF's scale brings it to metres.
-    std::fs::write(
-        meshes.join("base.obj"),
-        obj(&[("body", base_boxes())], 0.01),
-    )
-    .unwrap();
-    // The door as its own convex pieces: panel, bar, two stems.
-    let door = door_boxes();
-    std::fs::write(
-        package.join("door.obj"),
-        obj(
-            &[
-                ("panel", vec![door[0]]),
-                ("bar", vec![door[1]]),
-                ("stem_top", vec![door[2]]),
-                ("stem_bottom", vec![door[3]]),
-            ],
-            1.0,
-        ),
-    )
-    .unwrap();
-    std::fs::write(meshes.join("drawer.stl"), stl(&drawer_boxes())).unwrap();
-    let urdf = dir.join("mobility.urdf");
-    std::fs::write(
-        &urdf,
-        urdf_text(
-            &collision("textured_objs/base.obj", Some(0.01)),
-            &collision("package://cabinet_meshes/meshes/door.obj", None),
-            &collision("textured_objs/drawer.stl", None),
-        ),
-    )
-    .unwrap();
-    std::fs::write(
-        dir.join("semantics.txt"),
-        "link_door hinge door\nlink_drawer slider drawer\nbase static cabinet_body\n",
-    )
-    .unwrap();
+    let urdf = mesh_fixture::write_mesh_fixture(&dir).unwrap();
     let cache = dir.join("cache");
     Asset {
         urdf,
@@ -242,6 +54,13 @@ fn write_asset(name: &str) -> Asset {
         },
         cache,
     }
+}
+
+/// The asset's URDF with the door's geometry element replaced.
+fn with_door(asset: &Asset, door: &str) {
+    let text = std::fs::read_to_string(&asset.urdf).unwrap();
+    assert!(text.contains(mesh_fixture::DOOR_GEOMETRY));
+    std::fs::write(&asset.urdf, text.replace(mesh_fixture::DOOR_GEOMETRY, door)).unwrap();
 }
 
 fn load(asset: &Asset) -> World {
@@ -255,6 +74,26 @@ fn part<'a>(world: &'a World, name: &str) -> &'a parta_world::PartAnnotation {
         .iter()
         .find(|a| a.name == name)
         .unwrap_or_else(|| panic!("no part {name}"))
+}
+
+#[test]
+fn the_shipped_mesh_asset_is_what_the_crate_writes() {
+    let shipped = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/mesh-cabinet");
+    let written = scratch("shipped");
+    mesh_fixture::write_mesh_fixture(&written).unwrap();
+    for file in [
+        "mobility.urdf",
+        "semantics.txt",
+        "textured_objs/base.obj",
+        "textured_objs/drawer.stl",
+        "packages/cabinet_meshes/meshes/door.obj",
+    ] {
+        assert_eq!(
+            std::fs::read(shipped.join(file)).unwrap_or_default(),
+            std::fs::read(written.join(file)).unwrap(),
+            "assets/mesh-cabinet/{file}: rerun `cargo run -p parta-world --example write_fixture`"
+        );
+    }
 }
 
 #[test]
@@ -299,21 +138,7 @@ fn a_mesh_asset_loads_with_its_classes_and_joints_and_every_link_renders() {
         }
     }
 
-    let k = Intrinsics {
-        width: 200,
-        height: 200,
-        fx: 180.0,
-        fy: 180.0,
-        cx: 99.5,
-        cy: 99.5,
-    };
-    let pose = look_at(
-        Vector::new(1.8, 0.3, 0.9),
-        Vector::new(0.0, 0.0, 0.4),
-        Vector::Z,
-    );
-    let mut camera = Camera::new(k, pose);
-    camera.include_gripper = false;
+    let (camera, k) = common::front_right_camera();
     let mut frame = DepthFrame::new(&k);
     camera.render(&world, &mut frame);
     let mut reference = DepthFrame::new(&k);
@@ -431,17 +256,7 @@ fn l_prism(leg: f32, t: f32, width: f32) -> Vec<u8> {
         triangles.push([at(i, y0), at(j, y0), at(j, y1)]);
         triangles.push([at(i, y0), at(j, y1), at(i, y1)]);
     }
-    let mut out = vec![0u8; 80];
-    out.extend_from_slice(&(triangles.len() as u32).to_le_bytes());
-    for tri in &triangles {
-        for v in [[0.0; 3], tri[0], tri[1], tri[2]] {
-            for x in v {
-                out.extend_from_slice(&x.to_le_bytes());
-            }
-        }
-        out.extend_from_slice(&0u16.to_le_bytes());
-    }
-    out
+    mesh_fixture::stl(&triangles)
 }
 
 #[test]
@@ -539,15 +354,7 @@ fn load_error(name: &str, door_geometry: &str, files: &[(&str, &[u8])]) -> Strin
     for (file, bytes) in files {
         std::fs::write(dir.join(file), bytes).unwrap();
     }
-    std::fs::write(
-        &asset.urdf,
-        urdf_text(
-            &collision("textured_objs/base.obj", Some(0.01)),
-            door_geometry,
-            &collision("textured_objs/drawer.stl", None),
-        ),
-    )
-    .unwrap();
+    with_door(&asset, door_geometry);
     match World::from_urdf_with(&asset.urdf, WorldConfig::default(), &asset.assets) {
         Err(e @ WorldError::Mesh { .. }) => e.to_string(),
         Err(other) => panic!("{name}: not a mesh error: {other}"),
@@ -560,7 +367,7 @@ type BadMesh<'a> = (&'a str, String, Vec<(&'a str, &'a [u8])>, &'a str);
 
 #[test]
 fn bad_meshes_fail_naming_the_urdf_the_link_and_the_uri() {
-    let flat = obj(&[("sheet", vec![([0.0, 0.3, 0.0], [0.0, 0.6, 0.4])])], 1.0);
+    let flat = mesh_fixture::obj(&[("sheet", vec![([0.0, 0.3, 0.0], [0.0, 0.6, 0.4])])], 1.0);
     let cases: [BadMesh; 6] = [
         (
             "missing",
@@ -614,15 +421,10 @@ fn a_visual_only_mesh_in_an_unread_format_is_skipped_not_fatal() {
     let asset = write_asset("visual");
     let dir = asset.urdf.parent().unwrap();
     std::fs::write(dir.join("door.dae"), b"<COLLADA/>").unwrap();
-    std::fs::write(
-        &asset.urdf,
-        urdf_text(
-            &collision("textured_objs/base.obj", Some(0.01)),
-            r#"<visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="door.dae"/></geometry></visual>"#,
-            &collision("textured_objs/drawer.stl", None),
-        ),
-    )
-    .unwrap();
+    with_door(
+        &asset,
+        r#"<visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="door.dae"/></geometry></visual>"#,
+    );
     let world = load(&asset);
     assert!(
         world.annotations().iter().all(|a| a.name != "link_door"),
@@ -630,15 +432,11 @@ fn a_visual_only_mesh_in_an_unread_format_is_skipped_not_fatal() {
     );
     assert_eq!(world.annotations().len(), 2);
     // A visual OBJ stands in for missing collision geometry.
-    std::fs::write(
-        &asset.urdf,
-        urdf_text(
-            &collision("textured_objs/base.obj", Some(0.01)),
-            r#"<visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="package://cabinet_meshes/meshes/door.obj"/></geometry></visual>"#,
-            &collision("textured_objs/drawer.stl", None),
-        ),
-    )
-    .unwrap();
+    let asset = write_asset("visual-obj");
+    with_door(
+        &asset,
+        r#"<visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><mesh filename="package://cabinet_meshes/meshes/door.obj"/></geometry></visual>"#,
+    );
     let world = load(&asset);
     assert_eq!(part(&world, "link_door").class, PartClass::HingeDoor);
 }

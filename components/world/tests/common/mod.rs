@@ -122,3 +122,23 @@ pub fn rotate_about(p: Pose, origin: Vector, axis: Vector, angle: f32) -> Pose {
     let r = Rotation::from_axis_angle(axis, angle);
     Pose::from_parts(origin + r * (p.translation - origin), r * p.rotation)
 }
+
+/// A 200 × 200 view of a cabinet at the origin from its front right, without the gripper.
+pub fn front_right_camera() -> (parta_world::Camera, parta_world::Intrinsics) {
+    let k = parta_world::Intrinsics {
+        width: 200,
+        height: 200,
+        fx: 180.0,
+        fy: 180.0,
+        cx: 99.5,
+        cy: 99.5,
+    };
+    let pose = parta_world::look_at(
+        Vector::new(1.8, 0.3, 0.9),
+        Vector::new(0.0, 0.0, 0.4),
+        Vector::Z,
+    );
+    let mut camera = parta_world::Camera::new(k, pose);
+    camera.include_gripper = false;
+    (camera, k)
+}
