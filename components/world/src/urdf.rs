@@ -18,7 +18,9 @@
 //! Revolute, continuous and prismatic joints get the same dry friction as procedural objects:
 //! a zero-velocity motor capped at `<dynamics friction>` (or
 //! [`WorldConfig::urdf_default_friction`]). Roots are fixed; contacts between jointed links are
-//! off. The URDF's frame is taken as the object frame (so a `z`-up asset stands upright).
+//! off. The URDF's frame, turned by [`AssetOptions::up_axis`] and [`AssetOptions::front_axis`],
+//! scaled by [`AssetOptions::scale`] and, with [`AssetOptions::place_on_floor`], stood on the
+//! floor, is the object frame.
 //!
 //! Primitive geometry goes through `rapier3d-urdf`; OBJ and STL meshes through [`crate::mesh`]
 //! (paths, `package://`, convex pieces on moving links, triangle meshes on the root, errors
@@ -439,8 +441,6 @@ pub(crate) fn insert_urdf(
     let robot = urdf_rs::read_from_string(&text).map_err(|e| urdf_err(path, e.to_string()))?;
     validate_robot(path, &robot)?;
     let classes = read_classes(path, &robot)?;
-    // Every mesh is read (and decomposed) before anything enters the world: a bad one fails the
-    // load, never leaves half an object.
     let orientation = assets
         .orientation()
         .map_err(|reason| urdf_err(path, reason))?;
@@ -450,6 +450,8 @@ pub(crate) fn insert_urdf(
             format!("scale {}: must be finite and > 0", assets.scale),
         ));
     }
+    // Every mesh is read (and decomposed) before anything enters the world: a bad one fails the
+    // load, never leaves half an object.
     let meshes = mesh_colliders(path, &robot, assets)?;
     let stripped = without_meshes(&robot);
     let object_pose = config.object_pose();
