@@ -102,15 +102,29 @@ impl AssetOptions {
     /// The package path from [`PACKAGE_PATH_ENV`] and the user's cache directory
     /// ([`default_cache_dir`]); the asset as authored (z up, x front, metres, not moved).
     pub fn from_env() -> Self {
+        Self::from_variables(
+            std::env::var_os(PACKAGE_PATH_ENV).as_deref(),
+            std::env::var_os("XDG_CACHE_HOME").as_deref(),
+            std::env::var_os("HOME").as_deref(),
+        )
+    }
+
+    /// [`AssetOptions::from_env`] with the variables given: the package path, XDG's cache
+    /// home, the home directory.
+    pub fn from_variables(
+        package_path: Option<&std::ffi::OsStr>,
+        xdg_cache_home: Option<&std::ffi::OsStr>,
+        home: Option<&std::ffi::OsStr>,
+    ) -> Self {
         Self {
-            package_path: std::env::var_os(PACKAGE_PATH_ENV)
+            package_path: package_path
                 .map(|v| {
-                    std::env::split_paths(&v)
+                    std::env::split_paths(v)
                         .filter(|p| !p.as_os_str().is_empty())
                         .collect()
                 })
                 .unwrap_or_default(),
-            decomposition_cache: default_cache_dir(),
+            decomposition_cache: cache_dir(xdg_cache_home, home),
             ..Self::default()
         }
     }
@@ -119,7 +133,8 @@ impl AssetOptions {
     /// why there is none.
     pub fn orientation(&self) -> std::result::Result<rapier3d::math::Rotation, String> {
         let (up, front) = (self.up_axis.unit(), self.front_axis.unit());
-        if up.dot(front).abs() > 0.5 {
+        // Unit axes: their dot product is exactly 0 when perpendicular.
+        if up.dot(front) != 0.0 {
             return Err(format!(
                 "up_axis {:?} and front_axis {:?} must be perpendicular",
                 self.up_axis, self.front_axis
@@ -134,10 +149,21 @@ impl AssetOptions {
 
 /// `$XDG_CACHE_HOME/parta/convex`, else `$HOME/.cache/parta/convex`.
 pub fn default_cache_dir() -> Option<PathBuf> {
-    let base = std::env::var_os("XDG_CACHE_HOME")
+    cache_dir(
+        std::env::var_os("XDG_CACHE_HOME").as_deref(),
+        std::env::var_os("HOME").as_deref(),
+    )
+}
+
+fn cache_dir(
+    xdg_cache_home: Option<&std::ffi::OsStr>,
+    home: Option<&std::ffi::OsStr>,
+) -> Option<PathBuf> {
+    // XDG: a relative XDG_CACHE_HOME is invalid and ignored.
+    let base = xdg_cache_home
         .map(PathBuf::from)
         .filter(|p| p.is_absolute())
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
+        .or_else(|| home.map(|h| PathBuf::from(h).join(".cache")))?;
     Some(base.join("parta").join("convex"))
 }
 
@@ -631,6 +657,41 @@ mod tests {
     }
 
     #[test]
+    fn the_environment_gives_the_package_path_and_the_cache() {
+        use std::ffi::OsStr;
+        let o = AssetOptions::from_variables(
+            Some(OsStr::new("/opt/ros/share::/home/u/ws/src")),
+            Some(OsStr::new("/var/cache")),
+            Some(OsStr::new("/home/u")),
+        );
+        assert_eq!(
+            o.package_path,
+            [
+                PathBuf::from("/opt/ros/share"),
+                PathBuf::from("/home/u/ws/src")
+            ],
+            "empty entries dropped"
+        );
+        assert_eq!(
+            o.decomposition_cache,
+            Some(PathBuf::from("/var/cache/parta/convex"))
+        );
+        let o = AssetOptions::from_variables(None, Some(OsStr::new("rel")), Some(OsStr::new("/h")));
+        assert!(o.package_path.is_empty());
+        assert_eq!(
+            o.decomposition_cache,
+            Some(PathBuf::from("/h/.cache/parta/convex")),
+            "a relative XDG_CACHE_HOME is ignored"
+        );
+        assert_eq!(
+            AssetOptions::from_variables(None, None, None).decomposition_cache,
+            None
+        );
+        assert_eq!(o.scale, 1.0);
+        assert!(!o.place_on_floor);
+    }
+
+    #[test]
     fn formats_are_told_by_extension() {
         assert_eq!(format_of(Path::new("a/door.OBJ")), Ok(Format::Obj));
         assert_eq!(format_of(Path::new("door.stl")), Ok(Format::Stl));
@@ -701,10 +762,26 @@ mod tests {
         ] {
             assert!(err.contains(part), "{part}: {err}");
         }
-        let err = resolve(&mesh_ref(&urdf, "package://cabinet_description"), &[])
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("package://NAME/PATH"), "{err}");
+        // The package's own directory on the path, for a URDF outside the package.
+        let found = resolve(
+            &mesh_ref(&elsewhere, "package://cabinet_description/meshes/door.obj"),
+            std::slice::from_ref(&pkg),
+        )
+        .unwrap();
+        assert_eq!(
+            found.canonicalize().unwrap(),
+            mesh_file.canonicalize().unwrap()
+        );
+        for bad in [
+            "package://cabinet_description",
+            "package://cabinet_description/",
+            "package:///meshes/door.obj",
+        ] {
+            let err = resolve(&mesh_ref(&urdf, bad), &[root.join("ws/src")])
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("package://NAME/PATH"), "{bad}: {err}");
+        }
         let err = resolve(&mesh_ref(&urdf, "../meshes/drawer.stl"), &[])
             .unwrap_err()
             .to_string();
