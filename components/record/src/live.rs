@@ -99,17 +99,19 @@ pub fn serve(
         }
         Ok((counts, peak_clients))
     };
-    let (stats, (counts, peak_clients)) = capture(
+    let captured = capture(
         &format!("parta-viewer-{}", std::process::id()),
         namespace,
         &options.capture,
         stop,
         IN_FLIGHT,
         show,
-    )?;
+    );
+    // Stopped however the capture ended: a dropped handle would leave the server running.
     if let Ok(server) = std::sync::Arc::try_unwrap(server) {
         close(server);
     }
+    let (stats, (counts, peak_clients)) = captured?;
     Ok(LiveSummary {
         messages: counts.messages,
         lost: stats.lost,
