@@ -152,14 +152,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn render_ms(world: &World, repeats: usize) -> f64 {
-    let k = Intrinsics {
-        width: 800,
-        height: 800,
-        fx: 700.0,
-        fy: 700.0,
-        cx: 399.5,
-        cy: 399.5,
-    };
+    // The graph's camera: 800 × 800, about 60°.
+    let k = Intrinsics::default();
     let mut camera = Camera::new(
         k,
         look_at(

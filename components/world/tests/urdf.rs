@@ -5,11 +5,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use common::{hold, move_to};
-use parta_world::{
-    DepthFrame, JointKind, PartClass, Pose, Rotation, Vector, World, WorldConfig, WorldError, urdf,
-};
-use rapier3d::math::Mat3;
+use parta_world::{DepthFrame, JointKind, PartClass, Vector, World, WorldConfig, WorldError, urdf};
 
 fn fixture() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/cabinet/cabinet.urdf")
@@ -84,27 +80,7 @@ fn fixture_simulates_the_drawer_opens_and_stays() {
         world.joint_position(link).unwrap().abs() < 1e-3,
         "drawer at rest stays shut"
     );
-    // Grasp the horizontal bar (centre x = 0.225 + 0.061, z = 0.2), fingers closing along z.
-    let bar = Vector::new(0.286, 0.0, 0.2);
-    let rot = Rotation::from_mat3(&Mat3::from_cols(
-        Vector::new(0.0, 1.0, 0.0),
-        Vector::new(0.0, 0.0, -1.0),
-        Vector::new(-1.0, 0.0, 0.0),
-    ));
-    let grasp = Pose::from_parts(bar, rot);
-    let pre = Pose::from_parts(bar + Vector::X * 0.12, rot);
-    world.reset_gripper(pre, 0.08);
-    move_to(&mut world, pre, grasp, 0.08, 0.5);
-    hold(&mut world, 0.0, 0.4);
-    assert!(
-        world.touched_parts().contains(&id),
-        "touching {:?}",
-        world.touched_parts()
-    );
-    let out = Pose::from_parts(bar + Vector::X * 0.2, rot);
-    move_to(&mut world, grasp, out, 0.0, 1.2);
-    hold(&mut world, 0.0, 0.2);
-    let q = world.joint_position(link).unwrap();
+    let q = common::pull_fixture_drawer_bar(&mut world, link, id);
     println!("urdf drawer: q = {q:.4} m of 0.3 m");
     assert!(q > 0.15, "drawer opened {q} m");
     world.set_joint_position(link, 0.1).unwrap();

@@ -169,22 +169,7 @@ fn a_scripted_pull_opens_the_mesh_drawer() {
         world.joint_position(link).unwrap().abs() < 1e-3,
         "shut at rest"
     );
-    let bar = Vector::new(0.286, 0.0, 0.2);
-    let rot = Rotation::from_mat3(&Mat3::from_cols(Vector::Y, -Vector::Z, -Vector::X));
-    let grasp = Pose::from_parts(bar, rot);
-    let pre = Pose::from_parts(bar + Vector::X * 0.12, rot);
-    world.reset_gripper(pre, 0.08);
-    move_to(&mut world, pre, grasp, 0.08, 0.5);
-    hold(&mut world, 0.0, 0.4);
-    assert!(
-        world.touched_parts().contains(&id),
-        "touching {:?}",
-        world.touched_parts()
-    );
-    let out = Pose::from_parts(bar + Vector::X * 0.2, rot);
-    move_to(&mut world, grasp, out, 0.0, 1.2);
-    hold(&mut world, 0.0, 0.2);
-    let q = world.joint_position(link).unwrap();
+    let q = common::pull_fixture_drawer_bar(&mut world, link, id);
     println!("mesh drawer: q = {q:.4} m of 0.3 m");
     assert!(q > 0.15, "drawer opened {q} m");
 }

@@ -142,3 +142,25 @@ pub fn front_right_camera() -> (parta_world::Camera, parta_world::Intrinsics) {
     camera.include_gripper = false;
     (camera, k)
 }
+
+/// Grasps the fixture cabinet's drawer bar (centre x = 0.225 + 0.061, z = 0.2; fingers closing
+/// along z), asserts the fingers touch part `id`, pulls 0.2 m out and returns the drawer's
+/// joint position (`link`).
+pub fn pull_fixture_drawer_bar(world: &mut World, link: usize, id: u16) -> f32 {
+    let bar = Vector::new(0.286, 0.0, 0.2);
+    let rot = Rotation::from_mat3(&Mat3::from_cols(Vector::Y, -Vector::Z, -Vector::X));
+    let grasp = Pose::from_parts(bar, rot);
+    let pre = Pose::from_parts(bar + Vector::X * 0.12, rot);
+    world.reset_gripper(pre, 0.08);
+    move_to(world, pre, grasp, 0.08, 0.5);
+    hold(world, 0.0, 0.4);
+    assert!(
+        world.touched_parts().contains(&id),
+        "touching {:?}",
+        world.touched_parts()
+    );
+    let out = Pose::from_parts(bar + Vector::X * 0.2, rot);
+    move_to(world, grasp, out, 0.0, 1.2);
+    hold(world, 0.0, 0.2);
+    world.joint_position(link).unwrap()
+}
