@@ -75,3 +75,137 @@ fn the_launched_graph_runs_an_episode_on_a_mesh_asset() {
         summary["outcome"], summary["reason"], summary["progress"]
     );
 }
+
+fn parta_eval(args: &[&str], json: &std::path::Path) -> (bool, serde_json::Value, String) {
+    let out = std::process::Command::new(parta_e2e::binary("parta"))
+        .current_dir(workspace_root())
+        .arg("eval")
+        .args(args)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .expect("running parta eval");
+    let text = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc = std::fs::read_to_string(json)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (out.status.success(), doc, text)
+}
+
+/// The row of `part` in a `parta eval --urdf` result.
+fn part_row<'a>(doc: &'a serde_json::Value, part: &str) -> &'a serde_json::Value {
+    doc["parts"]
+        .as_array()
+        .and_then(|rows| rows.iter().find(|r| r["part"] == part))
+        .unwrap_or_else(|| panic!("no row for {part}: {doc}"))
+}
+
+/// `parta eval --urdf` on a mesh asset the test writes (a `package://` door, an STL drawer,
+/// handles drawn into their meshes): the scripted expert opens each part alone, the learned
+/// policy's episodes are reported per part, and the same episode through the launched graph
+/// decides as in process (the URDF and its package path reach the sim process).
+#[test]
+fn parta_eval_urdf_reports_each_part_of_a_mesh_asset() {
+    let dir = std::env::temp_dir().join(format!("parta-eval-urdf-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let urdf = parta_world::mesh_fixture::write_mesh_fixture(&dir).expect("the asset");
+    let packages = dir.join("packages");
+    let (urdf, packages) = (urdf.to_str().unwrap(), packages.to_str().unwrap());
+
+    // Without the package path its door's mesh is not found: the error names the URI.
+    let (ok, _, text) = parta_eval(
+        &["--method", "scripted-expert", "--urdf", urdf],
+        &dir.join("refused.json"),
+    );
+    assert!(
+        !ok && text.contains("package://cabinet_meshes/meshes/door.obj"),
+        "{text}"
+    );
+
+    // Nothing to open: refused, naming the file.
+    let fixed = dir.join("shelf.urdf");
+    std::fs::write(
+        &fixed,
+        r#"<robot name="shelf"><link name="base"><collision><geometry><box size="0.4 0.6 0.8"/></geometry></collision></link></robot>"#,
+    )
+    .unwrap();
+    let (ok, _, text) = parta_eval(
+        &["--method", "ours", "--urdf", fixed.to_str().unwrap()],
+        &dir.join("fixed.json"),
+    );
+    assert!(
+        !ok && text.contains("shelf.urdf") && text.contains("no door or drawer"),
+        "{text}"
+    );
+
+    let (ok, doc, text) = parta_eval(
+        &[
+            "--method",
+            "scripted-expert",
+            "--urdf",
+            urdf,
+            "--package-path",
+            packages,
+        ],
+        &dir.join("expert.json"),
+    );
+    assert!(ok, "{text}");
+    for part in ["link_door", "link_drawer"] {
+        let row = part_row(&doc, part);
+        assert_eq!(row["opened"], 1, "the expert opens {part}: {row}\n{text}");
+        assert_eq!(row["episodes"], 1, "{row}");
+    }
+    assert_eq!(part_row(&doc, "every task")["opened"], 2, "{text}");
+
+    let (ok, doc, text) = parta_eval(
+        &[
+            "--method",
+            "ours",
+            "--urdf",
+            urdf,
+            "--package-path",
+            packages,
+            "--launch",
+            "launch/mesh-cabinet.toml",
+            "--objects",
+            "2",
+            "--threads",
+            "1",
+            "--set",
+            "policy.step_budget=2",
+            "--through-graph",
+            "1",
+            "--work-dir",
+            dir.join("graph").to_str().unwrap(),
+        ],
+        &dir.join("ours.json"),
+    );
+    assert!(ok, "in process and through the graph agree:\n{text}");
+    let episodes = doc["episodes"].as_array().expect("episodes");
+    assert_eq!(episodes.len(), 2, "{text}");
+    for e in episodes {
+        assert_eq!(e["object"], "urdf", "{e}");
+        assert_eq!(e["tasks"].as_array().map(Vec::len), Some(2), "{e}");
+        assert!(
+            e["steps"].as_u64().is_some_and(|s| (1..=2).contains(&s)),
+            "{e}"
+        );
+    }
+    for part in ["link_door", "link_drawer", "any task"] {
+        let row = part_row(&doc, part);
+        assert_eq!(
+            row["episodes"], 2,
+            "{part} was a task of both episodes: {row}"
+        );
+        let opened = row["opened"].as_u64().unwrap();
+        let rate = row["rate"].as_f64().unwrap();
+        assert!((rate - opened as f64 / 2.0).abs() < 1e-9, "{row}");
+    }
+    assert_eq!(doc["through_graph"][0]["same"], true, "{text}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -61,9 +61,19 @@ pub struct EvalArgs {
     /// The method to evaluate (without a subcommand, `parta eval` runs this).
     #[arg(long, value_enum)]
     pub method: Option<Method>,
-    /// Objects per category and split.
+    /// Objects per category and split (with `--urdf`: episodes per file, each seen from the
+    /// viewpoint its seed draws).
     #[arg(long, default_value_t = 40)]
     pub objects: u64,
+    /// Evaluate on these URDFs instead of generated objects (OBJ/STL meshes, `package://`
+    /// URIs; the launch file's `sim.object` settings give axes, scale and package path), and
+    /// report each door and drawer apart. The scripted expert tries each part alone, once.
+    #[arg(long, value_name = "FILE", num_args = 1..)]
+    pub urdf: Vec<PathBuf>,
+    /// Directories `package://NAME/...` URIs of `--urdf` files resolve against (before the
+    /// launch file's `sim.object.package_path` and `ROS_PACKAGE_PATH`).
+    #[arg(long, value_name = "DIR")]
+    pub package_path: Vec<PathBuf>,
     /// Object seed of the first object; object i uses seed + i.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -263,6 +273,9 @@ pub fn run(args: EvalArgs) -> Result<ExitCode> {
     if method != Method::ScriptedExpert {
         return run_method(&args, method);
     }
+    if !args.urdf.is_empty() {
+        return run_expert_urdf(&args);
+    }
     let (splits, categories) = splits_and_categories(&args);
     let jobs: Vec<ExpertJob> = splits
         .iter()
@@ -331,6 +344,138 @@ fn write_outputs(args: &EvalArgs, markdown: &str, doc: serde_json::Value) -> Res
     Ok(())
 }
 
+/// The launch file's object settings for `--urdf` files: its asset options, with
+/// `--package-path` first; every file checked to load, so a bad one fails before any episode.
+fn urdf_objects(
+    args: &EvalArgs,
+    base: &parta_sim::ObjectSettings,
+) -> Result<(parta_sim::ObjectSettings, Vec<PathBuf>)> {
+    let mut object = base.clone();
+    object
+        .package_path
+        .splice(0..0, args.package_path.iter().cloned());
+    let mut files = Vec::new();
+    for file in &args.urdf {
+        let file =
+            std::path::absolute(file).with_context(|| format!("--urdf {}", file.display()))?;
+        let world = parta_world::World::from_urdf_with(
+            &file,
+            parta_world::WorldConfig::default(),
+            &object.assets(),
+        )
+        .with_context(|| format!("--urdf {}", file.display()))?;
+        let parts = world
+            .annotations()
+            .iter()
+            .filter(|a| {
+                a.joint.is_some()
+                    && matches!(
+                        a.class,
+                        parta_world::PartClass::HingeDoor | parta_world::PartClass::SliderDrawer
+                    )
+            })
+            .count();
+        if parts == 0 {
+            anyhow::bail!(
+                "--urdf {}: no door or drawer on a movable joint (classes come from the \
+                 layout's annotations, link and joint names, or a classes.json beside the file; \
+                 see docs/objects.md)",
+                file.display()
+            );
+        }
+        files.push(file);
+    }
+    Ok((object, files))
+}
+
+/// The scripted expert on `--urdf` files: each door and drawer tried alone in a fresh world.
+fn run_expert_urdf(args: &EvalArgs) -> Result<ExitCode> {
+    use crate::methods::{counted, part_markdown, urdf_name};
+    let (_, settings) = crate::methods::launch_document(&args.launch, &args.set)?;
+    let (object, files) = urdf_objects(args, &settings.sim.object)?;
+    let assets = object.assets();
+    let cfg = ExpertConfig::default();
+    let started = Instant::now();
+    let mut rows = Vec::new();
+    let mut results = Vec::new();
+    for file in &files {
+        let build = || {
+            parta_world::World::from_urdf_with(file, parta_world::WorldConfig::default(), &assets)
+                .map_err(|source| parta_collect::CollectError::World { scene: 0, source })
+        };
+        let names = build()?;
+        let attempts = parta_collect::expert::run_expert_per_task(build, &cfg)
+            .with_context(|| format!("the expert on {}", file.display()))?;
+        let name = urdf_name(file);
+        for a in &attempts {
+            let link = names
+                .annotation(a.task.part)
+                .and_then(|p| names.link_name(p.link))
+                .unwrap_or_default()
+                .to_owned();
+            let opened = a.status == ExpertStatus::Opened;
+            rows.push(crate::methods::PartRow {
+                file: name.clone(),
+                part: link,
+                class: a.task.class.gapartnet_name().to_owned(),
+                episodes: 1,
+                opened: usize::from(opened),
+                rate: f64::from(u8::from(opened)),
+                interval: wilson(usize::from(opened), 1),
+                outcomes: format!(
+                    "{} (max {:.2}, end {:.2})",
+                    counted([format!("{:?}", a.status)]),
+                    a.max_fraction,
+                    a.final_fraction
+                ),
+            });
+        }
+        let opened = attempts
+            .iter()
+            .filter(|a| a.status == ExpertStatus::Opened)
+            .count();
+        rows.push(crate::methods::PartRow {
+            file: name.clone(),
+            part: "every task".into(),
+            class: String::new(),
+            episodes: attempts.len(),
+            opened,
+            rate: if attempts.is_empty() {
+                0.0
+            } else {
+                opened as f64 / attempts.len() as f64
+            },
+            interval: wilson(opened, attempts.len()),
+            outcomes: counted(attempts.iter().map(|a| format!("{:?}", a.status))),
+        });
+        results.push(serde_json::json!({"file": file, "attempts": attempts}));
+        if parta_runtime::termination_requested() {
+            break;
+        }
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let text = format!(
+        "`{command}`\n\nMethod `scripted-expert`, each task alone in a fresh world (one \
+         attempt per part: the expert is deterministic).\n\n{}",
+        part_markdown(&rows)
+    );
+    println!("{text}");
+    println!("{} URDFs in {wall:.1} s wall", results.len());
+    write_outputs(
+        args,
+        &text,
+        serde_json::json!({
+            "command": command,
+            "method": Method::ScriptedExpert,
+            "wall_s": wall,
+            "parts": rows,
+            "urdfs": results,
+        }),
+    )?;
+    Ok(ExitCode::SUCCESS)
+}
+
 fn splits_and_categories(args: &EvalArgs) -> (Vec<Split>, Vec<Category>) {
     let splits = match args.split {
         SplitChoice::Train => vec![Split::Train],
@@ -349,19 +494,35 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
     use crate::methods;
     let mut set = methods::method_overrides(method);
     set.extend(args.set.iter().cloned());
-    let (doc, mut base) = methods::launch_document(&args.launch, &set)?;
+    let (mut doc, mut base) = methods::launch_document(&args.launch, &set)?;
     base.check_lockstep()
         .with_context(|| args.launch.display().to_string())?;
     let (splits, categories) = splits_and_categories(args);
-    let jobs: Vec<methods::Job> = splits
+    let seeds = args.seed..args.seed + args.objects;
+    let objects: Vec<methods::EvalObject> = if args.urdf.is_empty() {
+        splits
+            .iter()
+            .flat_map(|&split| {
+                categories
+                    .iter()
+                    .map(move |&category| methods::EvalObject::Generated { category, split })
+            })
+            .collect()
+    } else {
+        let (object, files) = urdf_objects(args, &base.sim.object)?;
+        crate::episodes::set_sim_package_path(&mut doc, &object.package_path)?;
+        base.sim.object = object;
+        files
+            .into_iter()
+            .map(|file| methods::EvalObject::Urdf { file })
+            .collect()
+    };
+    let jobs: Vec<methods::Job> = objects
         .iter()
-        .flat_map(|&split| {
-            categories.iter().flat_map(move |&category| {
-                (args.seed..args.seed + args.objects).map(move |seed| methods::Job {
-                    category,
-                    split,
-                    seed,
-                })
+        .flat_map(|object| {
+            seeds.clone().map(move |seed| methods::Job {
+                object: object.clone(),
+                seed,
             })
         })
         .collect();
@@ -385,9 +546,25 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
     })?;
     bar.finish();
     let wall = started.elapsed().as_secs_f64();
-    let rows = methods::method_table(&episodes, &splits, &categories);
     let command = std::env::args().collect::<Vec<_>>().join(" ");
-    let text = methods::method_markdown(&rows, &method.name(), &command);
+    let (rows, parts) = if args.urdf.is_empty() {
+        (
+            methods::method_table(&episodes, &splits, &categories),
+            Vec::new(),
+        )
+    } else {
+        let fraction = ExpertConfig::default().success_fraction;
+        (Vec::new(), methods::urdf_part_table(&episodes, fraction))
+    };
+    let text = if args.urdf.is_empty() {
+        methods::method_markdown(&rows, &method.name(), &command)
+    } else {
+        format!(
+            "`{command}`\n\nMethod `{}`.\n\n{}",
+            method.name(),
+            methods::part_markdown(&parts)
+        )
+    };
     println!("{text}");
     println!(
         "{} episodes in {wall:.1} s wall ({:.2} s each on {threads} workers)",
@@ -415,6 +592,7 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
             "wall_s": wall,
             "workers": threads,
             "rows": rows,
+            "parts": parts,
             "through_graph": comparisons,
             "episodes": episodes,
         }),
@@ -429,10 +607,8 @@ fn run_method(args: &EvalArgs, method: Method) -> Result<ExitCode> {
 /// One episode run both ways.
 #[derive(Debug, Clone, Serialize)]
 pub struct Comparison {
-    /// Object category.
-    pub category: String,
-    /// Split.
-    pub split: String,
+    /// The object ([`crate::methods::EvalObject::tag`]).
+    pub object: String,
     /// Seed.
     pub seed: u64,
     /// Same steps (part, class, primitive, point, result), outcome and true success.
@@ -520,7 +696,7 @@ fn through_graph(
         // Spread over the jobs, so every category is in the sample.
         let e = &episodes[k * episodes.len() / n];
         let (summary, graph_wall_s) =
-            crate::episodes::through_graph(doc, &base_dir, e.category, e.split, e.seed, &work_dir)?;
+            crate::episodes::through_graph(doc, &base_dir, &e.object, e.seed, &work_dir)?;
         let summary = summary.as_ref().map(serde_json::to_value).transpose()?;
         let difference = compare(
             &serde_json::to_value(&e.records)?,
@@ -528,8 +704,7 @@ fn through_graph(
             summary.as_ref(),
         );
         let c = Comparison {
-            category: category_name(e.category),
-            split: split_name(e.split).into(),
+            object: e.object.tag(),
             seed: e.seed,
             same: difference.is_none(),
             difference,
@@ -537,9 +712,8 @@ fn through_graph(
             in_process_wall_s: e.wall_time_s,
         };
         eprintln!(
-            "{} {} seed {}: {} ({:.1} s graph, {:.1} s in process)",
-            c.category,
-            c.split,
+            "{} seed {}: {} ({:.1} s graph, {:.1} s in process)",
+            c.object,
             c.seed,
             c.difference.as_deref().unwrap_or("same"),
             c.graph_wall_s,

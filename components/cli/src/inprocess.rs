@@ -176,10 +176,14 @@ impl Models {
 }
 
 /// The true state of one door or drawer over an episode.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, serde::Serialize)]
 pub struct PartTruth {
     /// Part id.
     pub part: u16,
+    /// Its link's name (the URDF's, or the generator's).
+    pub link: String,
+    /// Its class.
+    pub class: parta_world::PartClass,
     /// Open fraction at the first observation.
     pub initial: f32,
     /// Highest open fraction reached.
@@ -241,12 +245,14 @@ impl<'m> InProcess<'m> {
             &wire::pose_from_state(&state),
         )
         .map_err(|e| anyhow!("motion generator at the start pose: {e}"))?;
-        let truth = door_and_drawer_ids(&world)
+        let truth = doors_and_drawers(&world)
             .into_iter()
-            .map(|part| {
+            .map(|(part, link, class)| {
                 let f = world.part_open_fraction(part).unwrap_or(0.0);
                 PartTruth {
                     part,
+                    link,
+                    class,
                     initial: f,
                     max: f,
                     last: f,
@@ -521,7 +527,7 @@ impl<'m> InProcess<'m> {
     }
 }
 
-fn door_and_drawer_ids(world: &World) -> Vec<u16> {
+fn doors_and_drawers(world: &World) -> Vec<(u16, String, parta_world::PartClass)> {
     use parta_world::PartClass;
     world
         .annotations()
@@ -529,7 +535,10 @@ fn door_and_drawer_ids(world: &World) -> Vec<u16> {
         .filter(|a| {
             a.joint.is_some() && matches!(a.class, PartClass::HingeDoor | PartClass::SliderDrawer)
         })
-        .map(|a| a.id)
+        .map(|a| {
+            let link = world.link_name(a.link).unwrap_or_default().to_owned();
+            (a.id, link, a.class)
+        })
         .collect()
 }
 

@@ -4,7 +4,7 @@
 //! scene first settled), success when a task's door or drawer is open by at least half its range
 //! at the end of the episode (sim truth, never seen by the policy).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
@@ -19,13 +19,67 @@ use serde::Serialize;
 
 use crate::inprocess::{GraphSettings, InProcess, Models, PartTruth};
 
+/// What an episode runs on.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(tag = "object", rename_all = "snake_case")]
+pub enum EvalObject {
+    /// A generated object of a category and split (its seed is the episode's).
+    Generated {
+        /// Category.
+        category: Category,
+        /// Split.
+        split: Split,
+    },
+    /// A URDF, with the launch file's object settings (package path, axes, scale); the
+    /// episode's seed draws the viewpoint only.
+    Urdf {
+        /// The file (absolute).
+        file: PathBuf,
+    },
+}
+
+impl EvalObject {
+    /// A name for file names and logs: `CATEGORY-SPLIT` or the URDF's directory and stem.
+    pub fn tag(&self) -> String {
+        match self {
+            EvalObject::Generated { category, split } => format!(
+                "{}-{}",
+                crate::evaluate::category_name(*category),
+                crate::evaluate::split_name(*split)
+            ),
+            EvalObject::Urdf { file } => urdf_name(file)
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || c == '-' {
+                        c
+                    } else {
+                        '_'
+                    }
+                })
+                .collect(),
+        }
+    }
+}
+
+/// How a URDF is named in tables: its parent directory and file stem (`mesh-cabinet/mobility`),
+/// since PartNet-Mobility names every file `mobility.urdf`.
+pub fn urdf_name(file: &Path) -> String {
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    match file.parent().and_then(Path::file_name) {
+        Some(dir) => format!("{}/{stem}", dir.to_string_lossy()),
+        None => stem,
+    }
+}
+
 /// One episode of a learned method.
 #[derive(Debug, Clone, Serialize)]
 pub struct MethodEpisode {
-    /// Object category.
-    pub category: Category,
-    /// Split.
-    pub split: Split,
+    /// The object.
+    #[serde(flatten)]
+    pub object: EvalObject,
     /// Object and camera seed.
     pub seed: u64,
     /// The object's tasks when the scene first settled.
@@ -66,23 +120,33 @@ impl MethodEpisode {
     pub fn task_class(&self) -> Option<PartClass> {
         self.tasks.first().map(|t| t.class)
     }
+
+    /// The generated object's category and split (None for a URDF).
+    pub fn generated(&self) -> Option<(Category, Split)> {
+        match self.object {
+            EvalObject::Generated { category, split } => Some((category, split)),
+            EvalObject::Urdf { .. } => None,
+        }
+    }
 }
 
 /// The settings of one episode: `base` with this object and camera seed; the random order
-/// draws from the seed too.
-pub fn episode_settings(
-    base: &GraphSettings,
-    category: Category,
-    split: Split,
-    seed: u64,
-) -> GraphSettings {
+/// draws from the seed too. A URDF keeps the base's object settings but for the file.
+pub fn episode_settings(base: &GraphSettings, object: &EvalObject, seed: u64) -> GraphSettings {
     let mut s = base.clone();
     s.sim.seed = seed;
-    s.sim.object = ObjectSettings {
-        category,
-        split,
-        seed,
-        ..ObjectSettings::default()
+    s.sim.object = match object {
+        EvalObject::Generated { category, split } => ObjectSettings {
+            category: *category,
+            split: *split,
+            seed,
+            ..ObjectSettings::default()
+        },
+        EvalObject::Urdf { file } => ObjectSettings {
+            spec_file: None,
+            urdf_file: Some(file.clone()),
+            ..base.sim.object.clone()
+        },
     };
     s.policy.seed = seed;
     s.policy.summary_file.clear();
@@ -93,8 +157,7 @@ pub fn episode_settings(
 pub fn run_episode(
     settings: &GraphSettings,
     models: &Models,
-    category: Category,
-    split: Split,
+    object: &EvalObject,
     seed: u64,
     pictures: Option<&Path>,
 ) -> Result<MethodEpisode> {
@@ -105,11 +168,7 @@ pub fn run_episode(
     }
     let result = parta_policy::episode::run(&mut graph, &settings.policy);
     if let Some(dir) = pictures {
-        let tag = format!(
-            "{}-{}-{seed}",
-            crate::evaluate::category_name(category),
-            crate::evaluate::split_name(split)
-        );
+        let tag = format!("{}-{seed}", object.tag());
         crate::pictures::write_episode(
             &dir.join(tag),
             graph.camera(),
@@ -125,8 +184,7 @@ pub fn run_episode(
         .iter()
         .any(|t| parts.iter().any(|p| p.part == t.part && p.last >= fraction));
     Ok(MethodEpisode {
-        category,
-        split,
+        object: object.clone(),
         seed,
         success,
         open_at_end: parts.iter().any(|p| p.last >= fraction),
@@ -145,12 +203,10 @@ pub fn run_episode(
 }
 
 /// What one job of a batch is.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Job {
-    /// Object category.
-    pub category: Category,
-    /// Split.
-    pub split: Split,
+    /// The object.
+    pub object: EvalObject,
     /// Object and camera seed.
     pub seed: u64,
 }
@@ -182,16 +238,14 @@ pub fn run_batch(
                         if i >= jobs.len() || failure.lock().is_ok_and(|f| f.is_some()) {
                             return Ok(());
                         }
-                        let j = jobs[i];
-                        let settings = episode_settings(base, j.category, j.split, j.seed);
+                        let j = &jobs[i];
+                        let settings = episode_settings(base, &j.object, j.seed);
                         let episode = pool
                             .install(|| {
-                                run_episode(
-                                    &settings, &models, j.category, j.split, j.seed, pictures,
-                                )
+                                run_episode(&settings, &models, &j.object, j.seed, pictures)
                             })
                             .with_context(|| {
-                                format!("episode {:?} {:?} seed {}", j.category, j.split, j.seed)
+                                format!("episode {} seed {}", j.object.tag(), j.seed)
                             })?;
                         done(&episode);
                         if let Ok(mut r) = results.lock() {
@@ -304,12 +358,15 @@ pub fn method_table(
     let mut rows = Vec::new();
     for &split in splits {
         let name = crate::evaluate::split_name(split);
-        let of_split: Vec<&MethodEpisode> = episodes.iter().filter(|e| e.split == split).collect();
+        let of_split: Vec<&MethodEpisode> = episodes
+            .iter()
+            .filter(|e| e.generated().is_some_and(|(_, s)| s == split))
+            .collect();
         for &category in categories {
             let of: Vec<_> = of_split
                 .iter()
                 .copied()
-                .filter(|e| e.category == category)
+                .filter(|e| e.generated().is_some_and(|(c, _)| c == category))
                 .collect();
             rows.push(method_row(
                 name,
@@ -331,6 +388,152 @@ pub fn method_table(
         rows.push(method_row(name, "all".into(), &of_split));
     }
     rows
+}
+
+/// One door or drawer of a URDF over a method's episodes on it, or (part `any task`) the
+/// file's success as the main table counts it.
+#[derive(Debug, Clone, Serialize)]
+pub struct PartRow {
+    /// The URDF ([`urdf_name`]).
+    pub file: String,
+    /// The part's link name, or `any task`.
+    pub part: String,
+    /// Its class (`gapartnet_name`), empty for `any task`.
+    pub class: String,
+    /// Episodes in which the part was a task (closed by more than the success fraction at the
+    /// start, and graspable or ajar); for `any task`, episodes with a task.
+    pub episodes: usize,
+    /// Of those, episodes that ended with the part open by the success fraction.
+    pub opened: usize,
+    /// `opened / episodes`.
+    pub rate: f64,
+    /// Wilson 95 % interval.
+    pub interval: [f64; 2],
+    /// What happened, counted: the policy's outcomes (learned methods) or the expert's
+    /// attempt statuses.
+    pub outcomes: String,
+}
+
+fn part_row(
+    file: String,
+    part: String,
+    class: String,
+    opened: &[bool],
+    outcomes: String,
+) -> PartRow {
+    let n = opened.len();
+    let k = opened.iter().filter(|o| **o).count();
+    PartRow {
+        file,
+        part,
+        class,
+        episodes: n,
+        opened: k,
+        rate: if n > 0 { k as f64 / n as f64 } else { 0.0 },
+        interval: crate::evaluate::wilson(k, n),
+        outcomes,
+    }
+}
+
+/// `name count, ...` of `items` in first-seen order.
+pub(crate) fn counted(items: impl IntoIterator<Item = String>) -> String {
+    let mut counts: Vec<(String, usize)> = Vec::new();
+    for item in items {
+        match counts.iter_mut().find(|(s, _)| *s == item) {
+            Some((_, n)) => *n += 1,
+            None => counts.push((item, 1)),
+        }
+    }
+    counts
+        .iter()
+        .map(|(s, n)| format!("{s} {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Per URDF: one row per door and drawer (opened at the end of the episodes in which it was a
+/// task), then the file's `any task` row.
+pub fn urdf_part_table(episodes: &[MethodEpisode], fraction: f32) -> Vec<PartRow> {
+    let mut files: Vec<&Path> = Vec::new();
+    for e in episodes {
+        if let EvalObject::Urdf { file } = &e.object
+            && !files.contains(&file.as_path())
+        {
+            files.push(file);
+        }
+    }
+    let mut rows = Vec::new();
+    for file in files {
+        let of: Vec<&MethodEpisode> = episodes
+            .iter()
+            .filter(|e| matches!(&e.object, EvalObject::Urdf { file: f } if f == file))
+            .collect();
+        let name = urdf_name(file);
+        let mut parts: Vec<(u16, String, PartClass)> = Vec::new();
+        for p in of.iter().flat_map(|e| &e.parts) {
+            if !parts.iter().any(|(id, ..)| *id == p.part) {
+                parts.push((p.part, p.link.clone(), p.class));
+            }
+        }
+        for (id, link, class) in parts {
+            let tasked: Vec<&&MethodEpisode> = of
+                .iter()
+                .filter(|e| e.tasks.iter().any(|t| t.part == id))
+                .collect();
+            let opened: Vec<bool> = tasked
+                .iter()
+                .map(|e| e.parts.iter().any(|p| p.part == id && p.last >= fraction))
+                .collect();
+            let outcomes = counted(tasked.iter().map(|e| e.outcome.as_str().to_owned()));
+            rows.push(part_row(
+                name.clone(),
+                link,
+                class.gapartnet_name().to_owned(),
+                &opened,
+                outcomes,
+            ));
+        }
+        let counted_episodes: Vec<&&MethodEpisode> = of.iter().filter(|e| e.counts()).collect();
+        let opened: Vec<bool> = counted_episodes.iter().map(|e| e.success).collect();
+        let outcomes = counted(
+            counted_episodes
+                .iter()
+                .map(|e| e.outcome.as_str().to_owned()),
+        );
+        rows.push(part_row(
+            name,
+            "any task".into(),
+            String::new(),
+            &opened,
+            outcomes,
+        ));
+    }
+    rows
+}
+
+/// The per-part table as Markdown.
+pub fn part_markdown(rows: &[PartRow]) -> String {
+    let mut out = String::from(
+        "Per part: a door or drawer counts in the episodes in which it was a task; `opened`: \
+         open by ≥ 0.5 of its range at the end of the episode (sim truth).\n\n\
+         | URDF | part | class | episodes | opened | rate | 95 % interval | outcomes |\n\
+         |---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {:.1} % | {:.1}–{:.1} % | {} |\n",
+            r.file,
+            r.part,
+            r.class,
+            r.episodes,
+            r.opened,
+            100.0 * r.rate,
+            100.0 * r.interval[0],
+            100.0 * r.interval[1],
+            r.outcomes
+        ));
+    }
+    out
 }
 
 /// The table as Markdown.

@@ -135,7 +135,7 @@ pub fn episode_tasks(world: &World, cfg: &ExpertConfig) -> Vec<Task> {
             continue;
         }
         let handle = world.annotations().iter().find(|h| {
-            h.link == a.link
+            world.moves_with(h.link, a.link)
                 && matches!(
                     h.class,
                     PartClass::LineFixedHandle | PartClass::RoundFixedHandle
@@ -334,7 +334,8 @@ fn part_shape_centres(world: &World, id: u16) -> Vec<Vector> {
         .colliders
         .iter()
         .filter(|(_, co)| co.user_data as u16 == id)
-        .map(|(_, co)| world.collider_pose(co).translation)
+        // The shape's own centre: a mesh's convex piece sits at its link's origin.
+        .map(|(_, co)| world.collider_pose(co) * co.shape().compute_local_aabb().center())
         .collect()
 }
 
@@ -475,7 +476,9 @@ pub fn open_part(world: &mut World, task: &Task, cfg: &ExpertConfig) -> Result<E
         driver.hold(world, cfg.close_dwell, &mut watch);
         let mut pads = [false; 2];
         for c in world.gripper_contacts() {
-            let on_link = world.annotation(c.part_id).is_some_and(|a| a.link == link);
+            let on_link = world
+                .annotation(c.part_id)
+                .is_some_and(|a| world.moves_with(a.link, link));
             match c.gripper_link {
                 GripperLink::LeftFinger if on_link => pads[0] = true,
                 GripperLink::RightFinger if on_link => pads[1] = true,
@@ -649,16 +652,30 @@ pub fn run_expert_episode(
     cfg: &ExpertConfig,
     max_attempts: usize,
 ) -> Result<ExpertEpisode> {
-    let mut world = World::from_spec(spec, world_config.clone())
+    let world = World::from_spec(spec, world_config.clone())
         .map_err(|source| CollectError::World { scene: 0, source })?;
-    // The world settles (the gripper held where it starts) before the tasks are read off it
-    // and any grip point is computed from it.
+    run_expert_in(world, cfg, max_attempts).map(|(episode, _)| episode)
+}
+
+/// Holds the gripper where it starts for the config's settle time: the world settles before
+/// the tasks are read off it and any grip point is computed from it.
+pub fn settle(world: &mut World, cfg: &ExpertConfig) {
     let parked = world.gripper_state();
     world.set_gripper_target(parked.pose, parked.finger_width);
     let steps = (cfg.settle_time / world.config().dt).ceil() as usize;
     for _ in 0..steps {
         world.step();
     }
+}
+
+/// One expert episode in `world` (fresh: it settles first), as [`run_expert_episode`]; the
+/// world comes back as the episode left it, for reading any part's final state.
+pub fn run_expert_in(
+    mut world: World,
+    cfg: &ExpertConfig,
+    max_attempts: usize,
+) -> Result<(ExpertEpisode, World)> {
+    settle(&mut world, cfg);
     let tasks = episode_tasks(&world, cfg);
     let mut attempts = Vec::new();
     for task in tasks.iter().take(max_attempts) {
@@ -673,11 +690,35 @@ pub fn run_expert_episode(
             .part_open_fraction(t.part)
             .is_some_and(|f| f >= cfg.success_fraction)
     });
-    Ok(ExpertEpisode {
-        tasks,
-        attempts,
-        success,
-    })
+    Ok((
+        ExpertEpisode {
+            tasks,
+            attempts,
+            success,
+        },
+        world,
+    ))
+}
+
+/// The expert on each task of an object alone: for every task of a fresh, settled world from
+/// `build`, one attempt in a fresh world of its own, so each part's result depends on that
+/// part only (which parts the gripper, the motion and the physics can open). In task order.
+pub fn run_expert_per_task(
+    build: impl Fn() -> Result<World>,
+    cfg: &ExpertConfig,
+) -> Result<Vec<ExpertAttempt>> {
+    let mut first = build()?;
+    settle(&mut first, cfg);
+    let tasks = episode_tasks(&first, cfg);
+    drop(first);
+    tasks
+        .iter()
+        .map(|task| {
+            let mut world = build()?;
+            settle(&mut world, cfg);
+            open_part(&mut world, task, cfg)
+        })
+        .collect()
 }
 
 /// One object of an expert evaluation: a generated object with the default world.

@@ -440,6 +440,18 @@ pub(crate) fn insert_urdf(
     })?;
     let robot = urdf_rs::read_from_string(&text).map_err(|e| urdf_err(path, e.to_string()))?;
     validate_robot(path, &robot)?;
+    if !robot.joints.iter().any(|j| {
+        matches!(
+            j.joint_type,
+            JointType::Revolute | JointType::Continuous | JointType::Prismatic
+        )
+    }) {
+        // A fixed object still loads (a scene's furniture), but nothing of it can open.
+        tracing::warn!(
+            urdf = %path.display(),
+            "no revolute, continuous or prismatic joint: the object has no part to open"
+        );
+    }
     let classes = read_classes(path, &robot)?;
     let orientation = assets
         .orientation()
@@ -490,6 +502,17 @@ pub(crate) fn insert_urdf(
         .collect();
     let rest_poses: Vec<Pose> = loaded.links.iter().map(|l| *l.body.position()).collect();
     let loaded_link_sources: Vec<usize> = loaded.links.iter().map(|l| l.urdf_link_index).collect();
+    // Per loaded link: its parent link and whether the joint between them is fixed.
+    let mut parents: Vec<Option<(usize, bool)>> = vec![None; loaded.links.len()];
+    for j in &loaded.joints {
+        let fixed = robot
+            .joints
+            .get(j.source_urdf_joint_index())
+            .is_some_and(|src| matches!(src.joint_type, JointType::Fixed));
+        if let Some(p) = parents.get_mut(j.link2) {
+            *p = Some((j.link1, fixed));
+        }
+    }
     // Per loaded joint, in loader order: (child link index, kind, limits, friction).
     let joint_info: Vec<Option<JointInfo>> = loaded
         .joints
@@ -579,41 +602,174 @@ pub(crate) fn insert_urdf(
         place_on_floor(phys, object_pose, &mut links, &link_colliders);
     }
     let rest_poses: Vec<Pose> = links.iter().map(|l| l.rest_pose).collect();
-    // Labels and annotations: one part per link with colliders.
+    // Labels and annotations: one part per link with colliders, and the handle found on a door
+    // or drawer the file names none for (ids after the links').
     let mut annotations = Vec::new();
+    let mut next_handle_id = link_colliders.len() as u16 + 1;
     for (i, colliders) in link_colliders.iter().enumerate() {
         if colliders.is_empty() {
             continue;
         }
-        let id = (i + 1) as u16;
-        let mut lo = Vector::splat(f32::INFINITY);
-        let mut hi = Vector::splat(f32::NEG_INFINITY);
-        for &handle in colliders {
-            if let Some(co) = phys.colliders.get_mut(handle) {
-                co.user_data = id as u128;
+        let boxes: Vec<(ColliderHandle, Vector, Vector)> = colliders
+            .iter()
+            .filter_map(|&handle| {
+                let co = phys.colliders.get(handle)?;
                 let local = co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
                 let in_object = object_pose.inv_mul(&(rest_poses[i] * local));
                 let aabb = co.shape().compute_aabb(&in_object);
-                lo = lo.min(aabb.mins);
-                hi = hi.max(aabb.maxs);
-            }
-        }
+                Some((handle, aabb.mins, aabb.maxs))
+            })
+            .collect();
         let name = link_names[i].clone();
         let class = classes
             .iter()
             .find(|(n, _)| *n == name)
             .map(|(_, c)| *c)
             .unwrap_or(PartClass::Other);
-        annotations.push(PartAnnotation {
-            id,
-            name,
-            class,
-            link: i,
-            frame: CanonicalFrame::from_aabb(lo.to_array(), hi.to_array(), class),
-            joint: None,
+        let named_handle = classes.iter().any(|(n, c)| {
+            matches!(c, PartClass::LineFixedHandle | PartClass::RoundFixedHandle)
+                && fixed_below(&link_names, &parents, &name, n)
         });
+        let corners: Vec<([f32; 3], [f32; 3])> = boxes
+            .iter()
+            .map(|(_, lo, hi)| (lo.to_array(), hi.to_array()))
+            .collect();
+        let handle = (matches!(class, PartClass::HingeDoor | PartClass::SliderDrawer)
+            && !named_handle)
+            .then(|| front_handle(&corners))
+            .flatten();
+        let mut parts = vec![(name.clone(), class, (i + 1) as u16, Vec::new())];
+        if let Some((pieces, handle_class)) = handle {
+            parts.push((
+                format!("{name}/handle"),
+                handle_class,
+                next_handle_id,
+                pieces.clone(),
+            ));
+            next_handle_id += 1;
+            parts[0].3 = (0..boxes.len()).filter(|k| !pieces.contains(k)).collect();
+        } else {
+            parts[0].3 = (0..boxes.len()).collect();
+        }
+        for (name, class, id, pieces) in parts {
+            let mut lo = Vector::splat(f32::INFINITY);
+            let mut hi = Vector::splat(f32::NEG_INFINITY);
+            for &k in &pieces {
+                let (handle, mins, maxs) = boxes[k];
+                if let Some(co) = phys.colliders.get_mut(handle) {
+                    co.user_data = id as u128;
+                }
+                lo = lo.min(mins);
+                hi = hi.max(maxs);
+            }
+            annotations.push(PartAnnotation {
+                id,
+                name,
+                class,
+                link: i,
+                frame: CanonicalFrame::from_aabb(lo.to_array(), hi.to_array(), class),
+                joint: None,
+            });
+        }
     }
     Ok((links, annotations))
+}
+
+/// Whether link `below` is `link` or hangs from it by fixed joints only (a handle on its own
+/// link, welded to its door: GAPartNet's layout).
+fn fixed_below(
+    names: &[String],
+    parents: &[Option<(usize, bool)>],
+    link: &str,
+    below: &str,
+) -> bool {
+    let Some(mut k) = names.iter().position(|n| n == below) else {
+        return false;
+    };
+    loop {
+        if names[k] == link {
+            return true;
+        }
+        match parents.get(k).copied().flatten() {
+            Some((parent, true)) => k = parent,
+            _ => return false,
+        }
+    }
+}
+
+/// A door's or drawer's handle where the file names none (PartNet-Mobility draws handles into
+/// the door's meshes): the pieces of the link standing out of its front face (object `+x`),
+/// each with a small outline seen from the front, within the part's outline, together
+/// protruding at least 1 cm. The front face is the front of the pieces with a large outline
+/// (panels, a drawer's front). Returns the pieces (indices into `boxes`, object-frame AABBs
+/// at rest) and the class: a bar when the outline is at least twice as long as it is high or
+/// wide, a knob otherwise.
+pub(crate) fn front_handle(boxes: &[([f32; 3], [f32; 3])]) -> Option<(Vec<usize>, PartClass)> {
+    const LARGE_OUTLINE: f32 = 0.15;
+    const FACE_TOLERANCE: f32 = 0.005;
+    const OUTLINE_MARGIN: f32 = 0.01;
+    const MIN_PROTRUSION: f32 = 0.01;
+    if boxes.len() < 2 {
+        return None;
+    }
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for (l, h) in boxes {
+        for a in 0..3 {
+            lo[a] = lo[a].min(l[a]);
+            hi[a] = hi[a].max(h[a]);
+        }
+    }
+    let outline = |l: &[f32; 3], h: &[f32; 3]| (h[1] - l[1]).max(0.0) * (h[2] - l[2]).max(0.0);
+    let whole = outline(&lo, &hi);
+    if whole <= 0.0 {
+        return None;
+    }
+    let large = |k: usize| outline(&boxes[k].0, &boxes[k].1) >= LARGE_OUTLINE * whole;
+    // The face: the front of the large pieces, and their outline.
+    let (mut face, mut face_lo, mut face_hi) = (f32::NEG_INFINITY, lo, hi);
+    face_lo[1..].fill(f32::INFINITY);
+    face_hi[1..].fill(f32::NEG_INFINITY);
+    for (l, h) in (0..boxes.len()).filter(|&k| large(k)).map(|k| &boxes[k]) {
+        face = face.max(h[0]);
+        for a in 1..3 {
+            face_lo[a] = face_lo[a].min(l[a]);
+            face_hi[a] = face_hi[a].max(h[a]);
+        }
+    }
+    if !face.is_finite() {
+        return None;
+    }
+    let pieces: Vec<usize> = (0..boxes.len())
+        .filter(|&k| {
+            let (l, h) = &boxes[k];
+            !large(k)
+                && l[0] >= face - FACE_TOLERANCE
+                && (1..3).all(|a| {
+                    l[a] >= face_lo[a] - OUTLINE_MARGIN && h[a] <= face_hi[a] + OUTLINE_MARGIN
+                })
+        })
+        .collect();
+    let front = pieces
+        .iter()
+        .map(|&k| boxes[k].1[0])
+        .fold(f32::NEG_INFINITY, f32::max);
+    if pieces.is_empty() || front - face < MIN_PROTRUSION {
+        return None;
+    }
+    let (mut l, mut h) = ([f32::INFINITY; 2], [f32::NEG_INFINITY; 2]);
+    for &k in &pieces {
+        for a in 0..2 {
+            l[a] = l[a].min(boxes[k].0[a + 1]);
+            h[a] = h[a].max(boxes[k].1[a + 1]);
+        }
+    }
+    let (wide, tall) = (h[0] - l[0], h[1] - l[1]);
+    let class = if wide.max(tall) >= 2.0 * wide.min(tall) {
+        PartClass::LineFixedHandle
+    } else {
+        PartClass::RoundFixedHandle
+    };
+    Some((pieces, class))
 }
 
 /// The URDF text of the test fixture: a `z`-up box cabinet (0.45 × 0.6 × 0.8 m) with a
@@ -698,4 +854,89 @@ pub fn write_fixture(dir: impl AsRef<Path>) -> Result<PathBuf> {
         std::fs::write(&p, text).map_err(|source| WorldError::Io { path: p, source })?;
     }
     Ok(urdf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type Box3 = ([f32; 3], [f32; 3]);
+    /// A door panel 2 cm thick, 0.6 × 0.4 m, its front face at x = 0.02.
+    const PANEL: Box3 = ([0.0, 0.0, 0.0], [0.02, 0.6, 0.4]);
+    /// A vertical bar on two stems standing 4.7 cm out of the panel.
+    const STEMS: [Box3; 2] = [
+        ([0.02, 0.54, 0.12], [0.055, 0.55, 0.13]),
+        ([0.02, 0.54, 0.26], [0.055, 0.55, 0.27]),
+    ];
+    const BAR: Box3 = ([0.055, 0.539, 0.1], [0.067, 0.551, 0.3]);
+
+    #[test]
+    fn a_bar_on_stems_in_front_of_the_panel_is_a_line_handle() {
+        let boxes = [PANEL, BAR, STEMS[0], STEMS[1]];
+        let (pieces, class) = front_handle(&boxes).expect("found");
+        assert_eq!(pieces, [1, 2, 3]);
+        assert_eq!(class, PartClass::LineFixedHandle);
+        // Order does not matter.
+        let (pieces, _) = front_handle(&[STEMS[0], BAR, PANEL, STEMS[1]]).unwrap();
+        assert_eq!(pieces, [0, 1, 3]);
+    }
+
+    #[test]
+    fn a_square_knob_is_a_round_handle() {
+        let knob = ([0.02, 0.5, 0.18], [0.05, 0.53, 0.21]);
+        let (pieces, class) = front_handle(&[PANEL, knob]).unwrap();
+        assert_eq!((pieces, class), (vec![1], PartClass::RoundFixedHandle));
+        // Just under twice as tall as wide: still round; twice: a bar.
+        let tallish = ([0.02, 0.5, 0.18], [0.05, 0.53, 0.2399]);
+        assert_eq!(
+            front_handle(&[PANEL, tallish]).unwrap().1,
+            PartClass::RoundFixedHandle
+        );
+        let tall = ([0.02, 0.5, 0.18], [0.05, 0.53, 0.2401]);
+        assert_eq!(
+            front_handle(&[PANEL, tall]).unwrap().1,
+            PartClass::LineFixedHandle
+        );
+    }
+
+    #[test]
+    fn no_handle_without_a_protruding_small_piece_on_the_face() {
+        // One piece, or nothing standing out.
+        assert_eq!(front_handle(&[PANEL]), None);
+        assert_eq!(front_handle(&[]), None);
+        // A trim 5 mm proud is no handle (at least 1 cm).
+        let trim = ([0.02, 0.1, 0.1], [0.025, 0.5, 0.11]);
+        assert_eq!(front_handle(&[PANEL, trim]), None);
+        let proud = ([0.02, 0.1, 0.1], [0.0301, 0.12, 0.11]);
+        assert!(front_handle(&[PANEL, proud]).is_some());
+        // A piece behind the face (a drawer's side wall) is not in front of it.
+        let wall = ([-0.36, 0.0, 0.0], [0.0, 0.01, 0.22]);
+        assert_eq!(front_handle(&[PANEL, wall]), None);
+        // Starting within 5 mm behind the face is on it; more is behind it.
+        let sunk = |x: f32| ([0.02 - x, 0.3, 0.2], [0.05, 0.31, 0.21]);
+        assert!(front_handle(&[PANEL, sunk(0.0049)]).is_some());
+        assert_eq!(front_handle(&[PANEL, sunk(0.0051)]), None);
+        // A large piece in front is a panel, not a handle: two panels and no handle.
+        let second_panel = ([0.02, 0.0, 0.0], [0.04, 0.6, 0.4]);
+        assert_eq!(front_handle(&[PANEL, second_panel]), None);
+    }
+
+    #[test]
+    fn the_handle_stays_within_the_faces_outline() {
+        // A small piece beside the panel (more than 1 cm off its outline) is not on its face:
+        // here a bracket sticking out sideways at the hinge.
+        let beside = |d: f32| ([0.02, -d, 0.1], [0.05, 0.02 - d, 0.12]);
+        assert_eq!(front_handle(&[PANEL, beside(0.0101), BAR]).unwrap().0, [2]);
+        assert_eq!(
+            front_handle(&[PANEL, beside(0.0099), BAR]).unwrap().0,
+            [1, 2]
+        );
+        // Two panels make one face; a knob on either is on it.
+        let other_panel = ([0.0, 0.7, 0.0], [0.02, 1.2, 0.4]);
+        let knob = ([0.02, 0.9, 0.1], [0.05, 0.93, 0.13]);
+        let (pieces, _) = front_handle(&[PANEL, other_panel, knob, BAR]).unwrap();
+        assert_eq!(pieces, [2, 3]);
+        // Without a panel, the bar is the face and nothing stands out of it.
+        assert_eq!(front_handle(&[BAR, STEMS[0], STEMS[1]]), None);
+    }
 }

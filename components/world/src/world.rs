@@ -701,6 +701,41 @@ impl World {
         Ok(())
     }
 
+    /// Whether link `other` is `link` or hangs from it through fixed joints only, so it moves
+    /// as one body with it (a handle welded to its door: GAPartNet's layout).
+    pub fn moves_with(&self, other: usize, link: usize) -> bool {
+        let (Some(l), Some(o)) = (self.links.get(link), self.links.get(other)) else {
+            return false;
+        };
+        if other == link {
+            return true;
+        }
+        let mut frontier = vec![l.body];
+        let mut seen = Vec::new();
+        while let Some(parent) = frontier.pop() {
+            for (_, joint) in self.phys.impulse_joints.iter() {
+                let child = joint.body2();
+                if joint.body1() != parent || seen.contains(&child) {
+                    continue;
+                }
+                seen.push(child);
+                let fixed = self
+                    .links
+                    .iter()
+                    .find(|k| k.body == child)
+                    .is_some_and(|k| k.joint.is_none());
+                if !fixed {
+                    continue;
+                }
+                if child == o.body {
+                    return true;
+                }
+                frontier.push(child);
+            }
+        }
+        false
+    }
+
     /// The bodies joined below `body` (children, their children, ...), through every joint.
     fn descendants(&self, body: RigidBodyHandle) -> Vec<RigidBodyHandle> {
         let mut found = Vec::new();

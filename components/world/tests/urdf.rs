@@ -56,11 +56,40 @@ fn fixture_loads_with_parts_joints_and_classes() {
     let j = drawer.joint.as_ref().unwrap();
     assert_eq!(j.kind, JointKind::Prismatic);
     assert_eq!(j.limits, [0.0, 0.3]);
-    // The drawer's box: its front face plus handle reach x = 0.225 + 0.067.
+    // The drawer's box ends at its front face (x = 0.225 + 0.02); the bar standing out of it
+    // (to x = 0.225 + 0.067) is a part of its own, found from the geometry: the fixture's
+    // classes name no handle.
     let f = &drawer.frame;
     assert!(
-        (f.center[0] + f.half_extents[0] - 0.292).abs() < 1e-4,
+        (f.center[0] + f.half_extents[0] - 0.245).abs() < 1e-4,
         "{f:?}"
+    );
+    for (link, name) in [
+        ("link_drawer", "link_drawer/handle"),
+        ("link_door", "link_door/handle"),
+    ] {
+        let part = world.annotations().iter().find(|a| a.name == link).unwrap();
+        let handle = world
+            .annotations()
+            .iter()
+            .find(|a| a.name == name)
+            .unwrap_or_else(|| panic!("{name} found"));
+        assert_eq!(handle.class, PartClass::LineFixedHandle, "{name}");
+        assert_eq!(handle.link, part.link, "{name} rides on its part's link");
+        assert_ne!(handle.id, part.id);
+        // The frame's centre and extent along the front normal (object +x; the bar's canonical
+        // x is the object's x at rest).
+        let (c, h) = (handle.frame.center[0], handle.frame.half_extents[0]);
+        assert!(
+            (c - h - 0.245).abs() < 1e-4 && (c + h - 0.292).abs() < 1e-4,
+            "{name}: {:?}",
+            handle.frame
+        );
+    }
+    assert_eq!(
+        world.annotations().len(),
+        5,
+        "base, door, drawer and two handles"
     );
 }
 
@@ -95,7 +124,14 @@ fn fixture_renders_every_part() {
     camera.render(&world, &mut frame);
     for a in world.annotations() {
         let n = frame.labels.iter().filter(|l| **l == a.id).count();
-        assert!(n > 50, "{} covers {n} pixels", a.name);
+        println!("{} ({:?}): {n} pixels", a.name, a.class);
+        // A bar 12 mm across is a few pixels wide in this 200×200 view.
+        let handle = matches!(
+            a.class,
+            PartClass::LineFixedHandle | PartClass::RoundFixedHandle
+        );
+        let least = if handle { 5 } else { 50 };
+        assert!(n > least, "{} covers {n} pixels", a.name);
     }
     let (d, _) = frame.at(100, 100).unwrap();
     assert!(d > 1.0 && d < 2.5, "centre depth {d}");

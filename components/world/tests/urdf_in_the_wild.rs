@@ -248,6 +248,13 @@ fn a_knob_on_a_door_and_a_plate_on_a_fixed_joint_follow_the_door() {
         plate.joint.is_none(),
         "a fixed joint is no joint of the part"
     );
+    // What moves as one body with the door: itself and the welded plate, not the knob on its
+    // own joint, not the drawer; and the door does not move with its plate.
+    let drawer = by_name(&world, "link_drawer").link;
+    assert!(world.moves_with(door, door) && world.moves_with(plate.link, door));
+    assert!(!world.moves_with(knob.link, door));
+    assert!(!world.moves_with(drawer, door) && !world.moves_with(door, plate.link));
+    assert!(!world.moves_with(99, door) && !world.moves_with(door, 99));
     let centre_of = |world: &World, id: u16| {
         world
             .part_frame_world(id)
@@ -332,10 +339,12 @@ fn mimic_joints_are_refused_by_name() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// The classes of the URDF's links (not of the handles found on them: `LINK/handle`).
 fn classes(world: &World) -> Vec<(String, parta_world::PartClass)> {
     let mut found: Vec<_> = world
         .annotations()
         .iter()
+        .filter(|a| !a.name.ends_with("/handle"))
         .map(|a| (a.name.clone(), a.class))
         .collect();
     found.sort_by(|a, b| a.0.cmp(&b.0));
@@ -362,7 +371,19 @@ fn without_annotations_classes_come_from_names_then_joints_and_a_json_overrides(
         text = text.replace(from, to);
     }
     std::fs::write(&path, text).unwrap();
-    let from_joints = classes(&load(&path, &AssetOptions::default()));
+    let world = load(&path, &AssetOptions::default());
+    let found: Vec<&str> = world
+        .annotations()
+        .iter()
+        .filter(|a| a.name.ends_with("/handle"))
+        .map(|a| a.name.as_str())
+        .collect();
+    assert_eq!(
+        found,
+        ["link_1/handle", "link_2/handle"],
+        "the bars are found on the door and the drawer, none on the knob"
+    );
+    let from_joints = classes(&world);
     assert_eq!(
         from_joints,
         [
@@ -381,7 +402,21 @@ fn without_annotations_classes_come_from_names_then_joints_and_a_json_overrides(
             {"id": 4, "parent": 1, "joint": "static", "name": "handle"}]"#,
     )
     .unwrap();
-    let from_mobility = classes(&load(&path, &AssetOptions::default()));
+    let world = load(&path, &AssetOptions::default());
+    assert!(
+        !world
+            .annotations()
+            .iter()
+            .any(|a| a.name == "link_1/handle"),
+        "a door whose handle the file names (link_4, fixed to it) gets no other"
+    );
+    assert!(
+        world
+            .annotations()
+            .iter()
+            .any(|a| a.name == "link_2/handle")
+    );
+    let from_mobility = classes(&world);
     assert_eq!(from_mobility[4], ("link_4".into(), LineFixedHandle));
     assert_eq!(from_mobility[3], ("link_3".into(), Other), "not listed");
     // classes.json overrides, by GAPartNet's class names.

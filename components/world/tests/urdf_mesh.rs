@@ -101,7 +101,19 @@ fn a_mesh_asset_loads_with_its_classes_and_joints_and_every_link_renders() {
     let asset = write_asset("loads");
     let world = load(&asset);
     assert_eq!(world.link_count(), 3);
-    assert_eq!(world.annotations().len(), 3, "every link has colliders");
+    assert_eq!(
+        world.annotations().len(),
+        5,
+        "every link has colliders, and the bars standing out of the door and the drawer are \
+         their handles"
+    );
+    for name in ["link_door/handle", "link_drawer/handle"] {
+        assert_eq!(
+            part(&world, name).class,
+            PartClass::LineFixedHandle,
+            "{name}"
+        );
+    }
     assert_eq!(part(&world, "base").class, PartClass::Other);
     assert_eq!(part(&world, "link_door").class, PartClass::HingeDoor);
     assert_eq!(part(&world, "link_drawer").class, PartClass::SliderDrawer);
@@ -123,7 +135,13 @@ fn a_mesh_asset_loads_with_its_classes_and_joints_and_every_link_renders() {
         &AssetOptions::default(),
     )
     .unwrap();
-    for name in ["base", "link_door", "link_drawer"] {
+    for name in [
+        "base",
+        "link_door",
+        "link_drawer",
+        "link_door/handle",
+        "link_drawer/handle",
+    ] {
         let (m, p) = (&part(&world, name).frame, &part(&primitive, name).frame);
         for axis in 0..3 {
             for (a, b, what) in [
@@ -146,9 +164,18 @@ fn a_mesh_asset_loads_with_its_classes_and_joints_and_every_link_renders() {
     for a in world.annotations() {
         let n = frame.labels.iter().filter(|l| **l == a.id).count();
         let m = reference.labels.iter().filter(|l| **l == a.id).count();
-        assert!(n > 50, "{} covers {n} pixels", a.name);
+        let handle = matches!(
+            a.class,
+            PartClass::LineFixedHandle | PartClass::RoundFixedHandle
+        );
         assert!(
-            (n as f32 - m as f32).abs() < 0.1 * m as f32,
+            n > if handle { 5 } else { 50 },
+            "{} covers {n} pixels",
+            a.name
+        );
+        // Within 10 %, or a few pixels of a silhouette edge for a part this small.
+        assert!(
+            (n as f32 - m as f32).abs() < (0.1 * m as f32).max(4.0),
             "{}: {n} pixels from meshes, {m} from primitives",
             a.name
         );
@@ -415,7 +442,7 @@ fn a_visual_only_mesh_in_an_unread_format_is_skipped_not_fatal() {
         world.annotations().iter().all(|a| a.name != "link_door"),
         "the door has no geometry left, so it is no part"
     );
-    assert_eq!(world.annotations().len(), 2);
+    assert_eq!(world.annotations().len(), 3, "base, drawer and its handle");
     // A visual OBJ stands in for missing collision geometry.
     let asset = write_asset("visual-obj");
     with_door(

@@ -159,22 +159,27 @@ pub struct EpisodesArgs {
 pub(crate) fn through_graph(
     base: &toml::Table,
     base_dir: &Path,
-    category: parta_world::Category,
-    split: parta_world::Split,
+    object: &crate::methods::EvalObject,
     seed: u64,
     work_dir: &Path,
 ) -> Result<(Option<EpisodeSummary>, f64)> {
+    use crate::methods::EvalObject;
+    let (category, split, urdf) = match object {
+        EvalObject::Generated { category, split } => (*category, *split, None),
+        EvalObject::Urdf { file } => (
+            parta_world::Category::StorageFurniture,
+            parta_world::Split::Train,
+            Some(file.clone()),
+        ),
+    };
     let category_arg = CategoryArg::ALL
         .into_iter()
         .find(|c| c.category() == category)
         .unwrap_or(CategoryArg::StorageFurniture);
-    let tag = format!(
-        "{}-{}-{seed}",
-        category_arg.name(),
-        crate::evaluate::split_name(split)
-    );
+    let tag = format!("{}-{seed}", object.tag());
     let plan = Plan {
         category: category_arg,
+        urdf,
         seed,
         namespace: format!("parta-eval/{tag}-{}", std::process::id()),
         launch_file: work_dir.join(format!("{tag}.toml")),
@@ -194,6 +199,19 @@ pub(crate) fn through_graph(
     .with_context(|| format!("writing {}", plan.launch_file.display()))?;
     let (_, _, wall) = run_graph(&plan, Duration::from_secs(600))?;
     Ok((read_summary(&plan.summary_file), wall))
+}
+
+/// Sets the sim's `object.package_path` in a launch document (through-graph episodes of
+/// `--urdf` files find their `package://` meshes where the in-process ones did).
+pub(crate) fn set_sim_package_path(doc: &mut toml::Table, dirs: &[PathBuf]) -> Result<()> {
+    let sim = settings_of(doc, "parta-sim")?;
+    let object = table_in(sim, "object")?;
+    let dirs = dirs
+        .iter()
+        .map(|d| Ok(std::path::absolute(d)?.display().to_string().into()))
+        .collect::<Result<Vec<toml::Value>>>()?;
+    object.insert("package_path".into(), toml::Value::Array(dirs));
+    Ok(())
 }
 
 /// The policy's summary file, typed; `None` when it wrote none. A file that is not a summary
@@ -334,6 +352,7 @@ pub fn run(args: EpisodesArgs) -> Result<ExitCode> {
             .unwrap_or(CategoryArg::ALL[index as usize % CategoryArg::ALL.len()]);
         let plan = Plan {
             category,
+            urdf: None,
             seed: args.seed + index as u64,
             namespace: format!("parta-eval/ep{index}-{}", std::process::id()),
             launch_file: work_dir.join(format!("episode-{index}.toml")),
@@ -495,6 +514,7 @@ executable = "parta-policy"
         let base: toml::Table = toml::from_str(BASE).unwrap();
         let plan = Plan {
             category: CategoryArg::Microwave,
+            urdf: None,
             seed: 17,
             namespace: "ns".into(),
             launch_file: "/w/e.toml".into(),

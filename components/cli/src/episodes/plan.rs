@@ -94,6 +94,9 @@ pub(super) struct LaunchChanges {
 /// One episode's inputs.
 pub(super) struct Plan {
     pub(super) category: CategoryArg,
+    /// A URDF in place of the generated object of `category` (the launch file's other object
+    /// settings kept).
+    pub(super) urdf: Option<PathBuf>,
     pub(super) seed: u64,
     pub(super) namespace: String,
     pub(super) launch_file: PathBuf,
@@ -127,9 +130,16 @@ pub(super) fn episode_launch(
         let object = table_in(sim, "object")?;
         object.remove("spec_file");
         object.remove("urdf_file");
-        object.insert("category".into(), plan.category.name().into());
-        object.insert("split".into(), launch.split.into());
-        object.insert("seed".into(), toml::Value::Integer(plan.seed as i64));
+        match &plan.urdf {
+            Some(file) => {
+                object.insert("urdf_file".into(), file.display().to_string().into());
+            }
+            None => {
+                object.insert("category".into(), plan.category.name().into());
+                object.insert("split".into(), launch.split.into());
+                object.insert("seed".into(), toml::Value::Integer(plan.seed as i64));
+            }
+        }
     }
     if let Some(clock) = launch.clock {
         // One clock for the graph; every node gets it from the launcher. The trajectory's rate
