@@ -190,8 +190,39 @@ pub fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// An error and its causes joined by `: `, leaving out a cause whose text the message already
+/// holds (library errors often show their source in their own text too).
+pub fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
+#[cfg(test)]
+mod error_chain_tests {
+    #[test]
+    fn causes_already_in_the_message_are_not_repeated() {
+        let inner = std::io::Error::other("disk full");
+        let e = anyhow::Error::new(inner).context("writing /tmp/x: disk full");
+        assert_eq!(super::error_chain(&e), "writing /tmp/x: disk full");
+        let e = anyhow::anyhow!("disk full").context("writing /tmp/x");
+        assert_eq!(super::error_chain(&e), "writing /tmp/x: disk full");
+        let e = e.context("saving");
+        assert_eq!(super::error_chain(&e), "saving: writing /tmp/x: disk full");
     }
 }

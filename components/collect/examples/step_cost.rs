@@ -18,10 +18,10 @@ fn main() -> anyhow::Result<()> {
         let n = 200;
         let t0 = Instant::now();
         for _ in 0..n {
-            let _ = World::from_spec(&r.object, config.clone())?;
+            let _ = World::from_spec(r.spec()?, config.clone())?;
         }
         let build = t0.elapsed().as_secs_f64() / n as f64;
-        let mut world = World::from_spec(&r.object, config.clone())?;
+        let mut world = World::from_spec(r.spec()?, config.clone())?;
         let steps = 480;
         let t0 = Instant::now();
         for _ in 0..steps {
@@ -36,7 +36,7 @@ fn main() -> anyhow::Result<()> {
         let contacts = t0.elapsed().as_secs_f64() / steps as f64;
         println!(
             "{:<45} build {:.3} ms, step {:.1} µs ({:.1} ms/sim s), contacts {:.2} µs {k}",
-            r.object.name,
+            r.spec()?.name,
             build * 1e3,
             step * 1e6,
             step * 240.0 * 1e3,

@@ -30,7 +30,7 @@ fn main() -> anyhow::Result<()> {
                 let class = sc.class[sc.samples[k]];
                 for d in 0..c.directions {
                     let t = trial_spec(&sc, k, p, d, &c);
-                    let o = run_trial(&sc.record.object, &sc.world_config, &c.trial, &t)?;
+                    let o = run_trial(sc.record.spec()?, &sc.world_config, &c.trial, &t)?;
                     let e = m
                         .entry(format!("class {class} {:?}", o.status))
                         .or_default();
@@ -39,7 +39,7 @@ fn main() -> anyhow::Result<()> {
                     e.2 += o.travel;
                 }
             }
-            println!("scene {index} {} {}", sc.record.object.name, p.name());
+            println!("scene {index} {} {}", sc.record.spec()?.name, p.name());
             for (k, (n, t, tr)) in m {
                 let n32 = n as f32;
                 println!(

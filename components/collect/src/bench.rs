@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use crate::collect::{CollectConfig, Preset, trial_spec};
 use crate::error::{CollectError, Result};
 use crate::scene::{SceneData, SceneRecord, build_scene};
-use crate::trial::{Primitive, TrialOutcome, run_trial};
+use crate::trial::{Primitive, TrialOutcome, run_trial_in};
 
 /// One line of the report.
 #[derive(Clone, Debug, PartialEq)]
@@ -181,12 +181,7 @@ fn task_scene(config: &CollectConfig, category: usize) -> Result<SceneData> {
     for k in 0..TASK_SCENE_SEARCH {
         let index = category + k * categories;
         let record = SceneRecord::new(config.seed, index, &config.sim)?;
-        let world =
-            parta_world::World::from_spec(&record.object, parta_world::WorldConfig::default())
-                .map_err(|source| CollectError::World {
-                    scene: index,
-                    source,
-                })?;
+        let world = record.world(&parta_world::WorldConfig::default(), &config.sim.object)?;
         let has_handle_task = crate::expert::episode_tasks(&world, &expert)
             .iter()
             .any(|t| matches!(t.kind, crate::expert::TaskKind::Handle { .. }));
@@ -205,12 +200,10 @@ fn run(
 ) -> Result<(f64, f64, Vec<TrialOutcome>)> {
     let one = |&(k, p, d): &(usize, Primitive, usize)| {
         let spec = trial_spec(scene, k, p, d, config);
-        run_trial(
-            &scene.record.object,
-            &scene.world_config,
-            &config.trial,
-            &spec,
-        )
+        let world = scene
+            .record
+            .world(&scene.world_config, &config.sim.object)?;
+        run_trial_in(world, &config.trial, &spec)
     };
     let t0 = Instant::now();
     let c0 = process_cpu();
@@ -273,7 +266,7 @@ pub fn bench_collect(cfg: &BenchConfig) -> Result<BenchReport> {
         let j = jobs(&base, c, &[p], n);
         let m = run(&base, c, &j, false)?;
         report.rows.push(row(
-            format!("{} ({})", p.name(), base.record.object.name),
+            format!("{} ({})", p.name(), base.record.spec()?.name),
             1,
             m,
         ));
@@ -281,7 +274,7 @@ pub fn bench_collect(cfg: &BenchConfig) -> Result<BenchReport> {
     let j = jobs(&base, c, &Primitive::ALL, n * threads);
     let m = pool.install(|| run(&base, c, &j, true))?;
     report.rows.push(row(
-        format!("pull+push ({})", base.record.object.name),
+        format!("pull+push ({})", base.record.spec()?.name),
         threads,
         m,
     ));
@@ -289,9 +282,8 @@ pub fn bench_collect(cfg: &BenchConfig) -> Result<BenchReport> {
     // Scene size: one scene per category, the first that poses a task.
     for index in 1..parta_world::Category::ALL.len() {
         let sc = task_scene(c, index)?;
-        let colliders: usize = sc
-            .record
-            .object
+        let spec = sc.record.spec()?;
+        let colliders: usize = spec
             .links
             .iter()
             .flat_map(|l| &l.parts)
@@ -305,8 +297,8 @@ pub fn bench_collect(cfg: &BenchConfig) -> Result<BenchReport> {
         report.rows.push(row(
             format!(
                 "{}: {} links, {} shapes",
-                sc.record.object.name,
-                sc.record.object.links.len(),
+                spec.name,
+                spec.links.len(),
                 colliders
             ),
             1,

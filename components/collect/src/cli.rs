@@ -45,6 +45,27 @@ pub struct CollectArgs {
     /// Objects of this split (test: held-out shapes and handle styles, for evaluation).
     #[arg(long, value_enum)]
     pub split: Option<SplitArg>,
+    /// Collect on these URDFs instead of generated objects: files, or directories searched
+    /// for `*.urdf` below them (a PartNet-Mobility download: one `mobility.urdf` per
+    /// object). Scene i takes file i mod n, with its doors, drawers and lids drawn ajar as
+    /// the generator draws them, seen from a drawn viewpoint.
+    #[arg(long, value_name = "PATH", num_args = 1..)]
+    pub urdf: Vec<PathBuf>,
+    /// Directories `package://NAME/...` URIs resolve against (then `ROS_PACKAGE_PATH`).
+    #[arg(long, value_name = "DIR")]
+    pub package_path: Vec<PathBuf>,
+    /// The URDFs' up axis (`+y` for y-up assets).
+    #[arg(long, value_name = "AXIS", allow_hyphen_values = true)]
+    pub up_axis: Option<parta_world::AssetAxis>,
+    /// The URDFs' front axis (where their doors open to).
+    #[arg(long, value_name = "AXIS", allow_hyphen_values = true)]
+    pub front_axis: Option<parta_world::AssetAxis>,
+    /// The URDFs' uniform scale (0.01 for assets in centimetres).
+    #[arg(long)]
+    pub scale: Option<f32>,
+    /// Stand each URDF's bounding box on the floor, centred on the object origin.
+    #[arg(long)]
+    pub place_on_floor: bool,
     /// Stop after writing this many shards (resume later with the same command).
     #[arg(long)]
     pub max_shards: Option<usize>,
@@ -78,6 +99,18 @@ impl CollectArgs {
         if let Some(v) = self.split {
             c.split = v.into();
         }
+        let object = &mut c.sim.object;
+        object.package_path = self.package_path.clone();
+        if let Some(v) = self.up_axis {
+            object.up_axis = v;
+        }
+        if let Some(v) = self.front_axis {
+            object.front_axis = v;
+        }
+        if let Some(v) = self.scale {
+            object.scale = v;
+        }
+        object.place_on_floor |= self.place_on_floor;
         c
     }
 }
@@ -102,7 +135,15 @@ impl From<SplitArg> for parta_world::Split {
 
 /// Runs `parta collect`.
 pub fn run_collect(args: &CollectArgs) -> anyhow::Result<ExitCode> {
-    let config = args.config();
+    let mut config = args.config();
+    if !args.urdf.is_empty() {
+        config.urdf = crate::scene::urdf_files(&args.urdf)?;
+        // Relative package directories would resolve against wherever a resumed run starts.
+        for dir in &mut config.sim.object.package_path {
+            *dir = std::path::absolute(&*dir)?;
+        }
+        eprintln!("collecting on {} URDF files", config.urdf.len());
+    }
     let options = RunOptions {
         threads: args.threads,
         max_shards: args.max_shards,

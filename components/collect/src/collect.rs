@@ -29,7 +29,7 @@ use crate::error::{CollectError, Result, config_err, format_err, io_err};
 use crate::labels::{best_direction, part_score, point_score};
 use crate::scene::{SceneData, SceneRecord, build_scene, mix_seed, tag};
 use crate::shard::{SHARD_FORMAT, Shard};
-use crate::trial::{Primitive, TrialConfig, TrialOutcome, TrialSpec, run_trial};
+use crate::trial::{Primitive, TrialConfig, TrialOutcome, TrialSpec, run_trial_in};
 
 /// Version of the dataset layout (manifest + shard tensors); bump on any change.
 pub const DATASET_SCHEMA_VERSION: u32 = 1;
@@ -82,6 +82,10 @@ pub struct CollectConfig {
     /// The split the objects are generated for (test: held-out shapes and handle styles).
     #[serde(default = "train_split")]
     pub split: Split,
+    /// Collect on these URDFs instead of generated objects (absolute paths; scene i takes
+    /// file i mod n). `sim.object` gives their package path, axes and scale.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub urdf: Vec<PathBuf>,
 }
 
 fn train_split() -> Split {
@@ -128,6 +132,7 @@ impl CollectConfig {
             sensor,
             trial: TrialConfig::default(),
             split: Split::Train,
+            urdf: Vec::new(),
         }
     }
 
@@ -383,7 +388,13 @@ pub fn collect(dir: &Path, config: &CollectConfig, options: &RunOptions) -> Resu
     let scenes: Vec<SceneRecord> = pool.install(|| {
         (0..config.scenes)
             .into_par_iter()
-            .map(|i| SceneRecord::new_in(config.seed, i, config.split, &config.sim))
+            .map(|i| {
+                if config.urdf.is_empty() {
+                    SceneRecord::new_in(config.seed, i, config.split, &config.sim)
+                } else {
+                    SceneRecord::new_urdf(config.seed, i, &config.urdf, &config.sim)
+                }
+            })
             .collect::<Result<Vec<_>>>()
     })?;
     let mut manifest = Manifest {
@@ -553,13 +564,10 @@ fn run_job(
     config: &CollectConfig,
 ) -> Result<TrialOutcome> {
     let spec = trial_spec(scene, sample, p, d, config);
-    run_trial(
-        &scene.record.object,
-        &scene.world_config,
-        &config.trial,
-        &spec,
-    )
-    .map_err(|e| match e {
+    let world = scene
+        .record
+        .world(&scene.world_config, &config.sim.object)?;
+    run_trial_in(world, &config.trial, &spec).map_err(|e| match e {
         CollectError::World { source, .. } => CollectError::World {
             scene: scene.record.index,
             source,

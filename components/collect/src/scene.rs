@@ -25,7 +25,9 @@ use parta_world::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::error::{CollectError, Result};
+use std::path::{Path, PathBuf};
+
+use crate::error::{CollectError, Result, config_err, io_err};
 
 /// Seed stream tags: every random choice is seeded from `(seed, scene, tag, ...)`.
 pub(crate) mod tag {
@@ -59,8 +61,14 @@ pub struct SceneRecord {
     pub object_seed: u64,
     /// Seed of the camera viewpoint (`SimSettings::seed`).
     pub camera_seed: u64,
-    /// The object (its `initial` joint positions are the scene's joint state).
-    pub object: ObjectSpec,
+    /// The generated object (its `initial` joint positions are the scene's joint state);
+    /// `None` for a URDF scene.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object: Option<ObjectSpec>,
+    /// A URDF scene's file and joint state (the collection's `sim.object` settings give its
+    /// package path, axes and scale).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub urdf: Option<UrdfScene>,
     /// The split its object was generated for (datasets written before it was recorded are
     /// training data).
     #[serde(default = "train_split")]
@@ -71,7 +79,225 @@ fn train_split() -> Split {
     Split::Train
 }
 
+/// A scene on a user's URDF.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UrdfScene {
+    /// The URDF (absolute).
+    pub file: PathBuf,
+    /// Joint positions of its doors, drawers and lids, by link name (m or rad), drawn from the
+    /// object seed as the generator draws a generated object's.
+    pub joints: Vec<(String, f32)>,
+}
+
+impl UrdfScene {
+    /// Sets the recorded joint positions in a world loaded from the file.
+    pub fn set_joints(&self, world: &mut World) -> parta_world::Result<()> {
+        for (name, q) in &self.joints {
+            let link = (0..world.link_count())
+                .find(|&l| world.link_name(l) == Some(name))
+                .ok_or_else(|| parta_world::WorldError::Urdf {
+                    path: self.file.clone(),
+                    reason: format!("link `{name}` of the recorded joint state is not in it"),
+                })?;
+            world.set_joint_position(link, *q)?;
+        }
+        Ok(())
+    }
+}
+
+/// The URDF files `paths` name, in a stable order: each file as given, each directory's
+/// `*.urdf` files below it (recursively, sorted), every one absolute.
+pub fn urdf_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
+        let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(io_err(dir))?
+            .map(|e| e.map(|e| e.path()).map_err(io_err(dir)))
+            .collect::<Result<_>>()?;
+        entries.sort();
+        for path in entries {
+            if path.is_dir() {
+                walk(&path, out)?;
+            } else if path
+                .extension()
+                .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
+            {
+                out.push(path);
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    for path in paths {
+        let path = std::path::absolute(path).map_err(io_err(path))?;
+        if path.is_dir() {
+            let before = out.len();
+            walk(&path, &mut out)?;
+            if out.len() == before {
+                return Err(config_err(
+                    "urdf",
+                    format!("{}: no .urdf file in it or below it", path.display()),
+                ));
+            }
+        } else if path.is_file() {
+            out.push(path);
+        } else {
+            return Err(config_err(
+                "urdf",
+                format!("{}: no such file or directory", path.display()),
+            ));
+        }
+    }
+    Ok(out)
+}
+
+/// A URDF's category: PartNet-Mobility's `meta.json` beside it names it (`model_cat`, e.g.
+/// `StorageFurniture`); without one, or with a category parta does not generate, storage
+/// furniture (it only groups the dataset's statistics).
+pub fn urdf_category(file: &Path) -> Category {
+    let meta = file.with_file_name("meta.json");
+    let named = std::fs::read_to_string(meta)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["model_cat"].as_str().map(str::to_owned));
+    let squash = |s: &str| s.replace(['_', ' '], "").to_ascii_lowercase();
+    named
+        .and_then(|name| {
+            Category::ALL.into_iter().find(|c| {
+                serde_json::to_value(c)
+                    .ok()
+                    .and_then(|v| v.as_str().map(squash))
+                    .is_some_and(|c| c == squash(&name))
+            })
+        })
+        .unwrap_or(Category::StorageFurniture)
+}
+
+/// The classes whose joints a URDF scene's joint state draws.
+fn drawn_class(class: PartClass) -> bool {
+    matches!(
+        class,
+        PartClass::HingeDoor | PartClass::SliderDrawer | PartClass::HingeLid | PartClass::SliderLid
+    )
+}
+
 impl SceneRecord {
+    /// Scene `index` of a dataset on `files` (scene i takes file i mod n), seeded with `seed`:
+    /// each door, drawer and lid opened by a fraction of its range drawn from the generator's
+    /// `initial_open` interval, the viewpoint from the camera seed.
+    pub fn new_urdf(seed: u64, index: usize, files: &[PathBuf], sim: &SimSettings) -> Result<Self> {
+        let file = files
+            .get(index % files.len().max(1))
+            .ok_or_else(|| config_err("urdf", "no file"))?
+            .clone();
+        let object_seed = mix_seed(&[seed, index as u64, tag::OBJECT]);
+        let camera_seed = mix_seed(&[seed, index as u64, tag::CAMERA]);
+        let world = World::from_urdf_with(&file, WorldConfig::default(), &sim.object.assets())
+            .map_err(|source| CollectError::World {
+                scene: index,
+                source,
+            })?;
+        let open = parta_world::GeneratorConfig::default().initial_open;
+        let mut rng = Rng::new_mixed(object_seed);
+        let mut joints = Vec::new();
+        for link in 0..world.link_count() {
+            let drawn = world
+                .annotations()
+                .iter()
+                .any(|a| a.link == link && drawn_class(a.class));
+            let (Some(j), Some(name)) = (world.link_joint(link), world.link_name(link)) else {
+                continue;
+            };
+            if drawn {
+                let fraction = open[0] + (open[1] - open[0]) * rng.unit();
+                joints.push((
+                    name.to_owned(),
+                    j.limits[0] + fraction * (j.limits[1] - j.limits[0]),
+                ));
+            }
+        }
+        Ok(Self {
+            index,
+            category: urdf_category(&file),
+            object_seed,
+            camera_seed,
+            object: None,
+            urdf: Some(UrdfScene { file, joints }),
+            split: Split::Train,
+        })
+    }
+
+    /// The generated object (an error naming the scene for a URDF scene).
+    pub fn spec(&self) -> Result<&ObjectSpec> {
+        self.object.as_ref().ok_or_else(|| {
+            config_err(
+                "scenes",
+                format!("scene {} is on a URDF, not a generated object", self.index),
+            )
+        })
+    }
+
+    /// The scene's world, in its joint state: the generated object, or the URDF loaded with
+    /// `base`'s object settings and its joints set.
+    pub fn world(&self, config: &WorldConfig, base: &ObjectSettings) -> Result<World> {
+        let world_err = |source| CollectError::World {
+            scene: self.index,
+            source,
+        };
+        match (&self.object, &self.urdf) {
+            (Some(spec), _) => World::from_spec(spec, config.clone()).map_err(world_err),
+            (None, Some(urdf)) => {
+                let mut world = World::from_urdf_with(&urdf.file, config.clone(), &base.assets())
+                    .map_err(world_err)?;
+                urdf.set_joints(&mut world).map_err(world_err)?;
+                Ok(world)
+            }
+            (None, None) => Err(config_err(
+                "scenes",
+                format!("scene {} has neither an object nor a URDF", self.index),
+            )),
+        }
+    }
+
+    /// The sim's scene of this record, as the sim process would show it: `base` with this
+    /// object and camera seed (a URDF's joints set before the viewpoint is drawn).
+    pub fn sim_scene(&self, base: &SimSettings) -> Result<parta_sim::Scene> {
+        let sim_err = |source| CollectError::Sim {
+            scene: self.index,
+            source,
+        };
+        let Some(urdf) = &self.urdf else {
+            let settings = Self::settings(
+                base,
+                self.category,
+                self.split,
+                self.object_seed,
+                self.camera_seed,
+            );
+            return parta_sim::Scene::build(&settings).map_err(sim_err);
+        };
+        let settings = SimSettings {
+            seed: self.camera_seed,
+            object: ObjectSettings {
+                spec_file: None,
+                urdf_file: Some(urdf.file.clone()),
+                ..base.object.clone()
+            },
+            ..base.clone()
+        };
+        let mut scene = parta_sim::Scene::build(&settings).map_err(sim_err)?;
+        urdf.set_joints(&mut scene.world)
+            .map_err(|source| CollectError::World {
+                scene: self.index,
+                source,
+            })?;
+        scene.camera.pose = settings
+            .camera
+            .view
+            .sample(&mut Rng::new_mixed(settings.seed), &scene.world);
+        Ok(scene)
+    }
+
     /// Scene `index` of a training-split dataset seeded with `seed`.
     pub fn new(seed: u64, index: usize, sim: &SimSettings) -> Result<Self> {
         Self::new_in(seed, index, Split::Train, sim)
@@ -102,7 +328,8 @@ impl SceneRecord {
             category,
             object_seed,
             camera_seed,
-            object,
+            object: Some(object),
+            urdf: None,
             split,
         })
     }
@@ -183,17 +410,7 @@ pub fn build_scene(
     sensor: &mut Sensor,
     points: usize,
 ) -> Result<SceneData> {
-    let settings = SceneRecord::settings(
-        sim,
-        record.category,
-        record.split,
-        record.object_seed,
-        record.camera_seed,
-    );
-    let scene = parta_sim::Scene::build(&settings).map_err(|source| CollectError::Sim {
-        scene: record.index,
-        source,
-    })?;
+    let scene = record.sim_scene(sim)?;
     let world = &scene.world;
     let k = scene.camera.intrinsics;
     let mut frame = DepthFrame::new(&k);
@@ -370,4 +587,41 @@ fn sample_points(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod urdf_tests {
+    use super::*;
+
+    #[test]
+    fn a_urdfs_category_comes_from_partnet_mobilitys_meta_json() {
+        let dir = std::env::temp_dir().join(format!("parta-urdf-category-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("mobility.urdf");
+        assert_eq!(
+            urdf_category(&file),
+            Category::StorageFurniture,
+            "no meta.json"
+        );
+        for (model_cat, category) in [
+            ("Microwave", Category::Microwave),
+            ("StorageFurniture", Category::StorageFurniture),
+            ("Refrigerator", Category::Refrigerator),
+            ("Dishwasher", Category::Dishwasher),
+            ("Table", Category::Table),
+            ("Safe", Category::Safe),
+            ("Oven", Category::Oven),
+            ("Bucket", Category::StorageFurniture),
+        ] {
+            std::fs::write(
+                dir.join("meta.json"),
+                format!(r#"{{"model_cat": "{model_cat}", "model_id": "7128"}}"#),
+            )
+            .unwrap();
+            assert_eq!(urdf_category(&file), category, "{model_cat}");
+        }
+        std::fs::write(dir.join("meta.json"), "not json").unwrap();
+        assert_eq!(urdf_category(&file), Category::StorageFurniture);
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }

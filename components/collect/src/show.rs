@@ -16,7 +16,6 @@ use parta_world::{DepthFrame, Pose, Rotation, Vector};
 
 use crate::collect::{MANIFEST_FILE, Manifest};
 use crate::error::{CollectError, Result, io_err};
-use crate::scene::SceneRecord;
 use crate::shard::Shard;
 
 /// Colour of a score in `[0, 1]`: blue → cyan → green → yellow → red.
@@ -69,15 +68,7 @@ pub fn show_scene(dir: &Path, scene: usize, out: &Path) -> Result<Vec<PathBuf>> 
     std::fs::create_dir_all(out).map_err(io_err(out))?;
 
     // Re-render the depth image: the manifest describes the scene completely.
-    let settings = SceneRecord::settings(
-        &manifest.config.sim,
-        record.category,
-        record.split,
-        record.object_seed,
-        record.camera_seed,
-    );
-    let sim =
-        parta_sim::Scene::build(&settings).map_err(|source| CollectError::Sim { scene, source })?;
+    let sim = record.sim_scene(&manifest.config.sim)?;
     let k = sim.camera.intrinsics;
     let mut frame = DepthFrame::new(&k);
     sim.camera.render(&sim.world, &mut frame);

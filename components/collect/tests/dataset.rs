@@ -210,12 +210,11 @@ fn scene_only_and_test_split_datasets() {
             .iter()
             .all(|r| r.split == parta_world::Split::Test)
     );
-    assert!(
-        manifest
-            .scenes
-            .iter()
-            .all(|r| r.object.split == parta_world::Split::Test)
-    );
+    assert!(manifest.scenes.iter().all(|r| {
+        r.object
+            .as_ref()
+            .is_some_and(|o| o.split == parta_world::Split::Test)
+    }));
     let shard = parta_collect::Shard::read(&dir.join(shard_file(0))).expect("shard");
     assert_eq!(shard.sample_count(), 0);
     assert!(
@@ -264,4 +263,85 @@ fn a_viewpoint_that_sees_nothing_in_the_workspace_is_an_empty_scene_not_an_error
         assert_eq!(shard.sample_count(), 0);
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `parta collect --urdf`: scenes on a mesh URDF (written here: OBJ and STL meshes, a
+/// `package://` door, handles drawn into the meshes), deterministic and resumable like any
+/// dataset, with the URDF's parts labelled (its handles found as parts) and trials that open
+/// them; `dataset show` re-renders a URDF scene from the manifest alone.
+#[test]
+fn a_dataset_on_a_users_urdf() {
+    use parta_world::PartClass;
+    let assets = temp_dir("urdf-assets");
+    let urdf = parta_world::mesh_fixture::write_mesh_fixture(assets.join("cabinet")).unwrap();
+    let mut config = tiny();
+    config.scenes = 3;
+    config.urdf = parta_collect::scene::urdf_files(std::slice::from_ref(&assets)).unwrap();
+    assert_eq!(config.urdf, [std::path::absolute(&urdf).unwrap()]);
+    config.sim.object.package_path = vec![assets.join("cabinet/packages")];
+
+    let a = temp_dir("urdf-a");
+    let s = collect(&a, &config, &opts(2, None)).expect("collects on the URDF");
+    assert!(s.complete, "{s:?}");
+    let b = temp_dir("urdf-b");
+    collect(&b, &config, &opts(1, Some(1))).unwrap();
+    let resumed = collect(&b, &config, &opts(2, None)).unwrap();
+    assert_eq!(resumed.shards_skipped, 1);
+    assert_eq!(files(&a), files(&b), "same bytes, resumed or not");
+
+    let manifest = parta_collect::Manifest::read(&a.join(MANIFEST_FILE)).unwrap();
+    let mut states = Vec::new();
+    for record in &manifest.scenes {
+        assert!(record.object.is_none(), "{record:?}");
+        let scene = record.urdf.as_ref().expect("a URDF scene");
+        assert_eq!(scene.file, config.urdf[0]);
+        let names: Vec<&str> = scene.joints.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["link_door", "link_drawer"]);
+        // Ajar by at most 0.3 of the range (door 1.57 rad, drawer 0.3 m), as generated objects.
+        let (door, drawer) = (scene.joints[0].1, scene.joints[1].1);
+        assert!((0.0..=0.3 * 1.57).contains(&door), "{door}");
+        assert!((0.0..=0.3 * 0.3).contains(&drawer), "{drawer}");
+        states.push(door);
+    }
+    assert!(states[0] != states[1], "each scene draws its own state");
+
+    let mut classes = std::collections::BTreeSet::new();
+    let mut successes = 0;
+    for entry in &manifest.shards {
+        let shard = parta_collect::shard::Shard::read(&a.join(&entry.file)).unwrap();
+        classes.extend(shard.instance_class.iter().copied());
+        successes += entry.successes[0] + entry.successes[1];
+    }
+    for class in [
+        PartClass::HingeDoor,
+        PartClass::SliderDrawer,
+        PartClass::LineFixedHandle,
+    ] {
+        assert!(
+            classes.contains(&class.index()),
+            "{class:?} labelled: {classes:?}"
+        );
+    }
+    assert!(successes > 0, "some trial opened a part of the URDF");
+
+    // The scene is rebuilt from the manifest (file, joint state, camera seed): the picture of
+    // the depth the shard's cloud came from.
+    let shown = show_scene(&a, 1, &temp_dir("urdf-show")).expect("show");
+    assert!(!shown.is_empty());
+
+    // A path that is not there, and a directory without URDFs, are named.
+    let missing = assets.join("nothing-here");
+    let err = parta_collect::scene::urdf_files(&[missing])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("nothing-here") && err.contains("no such file"),
+        "{err}"
+    );
+    let empty = temp_dir("urdf-empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = parta_collect::scene::urdf_files(std::slice::from_ref(&empty))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no .urdf file"), "{err}");
 }

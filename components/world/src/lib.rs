@@ -46,7 +46,7 @@ pub use generator::{
     CabinetLayout, Cell, Front, FrontJoint, Generator, GeneratorConfig, HandleParams, HingeSide,
     ShapeRanges,
 };
-pub use mesh::AssetOptions;
+pub use mesh::{AssetAxis, AssetOptions};
 pub use spec::{
     Axis, CanonicalFrame, Category, GRIPPER_LABEL, HandleStyle, JointAnnotation, JointKind,
     JointSpec, LinkSpec, ObjectSpec, PartAnnotation, PartClass, PartSpec, ShapeSpec, Split,

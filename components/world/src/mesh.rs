@@ -51,6 +51,16 @@ pub enum AssetAxis {
     NegZ,
 }
 
+impl std::str::FromStr for AssetAxis {
+    type Err = String;
+
+    /// `+x`, `-x`, ... `-z` (as in the sim's settings).
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        serde_json::from_value(serde_json::Value::String(s.trim().to_owned()))
+            .map_err(|_| format!("{s:?} is no axis: one of +x, -x, +y, -y, +z, -z"))
+    }
+}
+
 impl AssetAxis {
     /// The axis as a unit vector of the asset's frame.
     pub fn unit(self) -> Vector {
