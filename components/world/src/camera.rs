@@ -11,10 +11,11 @@
 //! - **Labels** ([`DepthFrame::labels`]): `u16` part ids (see [`crate::spec`]): 0 for background
 //!   (floor, nothing hit), [`GRIPPER_LABEL`] for the gripper.
 //!
-//! Rendering casts one ray per pixel against each collider's exact shape (parry ray casts),
-//! culled per row by the collider's projected bounding box and sorted by nearest possible
-//! depth, with rows spread over rayon's thread pool. It reads body poses directly, so it is
-//! exact right after a step or a teleport.
+//! Rendering rasterises triangle meshes and convex pieces (`crate::raster`: the same image as
+//! their ray casts, several times faster), then casts one ray per pixel against each other
+//! collider's exact shape (parry ray casts), culled per row by the collider's projected bounding
+//! box and sorted by nearest possible depth, with rows spread over rayon's thread pool. It reads
+//! body poses directly, so it is exact right after a step or a teleport.
 //!
 //! ```
 //! use parta_world::{Camera, Category, DepthFrame, Generator, GeneratorConfig, Intrinsics, Split,
@@ -154,6 +155,9 @@ pub struct Camera {
     pub max_depth: f32,
     /// Whether the gripper is rendered (label [`GRIPPER_LABEL`]) or invisible.
     pub include_gripper: bool,
+    /// Whether triangle meshes and convex pieces (mesh URDFs) are rasterised rather than ray
+    /// cast: the same image, several times faster for large meshes (`crate::raster`).
+    pub rasterize_meshes: bool,
 }
 
 struct Prim<'a> {
@@ -174,6 +178,7 @@ impl Camera {
             pose,
             max_depth: 10.0,
             include_gripper: true,
+            rasterize_meshes: true,
         }
     }
 
@@ -201,6 +206,7 @@ impl Camera {
         let phys = world.physics();
         let cam_inv = self.pose.inverse();
         let mut prims: Vec<Prim> = Vec::with_capacity(phys.colliders.len());
+        let mut raster = crate::raster::Raster::new(&k, self.max_depth);
         for (_, co) in phys.colliders.iter() {
             if !co.is_enabled() || co.is_sensor() {
                 continue;
@@ -262,6 +268,14 @@ impl Camera {
             if u[0] > u[1] || v[0] > v[1] {
                 continue;
             }
+            if self.rasterize_meshes
+                && !behind
+                && z_min >= crate::raster::NEAR
+                && crate::raster::rasterisable(co.shape())
+            {
+                raster.add(&k, &cam_inv, co.shape(), &pose, label);
+                continue;
+            }
             prims.push(Prim {
                 shape: co.shape(),
                 pose,
@@ -276,6 +290,11 @@ impl Camera {
         let rot = self.pose.rotation;
         let (ax, ay, az) = (rot * Vector::X, rot * Vector::Y, rot * Vector::Z);
         let max_depth = self.max_depth;
+        depth.fill(max_depth);
+        labels.fill(0);
+        if !raster.is_empty() {
+            raster.draw(depth, labels);
+        }
         depth
             .par_chunks_mut(w)
             .zip(labels.par_chunks_mut(w))
@@ -295,7 +314,8 @@ impl Camera {
                 for (ui, (d, l)) in depth.iter_mut().zip(labels.iter_mut()).enumerate() {
                     let x = (ui as f32 - k.cx) / k.fx;
                     let ray = Ray::new(origin, ax * x + row_dir);
-                    let (mut best, mut label) = (max_depth, 0u16);
+                    // What the rasterised meshes left here.
+                    let (mut best, mut label) = (*d, *l);
                     let uu = ui as i32;
                     for &i in cand.iter() {
                         let p = &prims[i];

@@ -35,6 +35,7 @@ pub mod error;
 pub mod generator;
 pub mod mesh;
 pub mod mesh_fixture;
+mod raster;
 pub mod rng;
 pub mod spec;
 pub mod urdf;

@@ -452,3 +452,90 @@ fn a_visual_only_mesh_in_an_unread_format_is_skipped_not_fatal() {
     let world = load(&asset);
     assert_eq!(part(&world, "link_door").class, PartClass::HingeDoor);
 }
+
+/// The camera rasterises triangle meshes and convex pieces instead of casting rays at them:
+/// the image must be the ray cast's (depth to floating-point precision, labels but for a few
+/// silhouette pixels), with the ray-cast gripper in front of it, and the same bytes on any
+/// number of threads.
+#[test]
+fn rasterised_meshes_render_as_their_ray_casts() {
+    let asset = write_asset("raster");
+    let mut world = load(&asset);
+    let door = part(&world, "link_door").link;
+    world.set_joint_position(door, 0.6).unwrap();
+    // The gripper (boxes, ray cast) in front of the door's handle.
+    let rot = rapier3d::math::Rotation::from_rotation_y(-std::f32::consts::FRAC_PI_2);
+    world.reset_gripper(
+        rapier3d::math::Pose::from_parts(Vector::new(0.45, 0.1, 0.6), rot),
+        0.04,
+    );
+    let k = parta_world::Intrinsics::default();
+    let mut camera = parta_world::Camera::new(
+        k,
+        parta_world::look_at(
+            Vector::new(1.6, 0.4, 1.0),
+            Vector::new(0.0, 0.0, 0.4),
+            Vector::Z,
+        ),
+    );
+    let render = |camera: &parta_world::Camera| {
+        let mut frame = DepthFrame::new(&k);
+        camera.render(&world, &mut frame);
+        frame
+    };
+    let raster = render(&camera);
+    camera.rasterize_meshes = false;
+    let rays = render(&camera);
+    camera.rasterize_meshes = true;
+
+    let (mut worst, mut off, mut differ, mut hits) = (0.0f32, 0usize, 0usize, 0usize);
+    for i in 0..raster.depth.len() {
+        let (a, b) = (raster.depth[i], rays.depth[i]);
+        if a > 0.0 || b > 0.0 {
+            hits += 1;
+        }
+        if raster.labels[i] != rays.labels[i] || (a > 0.0) != (b > 0.0) {
+            differ += 1;
+        } else if a > 0.0 {
+            worst = worst.max((a - b).abs());
+            off += usize::from((a - b).abs() > 1e-4);
+        }
+    }
+    let labels = |f: &DepthFrame| {
+        let mut l: Vec<u16> = f.labels.clone();
+        l.sort_unstable();
+        l.dedup();
+        l
+    };
+    assert_eq!(labels(&raster), labels(&rays), "the same parts in view");
+    assert!(
+        labels(&raster).contains(&parta_world::GRIPPER_LABEL),
+        "the gripper is in view"
+    );
+    assert!(hits > 100_000, "{hits} pixels hit");
+    // The ray cast of a convex piece (GJK) is the less exact of the two where a ray grazes an
+    // edge: there it errs by millimetres (seen: 8 mm along a handle's stem that points at the
+    // camera, where the piece's own triangles give the raster's depth). Elsewhere both agree
+    // to a tenth of a millimetre.
+    assert!(worst < 0.03, "depth differs by {worst} m");
+    assert!(
+        (off as f64) < 0.005 * hits as f64,
+        "{off} of {hits} pixels differ in depth by more than 0.1 mm"
+    );
+    assert!(
+        (differ as f64) < 0.002 * hits as f64,
+        "{differ} of {hits} pixels differ in what they hit"
+    );
+    println!(
+        "raster vs rays: {differ} of {hits} pixels differ in what they hit, {off} in depth by > \
+         0.1 mm (at most {worst} m)"
+    );
+
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| render(&camera));
+    assert_eq!(one_thread, raster, "the same image on one thread");
+    let _ = std::fs::remove_dir_all(&asset.cache);
+}
