@@ -214,11 +214,19 @@ pub fn run(args: MeshBenchArgs) -> anyhow::Result<ExitCode> {
         Ok((world, t.elapsed().as_secs_f64() * 1e3))
     };
     let (_, cold_ms) = load(&urdf, &assets)?;
+    // As a new process loads it: from the files and the decomposition cache.
     let mut warm = Vec::new();
     for _ in 0..args.repeats {
+        parta_world::mesh::forget_loaded_meshes();
         warm.push(load(&urdf, &assets)?.1);
     }
     let warm_ms = median(warm);
+    // Again in the same process (a collection's trials): the shapes it has read are shared.
+    let mut again = Vec::new();
+    for _ in 0..args.repeats {
+        again.push(load(&urdf, &assets)?.1);
+    }
+    let again_ms = median(again);
     let (mut mesh_world, _) = load(&urdf, &assets)?;
     let (mut primitive, primitive_ms) = load(&primitive_urdf, &AssetOptions::default())?;
     let colliders = |w: &World| w.physics().colliders.len();
@@ -249,6 +257,13 @@ pub fn run(args: MeshBenchArgs) -> anyhow::Result<ExitCode> {
         warm_ms,
         primitive_ms,
         warm_ms / primitive_ms
+    );
+    println!(
+        "{:<34} {:>12.1} {:>14.1} {:>8.2}",
+        "load again, same process, ms",
+        again_ms,
+        primitive_ms,
+        again_ms / primitive_ms
     );
     println!(
         "{:<34} {:>12.1} {:>14.1} {:>8.2}",

@@ -471,6 +471,67 @@ pub(crate) fn shapes(
     moving: bool,
     cache: Option<&Path>,
 ) -> Result<Vec<SharedShape>> {
+    // A file's metadata names its version: a rewritten mesh (another length or modification
+    // time) is read again.
+    let key = std::fs::metadata(path).ok().map(|m| MemoryKey {
+        path: path.to_path_buf(),
+        len: m.len(),
+        modified: m.modified().ok(),
+        scale: scale.to_array().map(f32::to_bits),
+        moving,
+        cache: cache.map(Path::to_path_buf),
+    });
+    if let Some(key) = &key
+        && let Some(found) = MEMORY.lock().ok().and_then(|m| m.get(key).cloned())
+    {
+        return Ok(found);
+    }
+    let shapes = read_shapes(mesh, path, scale, moving, cache)?;
+    if let (Some(key), Ok(mut memory)) = (key, MEMORY.lock()) {
+        if memory.len() >= MEMORY_ENTRIES {
+            memory.clear();
+        }
+        memory.insert(key, shapes.clone());
+    }
+    Ok(shapes)
+}
+
+/// What identifies a mesh file's shapes in [`MEMORY`].
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+struct MemoryKey {
+    path: PathBuf,
+    len: u64,
+    modified: Option<std::time::SystemTime>,
+    scale: [u32; 3],
+    moving: bool,
+    cache: Option<PathBuf>,
+}
+
+/// Mesh files' shapes already read by this process (shapes are shared, immutable): a world
+/// built again from the same URDF (a trial of a collection, an episode of an evaluation) skips
+/// reading, hulls and BVHs. Bounded by [`MEMORY_ENTRIES`] (emptied when full).
+static MEMORY: std::sync::LazyLock<
+    std::sync::Mutex<std::collections::HashMap<MemoryKey, Vec<SharedShape>>>,
+> = std::sync::LazyLock::new(Default::default);
+
+/// Mesh files kept in [`MEMORY`].
+const MEMORY_ENTRIES: usize = 256;
+
+/// Forgets the mesh shapes this process has read (the next load reads the files and the
+/// decomposition cache again), e.g. to time a load as a new process would.
+pub fn forget_loaded_meshes() {
+    if let Ok(mut memory) = MEMORY.lock() {
+        memory.clear();
+    }
+}
+
+fn read_shapes(
+    mesh: &MeshRef,
+    path: &Path,
+    scale: Vector,
+    moving: bool,
+    cache: Option<&Path>,
+) -> Result<Vec<SharedShape>> {
     format_of(path).map_err(|reason| mesh.error(reason))?;
     let bytes = std::fs::read(path).map_err(|e| mesh.error(format!("{}: {e}", path.display())))?;
     let pieces = read_pieces(mesh, path, &bytes, scale)?;

@@ -299,7 +299,12 @@ fn a_concave_moving_mesh_is_decomposed_once_and_cached() {
         decomposition_cache: Some(cache.clone()),
         ..AssetOptions::default()
     };
-    let load = || World::from_urdf_with(&urdf, WorldConfig::default(), &assets).unwrap();
+    // Each load as a new process would do it: from the files and the decomposition cache,
+    // not from the shapes this process has read.
+    let load = || {
+        parta_world::mesh::forget_loaded_meshes();
+        World::from_urdf_with(&urdf, WorldConfig::default(), &assets).unwrap()
+    };
     let first = load();
     let files = cached_files(&cache);
     assert_eq!(files.len(), 1, "one concave piece, one entry: {files:?}");
@@ -538,4 +543,46 @@ fn rasterised_meshes_render_as_their_ray_casts() {
         .install(|| render(&camera));
     assert_eq!(one_thread, raster, "the same image on one thread");
     let _ = std::fs::remove_dir_all(&asset.cache);
+}
+
+/// A process that builds a world from the same URDF again (every trial of a collection, every
+/// episode of an evaluation) shares the mesh shapes it has read, until a file changes.
+#[test]
+fn a_second_load_shares_the_shapes_until_a_mesh_changes() {
+    let asset = write_asset("memory");
+    let door_shapes = |world: &World| -> Vec<rapier3d::parry::shape::SharedShape> {
+        let id = part(world, "link_door").id;
+        world
+            .physics()
+            .colliders
+            .iter()
+            .filter(|(_, c)| c.user_data == id as u128)
+            .map(|(_, c)| c.shared_shape().clone())
+            .collect()
+    };
+    let same = |a: &[rapier3d::parry::shape::SharedShape],
+                b: &[rapier3d::parry::shape::SharedShape]| {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| std::sync::Arc::ptr_eq(&x.0, &y.0))
+    };
+    let first = door_shapes(&load(&asset));
+    let second = door_shapes(&load(&asset));
+    assert!(!first.is_empty());
+    assert!(
+        same(&first, &second),
+        "the second world shares the first's shapes"
+    );
+    // A rewritten mesh is read again.
+    let door = asset
+        .urdf
+        .parent()
+        .unwrap()
+        .join("packages/cabinet_meshes/meshes/door.obj");
+    let text = std::fs::read_to_string(&door).unwrap();
+    std::fs::write(&door, format!("{text}\n# touched\n")).unwrap();
+    let third = door_shapes(&load(&asset));
+    assert!(!same(&second, &third), "a changed file is read again");
+    assert_eq!(third.len(), second.len(), "into the same pieces");
 }
