@@ -882,6 +882,25 @@ mod tests {
     }
 
     #[test]
+    fn a_full_width_bar_high_on_a_drawer_front_is_a_handle() {
+        // A drawer front (1.0 m above the floor) with a bar pull across 90 % of its width:
+        // small seen from the front because it is low, however wide.
+        let front = ([0.0, 0.0, 1.0], [0.02, 0.6, 1.2]);
+        let bar = ([0.02, 0.03, 1.09], [0.05, 0.57, 1.11]);
+        let (pieces, class) = front_handle(&[front, bar]).expect("found");
+        assert_eq!((pieces, class), (vec![1], PartClass::LineFixedHandle));
+    }
+
+    #[test]
+    fn a_protrusion_of_exactly_a_centimetre_counts() {
+        let panel = ([-0.02, 0.0, 0.0], [0.0, 0.6, 0.4]);
+        let knob = ([0.0, 0.3, 0.2], [0.01, 0.32, 0.22]);
+        assert!(front_handle(&[panel, knob]).is_some());
+        let short = ([0.0, 0.3, 0.2], [0.0099, 0.32, 0.22]);
+        assert_eq!(front_handle(&[panel, short]), None);
+    }
+
+    #[test]
     fn a_square_knob_is_a_round_handle() {
         let knob = ([0.02, 0.5, 0.18], [0.05, 0.53, 0.21]);
         let (pieces, class) = front_handle(&[PANEL, knob]).unwrap();
@@ -931,6 +950,16 @@ mod tests {
             front_handle(&[PANEL, beside(0.0099), BAR]).unwrap().0,
             [1, 2]
         );
+        // The same on the far side (+y), and above the top (+z).
+        let past = |d: f32| ([0.02, 0.58 + d, 0.1], [0.05, 0.6 + d, 0.12]);
+        assert_eq!(front_handle(&[PANEL, past(0.0099), BAR]).unwrap().0, [1, 2]);
+        assert_eq!(front_handle(&[PANEL, past(0.0101), BAR]).unwrap().0, [2]);
+        let above = |d: f32| ([0.02, 0.1, 0.38 + d], [0.05, 0.12, 0.4 + d]);
+        assert_eq!(
+            front_handle(&[PANEL, above(0.0099), BAR]).unwrap().0,
+            [1, 2]
+        );
+        assert_eq!(front_handle(&[PANEL, above(0.0101), BAR]).unwrap().0, [2]);
         // Two panels make one face; a knob on either is on it.
         let other_panel = ([0.0, 0.7, 0.0], [0.02, 1.2, 0.4]);
         let knob = ([0.02, 0.9, 0.1], [0.05, 0.93, 0.13]);
