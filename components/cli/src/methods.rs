@@ -579,3 +579,138 @@ pub fn launch_document(launch: &Path, set: &[String]) -> Result<(toml::Table, Gr
     let settings = GraphSettings::from_document(&doc, launch)?;
     Ok((doc, settings))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parta_collect::expert::TaskKind;
+
+    fn episode(file: &str, seed: u64, tasks: &[u16], last: &[(u16, f32)]) -> MethodEpisode {
+        let class = |id: u16| {
+            if id == 2 {
+                PartClass::HingeDoor
+            } else {
+                PartClass::SliderDrawer
+            }
+        };
+        MethodEpisode {
+            object: EvalObject::Urdf { file: file.into() },
+            seed,
+            tasks: tasks
+                .iter()
+                .map(|&part| Task {
+                    part,
+                    class: class(part),
+                    kind: TaskKind::Handle { handle: 9 },
+                    initial_fraction: 0.0,
+                })
+                .collect(),
+            success: last.iter().any(|&(id, f)| tasks.contains(&id) && f >= 0.5),
+            open_at_end: false,
+            perceived_success: false,
+            outcome: if seed == 0 {
+                Outcome::Success
+            } else {
+                Outcome::Failed
+            },
+            reason: String::new(),
+            steps: 1,
+            progress: None,
+            records: Vec::new(),
+            parts: last
+                .iter()
+                .map(|&(part, f)| PartTruth {
+                    part,
+                    link: format!("link_{part}"),
+                    class: class(part),
+                    initial: 0.0,
+                    max: f,
+                    last: f,
+                })
+                .collect(),
+            observed_truth: Vec::new(),
+            sim_time_s: 0.0,
+            wall_time_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_urdf_table_counts_each_part_in_the_episodes_it_was_a_task() {
+        let episodes = [
+            // Door (2) opened; the drawer (3) a task too, not opened.
+            episode("/a/cab/mobility.urdf", 0, &[2, 3], &[(2, 0.7), (3, 0.1)]),
+            // The door already open at the start: no task; the drawer opened exactly to 0.5.
+            episode("/a/cab/mobility.urdf", 1, &[3], &[(2, 0.9), (3, 0.5)]),
+            // No task at all: counted nowhere.
+            episode("/a/cab/mobility.urdf", 2, &[], &[(2, 0.9), (3, 0.9)]),
+            episode("/b/other.urdf", 0, &[3], &[(3, 0.2)]),
+        ];
+        let rows = urdf_part_table(&episodes, 0.5);
+        let row = |file: &str, part: &str| {
+            rows.iter()
+                .find(|r| r.file == file && r.part == part)
+                .unwrap_or_else(|| panic!("{file} {part}: {rows:?}"))
+        };
+        let door = row("cab/mobility", "link_2");
+        assert_eq!(
+            (door.episodes, door.opened, door.class.as_str()),
+            (1, 1, "hinge_door")
+        );
+        assert_eq!(door.outcomes, "success 1");
+        let drawer = row("cab/mobility", "link_3");
+        assert_eq!((drawer.episodes, drawer.opened), (2, 1));
+        assert!((drawer.rate - 0.5).abs() < 1e-12);
+        assert_eq!(drawer.interval, crate::evaluate::wilson(1, 2));
+        assert_eq!(drawer.outcomes, "success 1, failed 1");
+        let any = row("cab/mobility", "any task");
+        assert_eq!((any.episodes, any.opened, any.class.as_str()), (2, 2, ""));
+        let other = row("b/other", "link_3");
+        assert_eq!((other.episodes, other.opened), (1, 0));
+        assert_eq!(
+            rows.len(),
+            5,
+            "two parts and a total, one part and a total: {rows:?}"
+        );
+        // Files in first-seen order, each file's parts then its total.
+        let order: Vec<_> = rows
+            .iter()
+            .map(|r| (r.file.as_str(), r.part.as_str()))
+            .collect();
+        assert_eq!(
+            order,
+            [
+                ("cab/mobility", "link_2"),
+                ("cab/mobility", "link_3"),
+                ("cab/mobility", "any task"),
+                ("b/other", "link_3"),
+                ("b/other", "any task"),
+            ]
+        );
+        let text = part_markdown(&rows);
+        assert!(
+            text.contains("| cab/mobility | link_3 | slider_drawer | 2 | 1 | 50.0 % |"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn urdf_names_and_tags_survive_file_systems_and_namespaces() {
+        assert_eq!(
+            urdf_name(Path::new("/x/7128/mobility.urdf")),
+            "7128/mobility"
+        );
+        assert_eq!(urdf_name(Path::new("cabinet.urdf")), "cabinet");
+        let tag = EvalObject::Urdf {
+            file: "/x/my cab.v2/mobility.urdf".into(),
+        }
+        .tag();
+        assert_eq!(tag, "my_cab_v2_mobility");
+        let generated = EvalObject::Generated {
+            category: Category::Safe,
+            split: Split::Test,
+        };
+        assert_eq!(generated.tag(), "safe-test");
+        assert_eq!(counted(["a".into(), "b".into(), "a".into()]), "a 2, b 1");
+        assert_eq!(counted(Vec::<String>::new()), "");
+    }
+}
