@@ -694,6 +694,59 @@ mod tests {
     }
 
     #[test]
+    fn a_part_never_a_task_has_a_zero_rate_not_nan() {
+        // The door stands open in both episodes: only the drawer is a task.
+        let episodes = [
+            episode("/a/cab.urdf", 0, &[3], &[(2, 0.9), (3, 0.1)]),
+            episode("/a/cab.urdf", 1, &[3], &[(2, 0.9), (3, 0.1)]),
+        ];
+        let rows = urdf_part_table(&episodes, 0.5);
+        let door = rows
+            .iter()
+            .find(|r| r.part == "link_2")
+            .expect("the door's row");
+        assert_eq!((door.episodes, door.opened, door.rate), (0, 0, 0.0));
+        assert_eq!(door.interval, [0.0, 1.0]);
+    }
+
+    #[test]
+    fn an_episode_runs_on_its_object_with_the_base_settings() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let (_, mut base) = launch_document(&root.join("launch/mesh-cabinet.toml"), &[]).unwrap();
+        base.sim.object.scale = 0.5;
+        let generated = EvalObject::Generated {
+            category: Category::Oven,
+            split: Split::Test,
+        };
+        let s = episode_settings(&base, &generated, 17);
+        let o = &s.sim.object;
+        assert_eq!(
+            (o.category, o.split, o.seed),
+            (Category::Oven, Split::Test, 17)
+        );
+        assert_eq!(
+            (o.urdf_file.as_ref(), o.scale),
+            (None, 1.0),
+            "a generated object: no URDF"
+        );
+        assert_eq!((s.sim.seed, s.policy.seed), (17, 17));
+        assert!(s.policy.summary_file.is_empty());
+        let urdf = EvalObject::Urdf {
+            file: "/x/y.urdf".into(),
+        };
+        let s = episode_settings(&base, &urdf, 3);
+        let o = &s.sim.object;
+        assert_eq!(o.urdf_file.as_deref(), Some(Path::new("/x/y.urdf")));
+        assert_eq!(
+            (o.spec_file.as_ref(), o.scale),
+            (None, 0.5),
+            "the base's asset options"
+        );
+        assert_eq!(o.package_path, base.sim.object.package_path);
+        assert_eq!((s.sim.seed, s.policy.seed), (3, 3));
+    }
+
+    #[test]
     fn urdf_names_and_tags_survive_file_systems_and_namespaces() {
         assert_eq!(
             urdf_name(Path::new("/x/7128/mobility.urdf")),
