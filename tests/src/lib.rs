@@ -349,3 +349,29 @@ pub fn env_count(name: &str, default: u64) -> u64 {
             .unwrap_or_else(|e| panic!("{name}={v:?} is not a whole number: {e}")),
     }
 }
+
+/// Runs `parta eval ARGS --json JSON` from the repository root: its exit status, the JSON it
+/// wrote (`Null` if none) and its stdout and stderr.
+pub fn parta_eval(
+    args: &[&str],
+    json: &Path,
+) -> (std::process::ExitStatus, serde_json::Value, String) {
+    let out = std::process::Command::new(binary("parta"))
+        .current_dir(workspace_root())
+        .arg("eval")
+        .args(args)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .expect("running parta eval");
+    let text = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc = std::fs::read_to_string(json)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (out.status, doc, text)
+}

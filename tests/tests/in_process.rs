@@ -2,33 +2,7 @@
 //! processes run; these tests check that it decides as the launched graph does, on the main
 //! job's object, by running the same episode both ways (`--through-graph`).
 
-use std::process::Command;
-
-use parta_e2e::{binary, workspace_root};
-
-fn eval(
-    args: &[&str],
-    json: &std::path::Path,
-) -> (std::process::ExitStatus, serde_json::Value, String) {
-    let out = Command::new(binary("parta"))
-        .current_dir(workspace_root())
-        .arg("eval")
-        .args(args)
-        .arg("--json")
-        .arg(json)
-        .output()
-        .expect("running parta eval");
-    let text = format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let doc = std::fs::read_to_string(json)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(serde_json::Value::Null);
-    (out.status, doc, text)
-}
+use parta_e2e::parta_eval as eval;
 
 /// Runs `method` on one object of `category` and `split` in process and through the launched
 /// graph (`--through-graph 1`, one worker, `settings` as `--set`); asserts the command

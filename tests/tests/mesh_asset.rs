@@ -77,24 +77,8 @@ fn the_launched_graph_runs_an_episode_on_a_mesh_asset() {
 }
 
 fn parta_eval(args: &[&str], json: &std::path::Path) -> (bool, serde_json::Value, String) {
-    let out = std::process::Command::new(parta_e2e::binary("parta"))
-        .current_dir(workspace_root())
-        .arg("eval")
-        .args(args)
-        .arg("--json")
-        .arg(json)
-        .output()
-        .expect("running parta eval");
-    let text = format!(
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let doc = std::fs::read_to_string(json)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(serde_json::Value::Null);
-    (out.status.success(), doc, text)
+    let (status, doc, text) = parta_e2e::parta_eval(args, json);
+    (status.success(), doc, text)
 }
 
 /// The row of `part` in a `parta eval --urdf` result.
