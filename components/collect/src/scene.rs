@@ -16,6 +16,8 @@
 //!   the scene's joint state and `scale` its NPCS scale (box diagonal): coordinates in
 //!   `[−0.5, 0.5]`; 0 for points without an instance.
 
+use std::path::{Path, PathBuf};
+
 use parta_schemas::{CloudPoint, DepthFrameHeader, LabelFrameHeader};
 use parta_sensor::{LabelImage, Sensor};
 use parta_sim::{ObjectSettings, SimSettings, pose_to_wire};
@@ -24,8 +26,6 @@ use parta_world::{
     Category, DepthFrame, JointKind, ObjectSpec, PartClass, Split, World, WorldConfig,
 };
 use serde::{Deserialize, Serialize};
-
-use std::path::{Path, PathBuf};
 
 use crate::error::{CollectError, Result, config_err, io_err};
 
