@@ -390,7 +390,7 @@ fn urdf_objects(
 
 /// The scripted expert on `--urdf` files: each door and drawer tried alone in a fresh world.
 fn run_expert_urdf(args: &EvalArgs) -> Result<ExitCode> {
-    use crate::methods::{counted, part_markdown, urdf_name};
+    use crate::methods::{counted, part_markdown, part_row, urdf_name};
     let (_, settings) = crate::methods::launch_document(&args.launch, &args.set)?;
     let (object, files) = urdf_objects(args, &settings.sim.object)?;
     let assets = object.assets();
@@ -413,41 +413,30 @@ fn run_expert_urdf(args: &EvalArgs) -> Result<ExitCode> {
                 .and_then(|p| names.link_name(p.link))
                 .unwrap_or_default()
                 .to_owned();
-            let opened = a.status == ExpertStatus::Opened;
-            rows.push(crate::methods::PartRow {
-                file: name.clone(),
-                part: link,
-                class: a.task.class.gapartnet_name().to_owned(),
-                episodes: 1,
-                opened: usize::from(opened),
-                rate: f64::from(u8::from(opened)),
-                interval: wilson(usize::from(opened), 1),
-                outcomes: format!(
+            rows.push(part_row(
+                name.clone(),
+                link,
+                a.task.class.gapartnet_name().to_owned(),
+                &[a.status == ExpertStatus::Opened],
+                format!(
                     "{} (max {:.2}, end {:.2})",
                     counted([format!("{:?}", a.status)]),
                     a.max_fraction,
                     a.final_fraction
                 ),
-            });
+            ));
         }
-        let opened = attempts
+        let opened: Vec<bool> = attempts
             .iter()
-            .filter(|a| a.status == ExpertStatus::Opened)
-            .count();
-        rows.push(crate::methods::PartRow {
-            file: name.clone(),
-            part: "every task".into(),
-            class: String::new(),
-            episodes: attempts.len(),
-            opened,
-            rate: if attempts.is_empty() {
-                0.0
-            } else {
-                opened as f64 / attempts.len() as f64
-            },
-            interval: wilson(opened, attempts.len()),
-            outcomes: counted(attempts.iter().map(|a| format!("{:?}", a.status))),
-        });
+            .map(|a| a.status == ExpertStatus::Opened)
+            .collect();
+        rows.push(part_row(
+            name.clone(),
+            "every task".into(),
+            String::new(),
+            &opened,
+            counted(attempts.iter().map(|a| format!("{:?}", a.status))),
+        ));
         results.push(serde_json::json!({"file": file, "attempts": attempts}));
         if parta_runtime::termination_requested() {
             break;

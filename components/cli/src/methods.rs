@@ -414,7 +414,8 @@ pub struct PartRow {
     pub outcomes: String,
 }
 
-fn part_row(
+/// A row of `opened`, one entry per episode in which the part was a task.
+pub(crate) fn part_row(
     file: String,
     part: String,
     class: String,
