@@ -4,10 +4,21 @@
 
 use parta_e2e::parta_eval as eval;
 
-/// Runs `method` on one object of `category` and `split` in process and through the launched
+/// Runs `ours` on one object of `category` and `split` in process and through the launched
 /// graph (`--through-graph 1`, one worker, `settings` as `--set`); asserts the command
 /// succeeded and both ways made the same steps and outcome; returns the in-process episode.
 fn one_object_both_ways(
+    name: &str,
+    split: &str,
+    category: &str,
+    settings: &[&str],
+) -> serde_json::Value {
+    method_both_ways("ours", name, split, category, settings)
+}
+
+/// [`one_object_both_ways`] for any learned `method`.
+fn method_both_ways(
+    method: &str,
     name: &str,
     split: &str,
     category: &str,
@@ -19,7 +30,7 @@ fn one_object_both_ways(
     let work = dir.join("graph");
     let mut args = vec![
         "--method",
-        "ours",
+        method,
         "--objects",
         "1",
         "--split",
@@ -94,6 +105,36 @@ fn a_hooked_drawer_opens_as_the_launched_graph_decides() {
     assert_eq!(first["primitive"], "push", "a hook: {first}");
     assert_eq!(first["class"], "slider_drawer", "{first}");
     assert_eq!(episode["success"], true, "{episode}");
+}
+
+/// The M-Where2Act baseline swaps the affordance process's weights for the point-level
+/// network's and gives it the sim's part masks: the graph, launched with the same
+/// overrides, decides as the episode in process; every step acts on a point of a part the
+/// sim labelled. Weights that are not there are named before any episode.
+#[test]
+fn m_where2act_decides_as_the_launched_graph() {
+    let episode = method_both_ways("m-where2act", "w2a", "test", "microwave", &[]);
+    let steps = episode["records"].as_array().expect("step records");
+    assert!(!steps.is_empty(), "{episode}");
+    for step in steps {
+        assert!(step["instance"].as_i64().unwrap_or(-1) >= 0, "{step}");
+    }
+    let dir = std::env::temp_dir().join(format!("parta-in-process-w2a-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (status, _, text) = eval(
+        &[
+            "--method",
+            "m-where2act",
+            "--objects",
+            "1",
+            "--set",
+            "affordance.weights=\"weights/none.safetensors\"",
+        ],
+        &dir.join("missing.json"),
+    );
+    assert!(!status.success(), "{text}");
+    assert!(text.contains("none.safetensors"), "{text}");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// The same seeds give the same episodes, whatever the number of workers.

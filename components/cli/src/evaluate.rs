@@ -32,6 +32,12 @@ pub enum Method {
     /// `ours` with the sim's segmentation (instances from the label image): an upper bound
     /// for the learned part segmentation.
     OracleParts,
+    /// The paper's modified Where2Act baseline: a point-level network trained on the same
+    /// trials without parts or canonical frames (`parta train --preset m-where2act`), its
+    /// best point among the sim's part masks.
+    #[value(name = "m-where2act")]
+    #[serde(rename = "m-where2act")]
+    MWhere2act,
 }
 
 impl Method {

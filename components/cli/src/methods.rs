@@ -285,6 +285,14 @@ pub fn method_overrides(method: crate::evaluate::Method) -> Vec<String> {
             "policy.informed_actions=false",
         ],
         Method::OracleParts => &["segmenter.oracle=true", "sim.publish_labels=true"],
+        // The sim's part masks (the paper gives the baseline the target part's), the
+        // point-level network's scores over them: the best point wins, whatever its part.
+        Method::MWhere2act => &[
+            "segmenter.oracle=true",
+            "sim.publish_labels=true",
+            "affordance.weights=\"weights/m-where2act.safetensors\"",
+            "policy.candidate_order=\"point-score\"",
+        ],
     };
     set.iter().map(|s| s.to_string()).collect()
 }

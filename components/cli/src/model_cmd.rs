@@ -21,6 +21,10 @@ pub enum TrainPreset {
     Small,
     /// Pre-training on a scene-only dataset (`parta collect --preset scenes`): 7000 steps of 8 clouds.
     Scenes,
+    /// The M-Where2Act baseline (`parta eval --method m-where2act`): the backbone and a
+    /// point-level head on the trial labels alone, the `small` schedule.
+    #[value(name = "m-where2act")]
+    MWhere2act,
 }
 
 /// `parta train`.
@@ -55,6 +59,10 @@ pub struct TrainArgs {
     /// Continue from the checkpoint beside `--out` (same settings required).
     #[arg(long)]
     pub resume: bool,
+    /// The residual head reads the backbone's per-point features, as the paper's residual
+    /// over the whole cloud does, instead of the cloud's points (overrides the preset).
+    #[arg(long)]
+    pub residual_from_features: Option<bool>,
     /// Also write the final report (losses, validation metrics) as JSON here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -228,14 +236,33 @@ fn print_metrics(m: &Metrics) {
     }
 }
 
+/// The loss terms of a step or an epoch on one line (the point-level head's only when on).
+fn losses_text(l: &parta_model::train::Losses) -> String {
+    let mut text = format!(
+        "loss {:.4} (seg {:.3} off {:.3} npcs {:.3} point {:.3} dir {:.3} part {:.3} res {:.3}",
+        l.total, l.seg, l.offset, l.npcs, l.point, l.direction, l.part, l.residual
+    );
+    if l.point_level != 0.0 || l.point_level_direction != 0.0 {
+        text += &format!(
+            " point-level {:.3} dir {:.3}",
+            l.point_level, l.point_level_direction
+        );
+    }
+    text + ")"
+}
+
 /// `parta train`.
 pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
     let mut config = match args.preset {
         TrainPreset::Tiny => TrainConfig::tiny(),
         TrainPreset::Small => TrainConfig::small(),
         TrainPreset::Scenes => TrainConfig::scenes(),
+        TrainPreset::MWhere2act => TrainConfig::m_where2act(),
     };
     config.init = args.init.clone();
+    if let Some(on) = args.residual_from_features {
+        config.model.residual_from_features = on;
+    }
     if let Some(m) = args.max_steps {
         config.max_steps = m;
     }
@@ -285,17 +312,7 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
         }
         Progress::Step { epoch, losses, .. } => {
             bar.inc(1);
-            bar.set_message(format!(
-                "ep {epoch} L {:.3} seg {:.3} off {:.3} npcs {:.3} pt {:.3} dir {:.3} part {:.3} res {:.3}",
-                losses.total,
-                losses.seg,
-                losses.offset,
-                losses.npcs,
-                losses.point,
-                losses.direction,
-                losses.part,
-                losses.residual
-            ));
+            bar.set_message(format!("ep {epoch} {}", losses_text(losses)));
         }
         Progress::Epoch {
             epoch,
@@ -305,16 +322,8 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
         } => {
             bar.suspend(|| {
                 println!(
-                    "epoch {epoch} ({elapsed_s:.0} s): loss {:.4} (seg {:.3} off {:.3} npcs {:.3} \
-                     point {:.3} dir {:.3} part {:.3} res {:.3}); validation:",
-                    losses.total,
-                    losses.seg,
-                    losses.offset,
-                    losses.npcs,
-                    losses.point,
-                    losses.direction,
-                    losses.part,
-                    losses.residual
+                    "epoch {epoch} ({elapsed_s:.0} s): {}; validation:",
+                    losses_text(losses)
                 );
                 print_metrics(metrics);
             });

@@ -23,7 +23,7 @@ use candle_core::{Device, Tensor};
 use parta_schemas::{PartClass, Primitive};
 
 use crate::knn::knn_into;
-use crate::net::{Model, ModelError};
+use crate::net::{Model, ModelError, Outputs};
 use crate::pose::{RansacConfig, Similarity, fit_ransac};
 
 /// A cloud as the API reads it: positions (m, world frame) and unit normals, same length.
@@ -317,25 +317,11 @@ impl<M: Borrow<Model>> Perception<M> {
         frame: PartFrame,
     ) -> Result<AffordanceMap, ModelError> {
         let n = check_cloud(cloud, 1)?;
-        if segmentation.point_instance.len() != n {
-            return Err(ModelError::InvalidInput(format!(
-                "segmentation has {} points, the cloud {n}",
-                segmentation.point_instance.len()
-            )));
+        let members = part_members(segmentation, n)?;
+        if self.model().has_point_level_head() {
+            return self.point_level_affordance(cloud, &members);
         }
         let parts = &segmentation.parts;
-        let mut members: Vec<Vec<u32>> = vec![Vec::new(); parts.len()];
-        for (i, &inst) in segmentation.point_instance.iter().enumerate() {
-            if inst >= 0 {
-                let slot = members.get_mut(inst as usize).ok_or_else(|| {
-                    ModelError::InvalidInput(format!(
-                        "point {i} names instance {inst} of {} parts",
-                        parts.len()
-                    ))
-                })?;
-                slot.push(i as u32);
-            }
-        }
         let dev = self.model().device().clone();
         let mut points = vec![PointScore::default(); n];
         let mut rankings = vec![PartRanking::default(); parts.len()];
@@ -378,8 +364,14 @@ impl<M: Borrow<Model>> Perception<M> {
                 }
             }
         }
-        let (centred, _) = centre(cloud.positions);
-        let input = input_tensor(&centred, cloud.normals, &dev)?;
+        let input = if self.model().config().residual_from_features {
+            self.network(cloud, &mut SegmentProfile::default())?
+                .1
+                .features
+        } else {
+            let (centred, _) = centre(cloud.positions);
+            input_tensor(&centred, cloud.normals, &dev)?
+        };
         let a_pre: Vec<f32> = points.iter().flat_map(|p| p.score_pre).collect();
         let a_pre = Tensor::from_vec(a_pre, (n, 2), &dev)?;
         let residual: Vec<f32> = self
@@ -394,9 +386,7 @@ impl<M: Borrow<Model>> Perception<M> {
         }
         for (ranking, rows) in rankings.iter_mut().zip(&members) {
             for prim in 0..2 {
-                if let Some(&best) = rows.iter().max_by(|&&a, &&b| {
-                    points[a as usize].score[prim].total_cmp(&points[b as usize].score[prim])
-                }) {
+                if let Some(best) = best_of(&points, rows, prim) {
                     ranking.best_point[prim] = best;
                 }
             }
@@ -407,11 +397,55 @@ impl<M: Borrow<Model>> Perception<M> {
         })
     }
 
-    fn run_backbone(
+    /// The M-Where2Act baseline's affordance stage (weights with a point-level head,
+    /// [`Model::point_level`]): every point of the cloud scored and given its directions from
+    /// the backbone's features in world axes, no part frame, no residual. The segmentation
+    /// serves only as the mask the baseline is given (the consumer picks among its parts'
+    /// points); a part's score per primitive is that of its best point.
+    fn point_level_affordance(
+        &self,
+        cloud: CloudView<'_>,
+        members: &[Vec<u32>],
+    ) -> Result<AffordanceMap, ModelError> {
+        let (_, out) = self.network(cloud, &mut SegmentProfile::default())?;
+        let level = self.model().point_level(&out.features)?;
+        let score: Vec<f32> = level.score.flatten_all()?.to_vec1()?;
+        let dirs: Vec<f32> = level.direction.flatten_all()?.to_vec1()?;
+        let points: Vec<PointScore> = score
+            .chunks_exact(2)
+            .zip(dirs.chunks_exact(6))
+            .map(|(s, d)| PointScore {
+                score: [s[0].clamp(0.0, 1.0), s[1].clamp(0.0, 1.0)],
+                score_pre: [s[0], s[1]],
+                direction: [
+                    normalized([d[0], d[1], d[2]].map(f64::from)),
+                    normalized([d[3], d[4], d[5]].map(f64::from)),
+                ],
+            })
+            .collect();
+        let parts = members
+            .iter()
+            .map(|rows| {
+                let mut ranking = PartRanking::default();
+                for prim in 0..2 {
+                    if let Some(best) = best_of(&points, rows, prim) {
+                        ranking.best_point[prim] = best;
+                        ranking.score[prim] = points[best as usize].score[prim];
+                    }
+                }
+                ranking
+            })
+            .collect();
+        Ok(AffordanceMap { points, parts })
+    }
+
+    /// The backbone and its heads on a cloud (centred here): the centred positions and the
+    /// network's outputs; the kNN graph's time goes to `profile.knn`.
+    fn network(
         &self,
         cloud: CloudView<'_>,
         profile: &mut SegmentProfile,
-    ) -> Result<BackboneResult, ModelError> {
+    ) -> Result<(Vec<[f32; 3]>, Outputs), ModelError> {
         let k = self.model().config().k;
         check_cloud(cloud, k + 1)?;
         let t = Instant::now();
@@ -427,12 +461,21 @@ impl<M: Borrow<Model>> Perception<M> {
         knn_into(&centred, k, idx)
             .map_err(|e| ModelError::InvalidInput(format!("kNN graph: {e}")))?;
         profile.knn = t.elapsed();
-        let t = Instant::now();
         let dev = self.model().device();
         let out = self
             .model()
             .forward(&input_tensor(&centred, cloud.normals, dev)?, idx)?;
-        drop(shared);
+        Ok((centred, out))
+    }
+
+    fn run_backbone(
+        &self,
+        cloud: CloudView<'_>,
+        profile: &mut SegmentProfile,
+    ) -> Result<BackboneResult, ModelError> {
+        let t = Instant::now();
+        let (centred, out) = self.network(cloud, profile)?;
+        let t = t + profile.knn;
         let classes = self.model().config().num_classes;
         let probs: Vec<f32> = candle_nn::ops::softmax_last_dim(&out.class_logits)?
             .flatten_all()?
@@ -534,6 +577,40 @@ struct BackboneResult {
     classes: usize,
     npcs: Vec<[f32; 3]>,
     offsets: Vec<[f32; 3]>,
+}
+
+/// The cloud rows of each part of `segmentation` (a cloud of `n` points), or which point
+/// names a missing part.
+fn part_members(segmentation: &Segmentation, n: usize) -> Result<Vec<Vec<u32>>, ModelError> {
+    if segmentation.point_instance.len() != n {
+        return Err(ModelError::InvalidInput(format!(
+            "segmentation has {} points, the cloud {n}",
+            segmentation.point_instance.len()
+        )));
+    }
+    let parts = segmentation.parts.len();
+    let mut members: Vec<Vec<u32>> = vec![Vec::new(); parts];
+    for (i, &inst) in segmentation.point_instance.iter().enumerate() {
+        if inst >= 0 {
+            let slot = members.get_mut(inst as usize).ok_or_else(|| {
+                ModelError::InvalidInput(format!(
+                    "point {i} names instance {inst} of {parts} parts"
+                ))
+            })?;
+            slot.push(i as u32);
+        }
+    }
+    Ok(members)
+}
+
+/// The row of `rows` with the highest final score for primitive `prim` (the first on ties
+/// is not promised; `max_by` keeps the last).
+fn best_of(points: &[PointScore], rows: &[u32], prim: usize) -> Option<u32> {
+    rows.iter()
+        .max_by(|&&a, &&b| {
+            points[a as usize].score[prim].total_cmp(&points[b as usize].score[prim])
+        })
+        .copied()
 }
 
 fn check_cloud(cloud: CloudView<'_>, min_points: usize) -> Result<usize, ModelError> {
@@ -678,6 +755,7 @@ pub fn cluster_instances(
 mod tests {
     use super::*;
     use crate::net::ModelConfig;
+    use candle_core::DType;
 
     #[test]
     fn clustering_separates_instances_and_classes() {
@@ -773,5 +851,85 @@ mod tests {
             })
             .expect_err("empty");
         assert!(err.to_string().contains("0 points"), "{err}");
+    }
+
+    #[test]
+    fn a_point_level_model_scores_every_point_and_ranks_parts_by_their_best() {
+        let config = ModelConfig {
+            point_level_hidden: 8,
+            ..ModelConfig::tiny()
+        };
+        let model = Model::new(config, &Device::Cpu, 4).expect("model");
+        let level = {
+            let scene = crate::train::tests::toy_scene(2);
+            let (centred, _) = centre(&scene.positions);
+            let idx = crate::knn::knn(&centred, model.config().k).expect("knn");
+            let input = input_tensor(&centred, &scene.normals, &Device::Cpu).expect("input");
+            let out = model.forward(&input, &idx).expect("forward");
+            let level = model.point_level(&out.features).expect("point level");
+            let score: Vec<Vec<f32>> = level.score.to_vec2().expect("score");
+            let dirs: Vec<f32> = level
+                .direction
+                .flatten_all()
+                .expect("f")
+                .to_vec1()
+                .expect("d");
+            (score, dirs)
+        };
+        let scene = crate::train::tests::toy_scene(2);
+        let cloud = CloudView {
+            positions: &scene.positions,
+            normals: &scene.normals,
+        };
+        // The mask it is given: the sim's parts, classed by a part-aware model.
+        let labels: Vec<u16> = scene.instance.iter().map(|&i| (i + 1) as u16).collect();
+        let classifier = Perception::from_model(
+            Model::new(ModelConfig::tiny(), &Device::Cpu, 3).expect("model"),
+            PerceptionConfig {
+                min_part_points: 4,
+                ..Default::default()
+            },
+        );
+        let seg = classifier
+            .segment_with_labels(cloud, &labels)
+            .expect("oracle");
+        assert!(!seg.parts.is_empty());
+        let perception = Perception::from_model(model, PerceptionConfig::default());
+        let aff = perception.affordance(cloud, &seg).expect("affordance");
+        assert_eq!(aff.points.len(), scene.positions.len());
+        // Every point, in a part or not, carries the head's own score and direction.
+        for (i, p) in aff.points.iter().enumerate() {
+            assert_eq!(p.score_pre, [level.0[i][0], level.0[i][1]], "point {i}");
+            assert_eq!(p.score, p.score_pre);
+            for (j, d) in p.direction.iter().enumerate() {
+                let want = &level.1[i * 6 + j * 3..][..3];
+                for (got, want) in d.iter().zip(want) {
+                    assert!((got - want).abs() < 1e-5, "point {i}");
+                }
+            }
+        }
+        for (part, rank) in seg.parts.iter().zip(&aff.parts) {
+            for prim in 0..2 {
+                let best = part
+                    .points
+                    .iter()
+                    .map(|&i| aff.points[i as usize].score[prim])
+                    .fold(f32::MIN, f32::max);
+                assert_eq!(rank.score[prim], best);
+                assert_eq!(aff.points[rank.best_point[prim] as usize].score[prim], best);
+                assert!(part.points.contains(&rank.best_point[prim]));
+            }
+        }
+        // The method's weights have no such head.
+        let plain = Model::new(ModelConfig::tiny(), &Device::Cpu, 4).expect("model");
+        assert!(!plain.has_point_level_head());
+        let features = Tensor::zeros(
+            (3, plain.config().feature_channels),
+            DType::F32,
+            &Device::Cpu,
+        )
+        .expect("zeros");
+        let err = plain.point_level(&features).expect_err("no head");
+        assert!(err.to_string().contains("point_level_hidden"), "{err}");
     }
 }

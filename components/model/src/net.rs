@@ -154,6 +154,19 @@ pub struct ModelConfig {
     pub num_classes: usize,
     /// Neighbours per point in the kNN indices.
     pub k: usize,
+    /// Hidden width of the point-level affordance head over the backbone's per-point
+    /// features ([`Model::point_level`]): the network of the M-Where2Act baseline, which
+    /// scores every point and proposes its directions in the cloud's own frame, with no parts
+    /// and no canonical frame. 0 = no such head (the method's weights, and every file
+    /// written before the field existed).
+    #[serde(default)]
+    pub point_level_hidden: usize,
+    /// Whether the residual head reads the backbone's per-point features (`features` of
+    /// [`Model::forward`]) instead of the cloud's points, as the paper's residual over the
+    /// whole cloud does; the affordance stage then runs the backbone once more. `false` in
+    /// every file written before the field existed.
+    #[serde(default)]
+    pub residual_from_features: bool,
 }
 
 impl Default for ModelConfig {
@@ -169,6 +182,8 @@ impl Default for ModelConfig {
             residual_hidden: 32,
             num_classes: PartClass::COUNT,
             k: crate::knn::DEFAULT_K,
+            point_level_hidden: 0,
+            residual_from_features: false,
         }
     }
 }
@@ -186,6 +201,18 @@ impl ModelConfig {
             residual_hidden: 8,
             num_classes: PartClass::COUNT,
             k: 8,
+            point_level_hidden: 0,
+            residual_from_features: false,
+        }
+    }
+
+    /// Per-point channels the residual head reads besides `A_pre`: the backbone's features
+    /// or the cloud's points ([`Self::residual_from_features`]).
+    pub fn residual_input_channels(&self) -> usize {
+        if self.residual_from_features {
+            self.feature_channels
+        } else {
+            self.in_channels
         }
     }
 
@@ -211,6 +238,7 @@ impl ModelConfig {
         if widths
             .iter()
             .chain(&self.edge_channels)
+            .chain([&self.point_level_hidden])
             .any(|&w| w > MAX_WIDTH)
             || self.edge_channels.len() > MAX_EDGE_LAYERS
             || self.k > MAX_K
@@ -358,6 +386,25 @@ pub struct AffordanceOutputs {
     pub part_score: Tensor,
 }
 
+/// Outputs of [`Model::point_level`]. Column / row `j` is [`parta_schemas::Primitive`] with
+/// wire value `j` (0 pull, 1 push).
+#[derive(Debug, Clone)]
+pub struct PointLevelOutputs {
+    /// Per-point score in `(0, 1)`, `[N, 2]`.
+    pub score: Tensor,
+    /// Proposed interaction direction `[N, 2, 3]`, unit vectors in the input cloud's frame.
+    pub direction: Tensor,
+}
+
+/// The point-level head: an MLP from the backbone's per-point features to 2 scores and 2
+/// directions.
+#[derive(Debug, Clone)]
+struct PointLevelHead {
+    hidden1: Linear,
+    hidden2: Linear,
+    out: Linear,
+}
+
 /// The DGCNN-lite with its heads. Owns its variables in a [`VarMap`] (for optimizers and I/O).
 pub struct Model {
     config: ModelConfig,
@@ -387,6 +434,7 @@ pub struct Model {
     res_local: Linear,
     res_global: Linear,
     res_out: Linear,
+    point_level: Option<PointLevelHead>,
 }
 
 impl Model {
@@ -428,11 +476,19 @@ impl Model {
             aff_out: lin(a, 8, "aff_out")?,
             part1: lin(a + config.num_classes, a, "part1")?,
             part2: lin(a, 2, "part2")?,
-            res1: lin(config.in_channels + 2, r, "res1")?,
+            res1: lin(config.residual_input_channels() + 2, r, "res1")?,
             res2: lin(r, r, "res2")?,
             res_local: lin(r, r, "res_local")?,
             res_global: candle_nn::linear_no_bias(r, r, vb.pp("res_global"))?,
             res_out: lin(r, 2, "res_out")?,
+            point_level: match config.point_level_hidden {
+                0 => None,
+                p => Some(PointLevelHead {
+                    hidden1: lin(f, p, "point_level.hidden1")?,
+                    hidden2: lin(p, p, "point_level.hidden2")?,
+                    out: lin(p, 8, "point_level.out")?,
+                }),
+            },
             edges,
             config,
             varmap,
@@ -462,7 +518,7 @@ impl Model {
         Ok(())
     }
 
-    fn sorted_vars(&self) -> Vec<(String, Var)> {
+    pub(crate) fn sorted_vars(&self) -> Vec<(String, Var)> {
         let data = self
             .varmap
             .data()
@@ -596,11 +652,7 @@ impl Model {
         let h = dense_relu(&self.aff2, &dense_relu(&self.aff1, &x, kr)?, kr)?;
         let g = pool(&h, kr)?; // [1, A]
         let z = local_global_relu(&self.aff_local, &self.aff_global, &h, &g, kr)?;
-        let out = dense(&self.aff_out, &z, kr)?; // [M, 8]
-        let score = candle_nn::ops::sigmoid(&out.narrow(1, 0, 2)?.contiguous()?)?;
-        let dir = out.narrow(1, 2, 6)?.contiguous()?.reshape((m, 2, 3))?;
-        let norm = dir.sqr()?.sum_keepdim(2)?.affine(1.0, 1e-12)?.sqrt()?;
-        let direction = dir.broadcast_div(&norm)?;
+        let (score, direction) = scores_and_directions(&dense(&self.aff_out, &z, kr)?, m)?;
         let mut onehot = vec![0f32; self.config.num_classes];
         if let Some(slot) = onehot.get_mut(class.index() as usize) {
             *slot = 1.0;
@@ -621,16 +673,22 @@ impl Model {
     }
 
     /// The residual head over the whole cloud: `A_res` `[N, 2]` in `(-0.5, 0.5)` from the
-    /// cloud's points `[N, in_channels]` (as given to [`Self::forward`]) and `A_pre` `[N, 2]`
-    /// (0 for points outside every part). `A = clamp(A_pre + A_res, 0, 1)`.
+    /// cloud's points `[N, in_channels]` (as given to [`Self::forward`]), or its backbone
+    /// features `[N, feature_channels]` when [`ModelConfig::residual_from_features`], and
+    /// `A_pre` `[N, 2]` (0 for points outside every part). `A = clamp(A_pre + A_res, 0, 1)`.
     pub fn residual(&self, points: &Tensor, a_pre: &Tensor) -> Result<Tensor, ModelError> {
         let (n, c) = points.dims2().map_err(|_| {
             ModelError::InvalidInput(format!("points must be [N, C], got {:?}", points.dims()))
         })?;
-        if c != self.config.in_channels || a_pre.dims() != [n, 2] {
+        let want = self.config.residual_input_channels();
+        if c != want || a_pre.dims() != [n, 2] {
             return Err(ModelError::InvalidInput(format!(
-                "residual needs points [N, {}] and A_pre [N, 2], got {:?} and {:?}",
-                self.config.in_channels,
+                "residual needs {} [N, {want}] and A_pre [N, 2], got {:?} and {:?}",
+                if self.config.residual_from_features {
+                    "features"
+                } else {
+                    "points"
+                },
                 points.dims(),
                 a_pre.dims()
             )));
@@ -641,6 +699,41 @@ impl Model {
         let g = pool(&h, kr)?;
         let z = local_global_relu(&self.res_local, &self.res_global, &h, &g, kr)?;
         Ok(dense(&self.res_out, &z, kr)?.tanh()?.affine(0.5, 0.0)?)
+    }
+
+    /// Whether these weights carry the point-level head ([`ModelConfig::point_level_hidden`]).
+    pub fn has_point_level_head(&self) -> bool {
+        self.point_level.is_some()
+    }
+
+    /// The point-level affordance of the M-Where2Act baseline: per point of the cloud, a score
+    /// and a direction per primitive, read from the backbone's features (`features` of
+    /// [`Self::forward`], `[N, feature_channels]`), in the frame of the points given to it.
+    ///
+    /// Errors: the weights have no point-level head, or `features` has the wrong shape.
+    pub fn point_level(&self, features: &Tensor) -> Result<PointLevelOutputs, ModelError> {
+        let Some(head) = &self.point_level else {
+            return Err(ModelError::InvalidConfig(
+                "these weights have no point-level head (point_level_hidden = 0)".into(),
+            ));
+        };
+        let n = match features.dims() {
+            [n, f] if *n > 0 && *f == self.config.feature_channels => *n,
+            d => {
+                return Err(ModelError::InvalidInput(format!(
+                    "features must be [N > 0, {}], got {d:?}",
+                    self.config.feature_channels
+                )));
+            }
+        };
+        let kr = self.kernels;
+        let h = dense_relu(
+            &head.hidden2,
+            &dense_relu(&head.hidden1, &features.contiguous()?, kr)?,
+            kr,
+        )?;
+        let (score, direction) = scores_and_directions(&dense(&head.out, &h, kr)?, n)?;
+        Ok(PointLevelOutputs { score, direction })
     }
 
     /// Sidecar path for a weights path: same path with extension `json`.
@@ -767,6 +860,15 @@ impl std::fmt::Debug for Model {
             .field("gradients", &self.gradients)
             .finish_non_exhaustive()
     }
+}
+
+/// Per-point scores `[M, 2]` (sigmoid) and unit directions `[M, 2, 3]` from a head's raw
+/// `[M, 8]` output (2 score logits, then 2 unnormalised directions).
+fn scores_and_directions(out: &Tensor, m: usize) -> candle_core::Result<(Tensor, Tensor)> {
+    let score = candle_nn::ops::sigmoid(&out.narrow(1, 0, 2)?.contiguous()?)?;
+    let dir = out.narrow(1, 2, 6)?.contiguous()?.reshape((m, 2, 3))?;
+    let norm = dir.sqr()?.sum_keepdim(2)?.affine(1.0, 1e-12)?.sqrt()?;
+    Ok((score, dir.broadcast_div(&norm)?))
 }
 
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -959,6 +1061,78 @@ mod tests {
             .expect_err("no backward without gradients")
             .to_string();
         assert!(err.contains("with_gradients(true)"), "{err}");
+    }
+
+    #[test]
+    fn the_baselines_heads_round_trip_and_older_sidecars_read_without_them() {
+        let dev = Device::Cpu;
+        let dir = tmp_dir("options");
+        let cfg = ModelConfig {
+            point_level_hidden: 8,
+            residual_from_features: true,
+            ..ModelConfig::tiny()
+        };
+        let model = Model::new(cfg.clone(), &dev, 7).expect("model");
+        let path = dir.join("both.safetensors");
+        model.save(&path).expect("save");
+        let loaded = Model::load(&path, &dev).expect("load");
+        assert_eq!(loaded.config(), &cfg);
+        assert!(loaded.has_point_level_head());
+        let (xyz, nrm) = toy_cloud(2, 64);
+        let idx = knn(&xyz, cfg.k).expect("knn");
+        let pts = cloud_tensor(&xyz, &nrm, &dev).expect("tensor");
+        let (a, b) = (
+            model.forward(&pts, &idx).expect("a"),
+            loaded.forward(&pts, &idx).expect("b"),
+        );
+        let (la, lb) = (
+            model.point_level(&a.features).expect("a"),
+            loaded.point_level(&b.features).expect("b"),
+        );
+        assert_eq!(max_abs_diff(&la.score, &lb.score), 0.0);
+        assert_eq!(max_abs_diff(&la.direction, &lb.direction), 0.0);
+        let norms: Vec<f32> = la
+            .direction
+            .sqr()
+            .and_then(|d| d.sum(2))
+            .and_then(|d| d.flatten_all())
+            .and_then(|d| d.to_vec1())
+            .expect("norms");
+        assert!(norms.iter().all(|n| (n - 1.0).abs() < 1e-4), "{norms:?}");
+        // This residual reads features: the cloud's points are refused, naming what it needs.
+        let a_pre = Tensor::zeros((64, 2), DType::F32, &dev).expect("zeros");
+        let (ra, rb) = (
+            model.residual(&a.features, &a_pre).expect("a"),
+            loaded.residual(&b.features, &a_pre).expect("b"),
+        );
+        assert_eq!(max_abs_diff(&ra, &rb), 0.0);
+        let err = model.residual(&pts, &a_pre).expect_err("points");
+        assert!(err.to_string().contains("features [N, 32]"), "{err}");
+
+        // A sidecar written before the options existed reads as the method's network.
+        let plain = Model::new(ModelConfig::tiny(), &dev, 7).expect("model");
+        let old = dir.join("old.safetensors");
+        plain.save(&old).expect("save");
+        let sidecar = Model::sidecar_path(&old);
+        let mut doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&sidecar).expect("read")).expect("json");
+        let config = doc["config"].as_object_mut().expect("config");
+        assert!(config.remove("point_level_hidden").is_some());
+        assert!(config.remove("residual_from_features").is_some());
+        std::fs::write(&sidecar, doc.to_string()).expect("write");
+        let loaded = Model::load(&old, &dev).expect("old sidecar");
+        assert_eq!(loaded.config(), &ModelConfig::tiny());
+        assert!(!loaded.has_point_level_head());
+        // The weights of a model with the head under the old sidecar: an unexpected tensor.
+        std::fs::copy(&path, &old).expect("copy");
+        match Model::load(&old, &dev) {
+            Err(ModelError::UnexpectedTensor { tensor, .. }) => {
+                assert!(tensor.starts_with("point_level"), "{tensor}")
+            }
+            Err(ModelError::TensorMismatch { tensor, .. }) => assert_eq!(tensor, "res1.weight"),
+            other => panic!("expected a tensor error, got {other:?}"),
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

@@ -14,6 +14,25 @@ pub struct LossWeights {
     pub direction: f32,
     pub part: f32,
     pub residual: f32,
+    /// The point-level head's score (the M-Where2Act baseline; 0 in the method's presets).
+    pub point_level: f32,
+    /// The point-level head's direction (world frame).
+    pub point_level_direction: f32,
+}
+
+impl LossWeights {
+    /// Whether a term of the part-aware affordance heads (point, direction, part, residual)
+    /// is on: without one, their forward passes are not run.
+    fn part_aware(&self) -> bool {
+        [self.point, self.direction, self.part, self.residual]
+            .iter()
+            .any(|&w| w != 0.0)
+    }
+
+    /// Whether a term of the point-level head is on.
+    pub fn point_level_on(&self) -> bool {
+        self.point_level != 0.0 || self.point_level_direction != 0.0
+    }
 }
 
 impl Default for LossWeights {
@@ -26,12 +45,15 @@ impl Default for LossWeights {
             direction: 0.5,
             part: 1.0,
             residual: 1.0,
+            point_level: 0.0,
+            point_level_direction: 0.0,
         }
     }
 }
 
 /// Per-head losses of one step (or their means over an epoch).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 #[allow(missing_docs)]
 pub struct Losses {
     pub total: f32,
@@ -42,6 +64,8 @@ pub struct Losses {
     pub direction: f32,
     pub part: f32,
     pub residual: f32,
+    pub point_level: f32,
+    pub point_level_direction: f32,
 }
 
 impl Losses {
@@ -54,6 +78,8 @@ impl Losses {
         self.direction += o.direction;
         self.part += o.part;
         self.residual += o.residual;
+        self.point_level += o.point_level;
+        self.point_level_direction += o.point_level_direction;
     }
 
     pub(super) fn scaled(&self, f: f32) -> Losses {
@@ -66,6 +92,8 @@ impl Losses {
             direction: self.direction * f,
             part: self.part * f,
             residual: self.residual * f,
+            point_level: self.point_level * f,
+            point_level_direction: self.point_level_direction * f,
         }
     }
 }
@@ -232,7 +260,7 @@ pub fn scene_loss_with_knn(
     let mut part_terms = Vec::new();
     let mut a_pre = vec![0f32; n * 2];
     let mut sample_pre: Vec<[f32; 2]> = vec![[0.0; 2]; scene.samples.len()];
-    for (inst, r) in rows.iter().enumerate() {
+    for (inst, r) in rows.iter().enumerate().filter(|_| w.part_aware()) {
         let samples: Vec<(usize, &crate::train::TrainSample)> = scene
             .samples
             .iter()
@@ -315,7 +343,12 @@ pub fn scene_loss_with_knn(
         zero.clone()
     } else {
         let a_pre = Tensor::from_vec(a_pre, (n, 2), &dev)?;
-        let a_res = model.residual(&input, &a_pre)?;
+        let residual_input = if model.config().residual_from_features {
+            &out.features
+        } else {
+            &input
+        };
+        let a_res = model.residual(residual_input, &a_pre)?;
         let sidx: Vec<u32> = scene.samples.iter().map(|s| s.point).collect();
         let sidx = Tensor::from_slice(&sidx, sidx.len(), &dev)?;
         let pre: Vec<f32> = sample_pre.concat();
@@ -330,6 +363,11 @@ pub fn scene_loss_with_knn(
             .mean_all()?
     };
     let _ = centroid;
+    let (point_level, point_level_direction) = if w.point_level_on() {
+        point_level_terms(model, &out.features, scene)?
+    } else {
+        (zero.clone(), zero.clone())
+    };
 
     let total = seg
         .affine(w.seg as f64, 0.0)?
@@ -338,7 +376,9 @@ pub fn scene_loss_with_knn(
         .add(&point.affine(w.point as f64, 0.0)?)?
         .add(&direction.affine(w.direction as f64, 0.0)?)?
         .add(&part.affine(w.part as f64, 0.0)?)?
-        .add(&residual.affine(w.residual as f64, 0.0)?)?;
+        .add(&residual.affine(w.residual as f64, 0.0)?)?
+        .add(&point_level.affine(w.point_level as f64, 0.0)?)?
+        .add(&point_level_direction.affine(w.point_level_direction as f64, 0.0)?)?;
     let losses = Losses {
         total: scalar(&total)?,
         seg: scalar(&seg)?,
@@ -348,6 +388,59 @@ pub fn scene_loss_with_knn(
         direction: scalar(&direction)?,
         part: scalar(&part)?,
         residual: scalar(&residual)?,
+        point_level: scalar(&point_level)?,
+        point_level_direction: scalar(&point_level_direction)?,
     };
     Ok((total, losses))
+}
+
+/// The point-level head's terms (M-Where2Act) at a scene's samples: binary cross-entropy of
+/// the score against the success ratio, and `1 − cos` between the proposed and the best
+/// successful direction, both in the world frame (the part frame's label turned by the
+/// instance's true rotation), where a direction succeeded. The head sees no part and no
+/// canonical frame; only the labels' points come from the parts the trials were run on.
+fn point_level_terms(
+    model: &Model,
+    features: &Tensor,
+    scene: &TrainScene,
+) -> Result<(Tensor, Tensor), ModelError> {
+    let dev = model.device().clone();
+    let zero = Tensor::zeros((), DType::F32, &dev)?;
+    if scene.samples.is_empty() {
+        return Ok((zero.clone(), zero));
+    }
+    let out = model.point_level(features)?;
+    let s = scene.samples.len();
+    let rows: Vec<u32> = scene.samples.iter().map(|x| x.point).collect();
+    let rows = Tensor::from_slice(&rows, s, &dev)?;
+    let y: Vec<f32> = scene.samples.iter().flat_map(|x| x.score).collect();
+    let score = bce(
+        &out.score.index_select(&rows, 0)?,
+        &Tensor::from_vec(y, (s, 2), &dev)?,
+    )?;
+    let mut target = Vec::with_capacity(s * 6);
+    let mut valid = Vec::with_capacity(s * 2);
+    for sample in &scene.samples {
+        let r = scene.instances[sample.instance as usize].rotation;
+        for d in sample.best_dir_part {
+            let ok = d.iter().map(|v| v * v).sum::<f32>() > 0.5;
+            valid.push(f32::from(ok));
+            target.extend((0..3).map(|i| (0..3).map(|j| r[i][j] * d[j]).sum::<f32>()));
+        }
+    }
+    let count: f32 = valid.iter().sum();
+    let direction = if count > 0.0 {
+        let cos = out
+            .direction
+            .index_select(&rows, 0)?
+            .mul(&Tensor::from_vec(target, (s, 2, 3), &dev)?)?
+            .sum(D::Minus1)?;
+        cos.affine(-1.0, 1.0)?
+            .mul(&Tensor::from_vec(valid, (s, 2), &dev)?)?
+            .sum_all()?
+            .affine(1.0 / count as f64, 0.0)?
+    } else {
+        zero
+    };
+    Ok((score, direction))
 }

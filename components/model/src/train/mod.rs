@@ -143,6 +143,31 @@ impl TrainConfig {
             ..Self::default()
         }
     }
+
+    /// The M-Where2Act baseline's network (`parta eval --method m-where2act`): the default
+    /// backbone with a point-level head ([`ModelConfig::point_level_hidden`]) trained on the
+    /// trial labels alone (score and direction per point in world axes; no segmentation, no
+    /// parts, no canonical frame), on the shipped weights' schedule and augmentation.
+    pub fn m_where2act() -> Self {
+        Self {
+            model: ModelConfig {
+                point_level_hidden: 64,
+                ..ModelConfig::default()
+            },
+            weights: LossWeights {
+                seg: 0.0,
+                offset: 0.0,
+                npcs: 0.0,
+                point: 0.0,
+                direction: 0.0,
+                part: 0.0,
+                residual: 0.0,
+                point_level: 1.0,
+                point_level_direction: 0.5,
+            },
+            ..Self::small()
+        }
+    }
 }
 
 /// Progress reported to the caller.
@@ -231,6 +256,13 @@ pub fn train(
     let (train_set, val_set) = split(scenes, config.validation_every);
     if train_set.is_empty() {
         return Err(ModelError::InvalidInput("no training scenes".into()));
+    }
+    if config.weights.point_level_on() && config.model.point_level_hidden == 0 {
+        return Err(ModelError::InvalidConfig(
+            "the point-level loss terms are on but the network has no point-level head \
+             (model.point_level_hidden = 0)"
+                .into(),
+        ));
     }
     let dev = Device::Cpu;
     let model = Model::new(config.model.clone(), &dev, config.seed)?;
@@ -533,6 +565,156 @@ pub(crate) mod tests {
         // Each head learns, not just the largest term.
         let (a, b) = (history[0], history[history.len() - 1]);
         assert!(b.seg < a.seg && b.offset < a.offset && b.point < a.point && b.part < a.part);
+    }
+
+    #[test]
+    fn the_point_level_head_learns_the_trial_labels_in_world_axes() {
+        // The door turned a quarter about the vertical: its canonical pull direction +x is
+        // +y in the world, and that is what the head must learn to propose.
+        let mut scene = toy_scene(1);
+        scene.instances[0].rotation = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]];
+        let mut config = TrainConfig {
+            learning_rate: 1e-2,
+            augment_yaw_rad: 0.0,
+            augment_translation_m: 0.0,
+            ..TrainConfig::m_where2act()
+        };
+        config.model = ModelConfig {
+            point_level_hidden: 16,
+            ..ModelConfig::tiny()
+        };
+        let model = Model::new(config.model.clone(), &Device::Cpu, 0).expect("model");
+        let before: Vec<(String, Vec<f32>)> = model
+            .sorted_vars()
+            .into_iter()
+            .map(|(name, v)| {
+                (
+                    name,
+                    v.flatten_all().and_then(|t| t.to_vec1()).expect("values"),
+                )
+            })
+            .collect();
+        let mut opt = optimizer(&model, &config).expect("opt");
+        let mut rng = SplitMix64::new(0);
+        let mut history = Vec::new();
+        for _ in 0..150 {
+            let (loss, parts) = scene_loss(&model, &scene, &config, &mut rng).expect("loss");
+            history.push(parts);
+            opt.backward_step(&loss).expect("step");
+        }
+        let (a, b) = (history[0], history[history.len() - 1]);
+        eprintln!("point-level losses {a:?} -> {b:?}");
+        assert!(b.point_level < a.point_level, "{a:?} -> {b:?}");
+        assert!(b.point_level_direction < 0.2, "{a:?} -> {b:?}");
+        // The part-aware terms are off, so their heads were neither run nor changed.
+        assert_eq!([b.point, b.direction, b.part, b.residual], [0.0; 4]);
+        for (name, v) in model.sorted_vars() {
+            let old = &before.iter().find(|(n, _)| *n == name).expect("var").1;
+            let new: Vec<f32> = v.flatten_all().and_then(|t| t.to_vec1()).expect("values");
+            let head = ["aff", "part", "res"].iter().any(|h| name.starts_with(h));
+            let trained = name.starts_with("point_level") || name.starts_with("edge");
+            if head {
+                assert_eq!(&new, old, "{name} changed");
+            } else if trained && name.ends_with("weight") {
+                assert_ne!(&new, old, "{name} did not change");
+            }
+        }
+        let (centred, _) = centre(&scene.positions);
+        let idx = knn(&centred, config.model.k).expect("knn");
+        let input = input_tensor(&centred, &scene.normals, &Device::Cpu).expect("input");
+        let out = model.forward(&input, &idx).expect("forward");
+        let level = model.point_level(&out.features).expect("level");
+        let dirs: Vec<Vec<Vec<f32>>> = level.direction.to_vec3().expect("dirs");
+        let scores: Vec<Vec<f32>> = level.score.to_vec2().expect("scores");
+        for s in &scene.samples {
+            let p = &scores[s.point as usize];
+            for prim in 0..2 {
+                assert!(
+                    (p[prim] - s.score[prim]).abs() < 0.15,
+                    "sample {}: {p:?} for {:?}",
+                    s.point,
+                    s.score
+                );
+            }
+            let world = if s.instance == 0 {
+                [[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]
+            } else {
+                [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
+            };
+            for prim in 0..2 {
+                let d = &dirs[s.point as usize][prim];
+                let cos: f32 = (0..3).map(|i| d[i] * world[prim][i]).sum();
+                assert!(cos > 0.8, "sample {} primitive {prim}: {d:?}", s.point);
+            }
+        }
+        // Point-level terms on a network without the head: refused before any step.
+        let err = train(
+            &[scene],
+            &TrainConfig {
+                model: ModelConfig::tiny(),
+                ..config
+            },
+            &std::env::temp_dir().join("parta-no-head.safetensors"),
+            false,
+            &mut |_| {},
+        )
+        .expect_err("no head");
+        assert!(err.to_string().contains("point_level_hidden"), "{err}");
+    }
+
+    /// Trains `steps` steps of the residual term alone; returns whether the backbone's
+    /// weights changed and the residual loss before and after.
+    fn train_residual_alone(residual_from_features: bool, steps: usize) -> (bool, f32, f32) {
+        let scene = toy_scene(3);
+        let zero = LossWeights {
+            seg: 0.0,
+            offset: 0.0,
+            npcs: 0.0,
+            point: 0.0,
+            direction: 0.0,
+            part: 0.0,
+            residual: 1.0,
+            point_level: 0.0,
+            point_level_direction: 0.0,
+        };
+        let mut config = TrainConfig {
+            learning_rate: 5e-3,
+            weights: zero,
+            ..TrainConfig::tiny()
+        };
+        config.model.residual_from_features = residual_from_features;
+        let model = Model::new(config.model.clone(), &Device::Cpu, 2).expect("model");
+        let backbone = |m: &Model| -> Vec<f32> {
+            m.sorted_vars()
+                .into_iter()
+                .filter(|(name, _)| name.starts_with("edge"))
+                .flat_map(|(_, v)| v.flatten_all().and_then(|t| t.to_vec1()).expect("values"))
+                .collect()
+        };
+        let before = backbone(&model);
+        let mut opt = optimizer(&model, &config).expect("opt");
+        let mut rng = SplitMix64::new(1);
+        let mut history = Vec::new();
+        for _ in 0..steps {
+            let (loss, parts) = scene_loss(&model, &scene, &config, &mut rng).expect("loss");
+            history.push(parts.residual);
+            opt.backward_step(&loss).expect("step");
+        }
+        (
+            backbone(&model) != before,
+            history[0],
+            history[history.len() - 1],
+        )
+    }
+
+    #[test]
+    fn a_residual_from_features_trains_the_backbone_and_one_from_points_does_not() {
+        let (moved, first, last) = train_residual_alone(true, 30);
+        assert!(moved, "the residual's gradient reaches the backbone");
+        assert!(last < first, "residual loss {first} -> {last}");
+        let (moved, first, last) = train_residual_alone(false, 30);
+        assert!(!moved, "the points-fed residual leaves the backbone alone");
+        assert!(last < first, "residual loss {first} -> {last}");
     }
 
     #[test]
