@@ -932,4 +932,55 @@ mod tests {
         let err = plain.point_level(&features).expect_err("no head");
         assert!(err.to_string().contains("point_level_hidden"), "{err}");
     }
+
+    #[test]
+    fn a_residual_from_features_reads_the_backbone_in_the_affordance_stage() {
+        let config = ModelConfig {
+            residual_from_features: true,
+            ..ModelConfig::tiny()
+        };
+        let model = Model::new(config, &Device::Cpu, 5).expect("model");
+        let scene = crate::train::tests::toy_scene(2);
+        let cloud = CloudView {
+            positions: &scene.positions,
+            normals: &scene.normals,
+        };
+        let (centred, _) = centre(&scene.positions);
+        let idx = crate::knn::knn(&centred, model.config().k).expect("knn");
+        let input = input_tensor(&centred, &scene.normals, &Device::Cpu).expect("input");
+        let features = model.forward(&input, &idx).expect("forward").features;
+        let perception = Perception::from_model(
+            model,
+            PerceptionConfig {
+                min_part_points: 4,
+                ..Default::default()
+            },
+        );
+        let labels: Vec<u16> = scene.instance.iter().map(|&i| (i + 1) as u16).collect();
+        let seg = perception
+            .segment_with_labels(cloud, &labels)
+            .expect("oracle");
+        let aff = perception.affordance(cloud, &seg).expect("affordance");
+        let a_pre: Vec<f32> = aff.points.iter().flat_map(|p| p.score_pre).collect();
+        let a_pre = Tensor::from_vec(a_pre, (scene.positions.len(), 2), &Device::Cpu).expect("t");
+        let residual: Vec<Vec<f32>> = perception
+            .model()
+            .residual(&features, &a_pre)
+            .expect("residual")
+            .to_vec2()
+            .expect("values");
+        for (i, (p, r)) in aff.points.iter().zip(&residual).enumerate() {
+            for prim in 0..2 {
+                let want = (p.score_pre[prim] + r[prim]).clamp(0.0, 1.0);
+                assert!((p.score[prim] - want).abs() < 1e-6, "point {i}");
+            }
+        }
+        assert!(
+            aff.points
+                .iter()
+                .zip(&residual)
+                .any(|(p, r)| p.score != p.score_pre && r[0] != 0.0),
+            "the residual changed some score"
+        );
+    }
 }

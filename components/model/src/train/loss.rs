@@ -21,6 +21,21 @@ pub struct LossWeights {
 }
 
 impl LossWeights {
+    /// Every term off: the start of a selection of terms.
+    pub fn none() -> Self {
+        Self {
+            seg: 0.0,
+            offset: 0.0,
+            npcs: 0.0,
+            point: 0.0,
+            direction: 0.0,
+            part: 0.0,
+            residual: 0.0,
+            point_level: 0.0,
+            point_level_direction: 0.0,
+        }
+    }
+
     /// Whether a term of the part-aware affordance heads (point, direction, part, residual)
     /// is on: without one, their forward passes are not run.
     fn part_aware(&self) -> bool {

@@ -155,15 +155,9 @@ impl TrainConfig {
                 ..ModelConfig::default()
             },
             weights: LossWeights {
-                seg: 0.0,
-                offset: 0.0,
-                npcs: 0.0,
-                point: 0.0,
-                direction: 0.0,
-                part: 0.0,
-                residual: 0.0,
                 point_level: 1.0,
                 point_level_direction: 0.5,
+                ..LossWeights::none()
             },
             ..Self::small()
         }
@@ -666,20 +660,12 @@ pub(crate) mod tests {
     /// weights changed and the residual loss before and after.
     fn train_residual_alone(residual_from_features: bool, steps: usize) -> (bool, f32, f32) {
         let scene = toy_scene(3);
-        let zero = LossWeights {
-            seg: 0.0,
-            offset: 0.0,
-            npcs: 0.0,
-            point: 0.0,
-            direction: 0.0,
-            part: 0.0,
-            residual: 1.0,
-            point_level: 0.0,
-            point_level_direction: 0.0,
-        };
         let mut config = TrainConfig {
             learning_rate: 5e-3,
-            weights: zero,
+            weights: LossWeights {
+                residual: 1.0,
+                ..LossWeights::none()
+            },
             ..TrainConfig::tiny()
         };
         config.model.residual_from_features = residual_from_features;
