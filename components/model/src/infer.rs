@@ -970,8 +970,8 @@ mod tests {
             .to_vec2()
             .expect("values");
         for (i, (p, r)) in aff.points.iter().zip(&residual).enumerate() {
-            for prim in 0..2 {
-                let want = (p.score_pre[prim] + r[prim]).clamp(0.0, 1.0);
+            for (prim, residual) in r.iter().enumerate() {
+                let want = (p.score_pre[prim] + residual).clamp(0.0, 1.0);
                 assert!((p.score[prim] - want).abs() < 1e-6, "point {i}");
             }
         }
