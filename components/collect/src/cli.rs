@@ -66,6 +66,11 @@ pub struct CollectArgs {
     /// Stand each URDF's bounding box on the floor, centred on the object origin.
     #[arg(long)]
     pub place_on_floor: bool,
+    /// Where each scene's doors, drawers and lids stand, as fractions of their range, drawn
+    /// per joint: `LOW,HIGH` (default 0,0.3, closed to ajar; `0,1` adds open parts, which a
+    /// policy sees once it has opened one).
+    #[arg(long, value_name = "LOW,HIGH", value_parser = parse_interval)]
+    pub initial_open: Option<[f32; 2]>,
     /// Stop after writing this many shards (resume later with the same command).
     #[arg(long)]
     pub max_shards: Option<usize>,
@@ -111,8 +116,21 @@ impl CollectArgs {
             object.scale = v;
         }
         object.place_on_floor |= self.place_on_floor;
+        if let Some(interval) = self.initial_open {
+            object.initial_open = interval;
+        }
         c
     }
+}
+
+/// `LOW,HIGH` as two numbers (their range is checked with the other sim settings).
+fn parse_interval(text: &str) -> Result<[f32; 2], String> {
+    let values: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [lo, hi] = values[..] else {
+        return Err(format!("`{text}`: give two numbers, LOW,HIGH"));
+    };
+    let number = |v: &str| v.parse::<f32>().map_err(|e| format!("`{v}`: {e}"));
+    Ok([number(lo)?, number(hi)?])
 }
 
 /// A dataset split on the command line.
@@ -234,4 +252,32 @@ pub fn run_bench_collect(args: &BenchCollectArgs) -> anyhow::Result<ExitCode> {
     })?;
     print!("{report}");
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Command {
+        #[command(flatten)]
+        args: CollectArgs,
+    }
+
+    #[test]
+    fn initial_open_is_two_fractions() {
+        let parse = |extra: &[&str]| {
+            Command::try_parse_from(["collect", "--out", "d"].iter().chain(extra))
+                .map(|c| c.args.config().sim.object.initial_open)
+        };
+        assert_eq!(parse(&[]).expect("default"), [0.0, 0.3]);
+        assert_eq!(
+            parse(&["--initial-open", "0,0.8"]).expect("interval"),
+            [0.0, 0.8]
+        );
+        for bad in ["0.8", "0,x", "0,0.5,1"] {
+            assert!(parse(&["--initial-open", bad]).is_err(), "{bad}");
+        }
+    }
 }

@@ -183,8 +183,8 @@ fn drawn_class(class: PartClass) -> bool {
 
 impl SceneRecord {
     /// Scene `index` of a dataset on `files` (scene i takes file i mod n), seeded with `seed`:
-    /// each door, drawer and lid opened by a fraction of its range drawn from the generator's
-    /// `initial_open` interval, the viewpoint from the camera seed.
+    /// each door, drawer and lid opened by a fraction of its range drawn from
+    /// `sim.object.initial_open`, the viewpoint from the camera seed.
     pub fn new_urdf(seed: u64, index: usize, files: &[PathBuf], sim: &SimSettings) -> Result<Self> {
         let file = files
             .get(index % files.len().max(1))
@@ -197,7 +197,7 @@ impl SceneRecord {
                 scene: index,
                 source,
             })?;
-        let open = parta_world::GeneratorConfig::default().initial_open;
+        let open = sim.object.initial_open;
         let mut rng = Rng::new_mixed(object_seed);
         let mut joints = Vec::new();
         for link in 0..world.link_count() {
@@ -348,6 +348,7 @@ impl SceneRecord {
                 category,
                 split,
                 seed: object_seed,
+                initial_open: base.object.initial_open,
                 ..ObjectSettings::default()
             },
             ..base.clone()

@@ -243,6 +243,40 @@ fn scene_only_and_test_split_datasets() {
 }
 
 #[test]
+fn initial_open_draws_each_scenes_joint_state_from_its_interval() {
+    let dir = temp_dir("initial-open");
+    let mut config = CollectConfig {
+        points_per_scene: 0,
+        scenes: 7,
+        ..tiny()
+    };
+    config.sim.object.initial_open = [0.6, 0.9];
+    collect(&dir, &config, &opts(2, None)).expect("collect");
+    let manifest = parta_collect::Manifest::read(&dir.join(MANIFEST_FILE)).expect("manifest");
+    let mut joints = 0;
+    for record in &manifest.scenes {
+        let object = record.object.as_ref().expect("generated");
+        for joint in object.links.iter().filter_map(|l| l.joint.as_ref()) {
+            let fraction = joint.initial / joint.limits[1];
+            assert!(
+                (0.6 - 1e-4..=0.9 + 1e-4).contains(&fraction),
+                "scene {}: {fraction}",
+                record.index
+            );
+            joints += 1;
+        }
+    }
+    assert!(joints >= 7, "every category has a joint");
+    // The interval is a dataset parameter: a resume with another one is refused.
+    config.sim.object.initial_open = [0.0, 0.3];
+    let err = collect(&dir, &config, &opts(2, None))
+        .expect_err("another interval")
+        .to_string();
+    assert!(err.contains("sim.object.initial_open"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_viewpoint_that_sees_nothing_in_the_workspace_is_an_empty_scene_not_an_error() {
     let dir = temp_dir("empty-workspace");
     let mut config = CollectConfig {

@@ -43,6 +43,11 @@ pub struct ObjectSettings {
     /// ...and seed. The defaults (storage furniture, train, seed 0) are the embedded default
     /// object.
     pub seed: u64,
+    /// Where the generated object's doors, drawers and lids start, as fractions of their
+    /// range, drawn per joint from the object seed. Default `[0, 0.3]` (closed to ajar, the
+    /// episodes' tasks); perception data wants open parts too (`[0, 1]`), since a policy sees
+    /// every part it opened.
+    pub initial_open: [f32; 2],
 }
 
 impl Default for ObjectSettings {
@@ -59,6 +64,7 @@ impl Default for ObjectSettings {
             category: Category::StorageFurniture,
             split: Split::Train,
             seed: 0,
+            initial_open: GeneratorConfig::default().initial_open,
         }
     }
 }
@@ -232,6 +238,13 @@ impl SimSettings {
         if self.object.spec_file.is_some() && self.object.urdf_file.is_some() {
             return Err(invalid("object", "give spec_file or urdf_file, not both"));
         }
+        let [lo, hi] = self.object.initial_open;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 1.0) {
+            return Err(invalid(
+                "object.initial_open",
+                format!("[{lo}, {hi}] must be fractions with 0 ≤ low ≤ high ≤ 1"),
+            ));
+        }
         if !(self.object.scale.is_finite() && self.object.scale > 0.0) {
             return Err(invalid(
                 "object.scale",
@@ -285,7 +298,10 @@ impl Scene {
                 path.display().to_string(),
             ),
             (None, None) => {
-                let generator = Generator::new(GeneratorConfig::default())?;
+                let generator = Generator::new(GeneratorConfig {
+                    initial_open: object.initial_open,
+                    ..GeneratorConfig::default()
+                })?;
                 let spec = generator.generate(object.category, object.split, object.seed);
                 let name = spec.name.clone();
                 (World::from_spec(&spec, world_config)?, Some(spec), name)
@@ -406,6 +422,51 @@ mod tests {
         for (field, settings) in cases {
             let err = settings.validate().expect_err(field).to_string();
             assert!(err.starts_with(&format!("settings.{field}:")), "{err}");
+        }
+    }
+
+    #[test]
+    fn initial_open_sets_where_the_generated_parts_start() {
+        let fractions = |initial_open: [f32; 2]| -> Vec<f32> {
+            let settings = SimSettings {
+                object: ObjectSettings {
+                    category: Category::Refrigerator,
+                    initial_open,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            let scene = Scene::build(&settings).expect("scene");
+            scene
+                .world
+                .annotations()
+                .iter()
+                .filter(|a| a.joint.is_some())
+                .filter_map(|a| scene.world.part_open_fraction(a.id))
+                .collect()
+        };
+        let open = fractions([0.7, 0.7]);
+        assert!(!open.is_empty());
+        for f in &open {
+            assert!((f - 0.7).abs() < 0.02, "{open:?}");
+        }
+        assert!(fractions([0.0, 0.0]).iter().all(|f| f.abs() < 0.02));
+        assert_eq!(
+            ObjectSettings::default().initial_open,
+            GeneratorConfig::default().initial_open
+        );
+        for bad in [[0.5, 0.2], [-0.1, 0.3], [0.0, 1.5], [f32::NAN, 0.3]] {
+            let err = SimSettings {
+                object: ObjectSettings {
+                    initial_open: bad,
+                    ..Default::default()
+                },
+                ..Default::default()
+            }
+            .validate()
+            .expect_err("out of range")
+            .to_string();
+            assert!(err.contains("object.initial_open"), "{bad:?}: {err}");
         }
     }
 
