@@ -86,7 +86,9 @@ pub struct SupervisorOptions {
     /// Namespace override (else the launch file's, with `{pid}` replaced).
     pub namespace: Option<String>,
     /// Install SIGINT/SIGTERM handling (the `parta launch` binary does; tests in a shared
-    /// process use [`StopHandle`] instead).
+    /// process use [`StopHandle`] instead). [`Supervisor::new`] installs it, before the caller
+    /// can start threads of its own (a live view's server): a thread started earlier would not
+    /// block the signals, and one of them would take a SIGINT meant for the graph.
     pub handle_signals: bool,
 }
 
@@ -95,7 +97,6 @@ pub struct Supervisor {
     graph: LaunchFile,
     namespace: String,
     events: (Sender<Event>, Receiver<Event>),
-    handle_signals: bool,
 }
 
 impl Supervisor {
@@ -106,11 +107,14 @@ impl Supervisor {
                 .namespace
                 .replace("{pid}", &std::process::id().to_string())
         });
+        let events = crossbeam_channel::unbounded();
+        if options.handle_signals {
+            install_signal_thread(events.0.clone());
+        }
         Self {
             graph,
             namespace,
-            events: crossbeam_channel::unbounded(),
-            handle_signals: options.handle_signals,
+            events,
         }
     }
 
@@ -126,9 +130,6 @@ impl Supervisor {
 
     /// Runs the graph until a node ends it, a stop is requested, or a signal arrives.
     pub fn run(self) -> Result<GraphOutcome, SupervisorError> {
-        if self.handle_signals {
-            install_signal_thread(self.events.0.clone());
-        }
         // What graphs killed before us left behind (a SIGKILLed launcher cannot clean up).
         cleanup_dead_node_resources();
         let mut nodes: Vec<NodeState> = self
