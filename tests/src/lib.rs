@@ -255,7 +255,9 @@ pub fn runtime_test_graph_flowing(test: &str) -> (Launch, Vec<i32>) {
 /// The main graph's launch file, which end-to-end tests edit as TOML.
 pub const SIM_LAUNCH_FILE: &str = "launch/sim.toml";
 
-/// The shipped weights (absolute path); panics with how to make them when they are missing.
+/// The first shipped weights, `parta-small` (absolute path), for tests that need a valid
+/// weights file of any kind; panics with how to make them when they are missing. Graphs run
+/// the weights their launch file names ([`absolute_weights`]).
 pub fn shipped_weights() -> PathBuf {
     let path = workspace_root().join("weights/parta-small.safetensors");
     assert!(
@@ -267,19 +269,69 @@ pub fn shipped_weights() -> PathBuf {
     path
 }
 
-/// `launch/sim.toml` as TOML, with the weights made absolute (a test's working directory is
+/// `launch/sim.toml` as TOML, with its weights made absolute (a test's working directory is
 /// not the repository root) and the policy's summary written to `summary`.
 pub fn sim_launch(summary: &Path) -> toml::Table {
     let text =
         std::fs::read_to_string(workspace_root().join(SIM_LAUNCH_FILE)).expect(SIM_LAUNCH_FILE);
     let mut doc: toml::Table = toml::from_str(&text).expect("launch file TOML");
-    let weights = shipped_weights().display().to_string();
-    for node in ["segmenter", "affordance"] {
-        node_settings(&mut doc, node).insert("weights".into(), weights.clone().into());
-    }
+    absolute_weights(&mut doc);
     node_settings(&mut doc, "policy")
         .insert("summary_file".into(), summary.display().to_string().into());
     doc
+}
+
+/// Makes the segmenter's and the affordance process's `weights` of a launch document
+/// absolute (against the repository root, as `parta launch` run from there reads them), so a
+/// test runs the weights its launch file names; panics naming a file that does not exist.
+pub fn absolute_weights(doc: &mut toml::Table) {
+    for node in ["segmenter", "affordance"] {
+        let settings = node_settings(doc, node);
+        let named = settings
+            .get("weights")
+            .and_then(toml::Value::as_str)
+            .unwrap_or_else(|| panic!("the launch document's {node} names no weights"));
+        let path = workspace_root().join(named);
+        assert!(
+            path.exists(),
+            "{} (the {node}'s weights) does not exist: `parta train` makes it (docs/results.md)",
+            path.display()
+        );
+        settings.insert("weights".into(), path.display().to_string().into());
+    }
+}
+
+/// Makes the policy of a launch document act for 20 steps whatever it perceives: for tests that
+/// watch a running graph (topics, profiles, live viewers) for longer than the main job's
+/// episode, which ends after a step or two once the door is seen open.
+pub fn keep_acting(doc: &mut toml::Table) {
+    let policy = node_settings(doc, "policy");
+    policy.insert("step_budget".into(), 20.into());
+    // A fraction no part reaches: perceived success never ends the episode early.
+    policy.insert("target_open_fraction".into(), 10.0.into());
+}
+
+/// The keys of `launch/sim.toml`'s policy that make it the informed policy; without them it is
+/// the paper's policy as written (the settings' defaults).
+pub const INFORMED_POLICY_KEYS: [&str; 6] = [
+    "informed_actions",
+    "pull_stops_on_contact",
+    "park_between_steps",
+    "hook_handleless_parts",
+    "gripper_box_min_m",
+    "gripper_box_max_m",
+];
+
+/// Turns a launch document's policy into the paper's policy as written; panics if the document
+/// did not set one of [`INFORMED_POLICY_KEYS`] (so a renamed key cannot slip through).
+pub fn policy_as_written(doc: &mut toml::Table) {
+    let policy = node_settings(doc, "policy");
+    for key in INFORMED_POLICY_KEYS {
+        assert!(
+            policy.remove(key).is_some(),
+            "the launch document's policy sets no {key}"
+        );
+    }
 }
 
 /// The `[[node]]` table named `name` of a launch document.

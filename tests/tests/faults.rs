@@ -69,8 +69,9 @@ impl Fault {
 }
 
 /// The fault graph: the main graph with a 400×400 camera (a quarter of the rendering), three
-/// steps (two in realtime), a short perception deadline (a lost frame shows as an abort in seconds, not
-/// minutes) and a restart budget of two.
+/// steps (two in realtime, with the policy as written) whatever the policy perceives, a short
+/// perception deadline (a lost frame shows as an abort in seconds, not minutes) and a restart
+/// budget of two.
 fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
     let mut doc = sim_launch(summary);
     let camera = node_settings(&mut doc, "sim")
@@ -81,6 +82,9 @@ fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
     camera.insert("height".into(), 400.into());
     let policy = node_settings(&mut doc, "policy");
     policy.insert("step_budget".into(), 3.into());
+    // The fault lands at step 2, so every run must reach it: a fraction no part reaches keeps
+    // a door perceived open at step 1 from ending the episode first.
+    policy.insert("target_open_fraction".into(), 10.0.into());
     policy.insert("perception_deadline_s".into(), 15.0.into());
     policy.insert("episode_deadline_s".into(), 150.0.into());
     for node in ["sim", "sensor", "segmenter", "affordance"] {
@@ -90,6 +94,11 @@ fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
     }
     if clock == Clock::Realtime {
         make_realtime(&mut doc);
+        // Realtime motions take wall-clock time: the informed grasp's pull along a door's arc
+        // takes ~18 s at the trajectory's limits, the policy as written's push or pull a few.
+        // The rows judge the runtime's reactions to faults, which do not depend on how the
+        // policy acts; the lockstep table runs the main job's informed policy.
+        parta_e2e::policy_as_written(&mut doc);
         // The fault lands at step 2 and the rows ask only for an episode that ends with an
         // outcome: the step after it would add wall time (realtime motions take seconds), not
         // information.

@@ -17,10 +17,7 @@ fn the_launched_graph_runs_an_episode_on_a_mesh_asset() {
     let text = std::fs::read_to_string(root.join(MESH_LAUNCH_FILE)).expect(MESH_LAUNCH_FILE);
     let mut doc: toml::Table = toml::from_str(&text).expect("launch TOML");
     // A test's working directory is not the repository root: every path made absolute.
-    let weights = parta_e2e::shipped_weights().display().to_string();
-    for node in ["segmenter", "affordance"] {
-        node_settings(&mut doc, node).insert("weights".into(), weights.clone().into());
-    }
+    parta_e2e::absolute_weights(&mut doc);
     let object = node_settings(&mut doc, "sim")
         .get_mut("object")
         .and_then(toml::Value::as_table_mut)

@@ -119,10 +119,7 @@ fn replay_of_a_recording_reproduces_live_perception_bit_for_bit() {
     let mut doc: toml::Table = toml::from_str(&text).expect("TOML");
     parta_e2e::node_settings(&mut doc, "replay")
         .insert("file".into(), live.display().to_string().into());
-    let weights = parta_e2e::shipped_weights().display().to_string();
-    for node in ["segmenter", "affordance"] {
-        parta_e2e::node_settings(&mut doc, node).insert("weights".into(), weights.clone().into());
-    }
+    parta_e2e::absolute_weights(&mut doc);
     let replay_file = parta_e2e::write_launch_doc("e2e-replay", &doc, "replay.toml");
     let replay_ns = unique_namespace("replay");
     let mut replay_graph = Launch::start(&replay_file, &replay_ns);
