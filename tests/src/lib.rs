@@ -304,29 +304,27 @@ pub fn absolute_weights(doc: &mut toml::Table) {
 /// Makes the policy of a launch document act for 20 steps whatever it perceives: for tests that
 /// watch a running graph (topics, profiles, live viewers) for longer than the main job's
 /// episode, which ends after a step or two once the door is seen open.
-pub fn keep_acting(doc: &mut toml::Table) {
-    let policy = node_settings(doc, "policy");
+pub fn keep_acting(mut doc: toml::Table) -> toml::Table {
+    let policy = node_settings(&mut doc, "policy");
     policy.insert("step_budget".into(), 20.into());
     // A fraction no part reaches: perceived success never ends the episode early.
     policy.insert("target_open_fraction".into(), 10.0.into());
+    doc
 }
 
-/// The keys of `launch/sim.toml`'s policy that make it the informed policy; without them it is
-/// the paper's policy as written (the settings' defaults).
-pub const INFORMED_POLICY_KEYS: [&str; 6] = [
-    "informed_actions",
-    "pull_stops_on_contact",
-    "park_between_steps",
-    "hook_handleless_parts",
-    "gripper_box_min_m",
-    "gripper_box_max_m",
-];
-
-/// Turns a launch document's policy into the paper's policy as written; panics if the document
-/// did not set one of [`INFORMED_POLICY_KEYS`] (so a renamed key cannot slip through).
+/// Turns a launch document's policy into the paper's policy as written (the settings'
+/// defaults) by removing the keys that make `launch/sim.toml`'s the informed policy; panics if
+/// the document did not set one of them (so a renamed key cannot slip through).
 pub fn policy_as_written(doc: &mut toml::Table) {
     let policy = node_settings(doc, "policy");
-    for key in INFORMED_POLICY_KEYS {
+    for key in [
+        "informed_actions",
+        "pull_stops_on_contact",
+        "park_between_steps",
+        "hook_handleless_parts",
+        "gripper_box_min_m",
+        "gripper_box_max_m",
+    ] {
         assert!(
             policy.remove(key).is_some(),
             "the launch document's policy sets no {key}"

@@ -73,18 +73,11 @@ fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
     assert!(last >= 0.5, "{episode}");
 }
 
-/// The informed policy of docs/results.md without its hooks (it parks the gripper between
-/// steps and filters the gripper's points out of the parts), on the first shipped weights
-/// (`parta-small`): with them the objects below take the steps these tests are about (a park
-/// between two steps, a hook on a drawer whose handle the segmentation misses), where the
-/// launch file's newer weights see the handle and open the drawer in one pull.
-const INFORMED: [&str; 8] = [
-    "policy.informed_actions=true",
-    "policy.pull_stops_on_contact=false",
-    "policy.park_between_steps=true",
-    "policy.hook_handleless_parts=false",
-    "policy.gripper_box_min_m=[-0.045,-0.115,-0.08]",
-    "policy.gripper_box_max_m=[0.045,0.115,0.04]",
+/// The first shipped weights (`parta-small`) in place of the launch file's: with them the table
+/// below takes the steps these tests are about (a park between two steps, a hook on a drawer
+/// whose handle the segmentation misses), where the newer weights see the handle and open the
+/// drawer in one pull. The policy is the launch file's informed one.
+const ON_PARTA_SMALL: [&str; 2] = [
     "segmenter.weights=\"weights/parta-small.safetensors\"",
     "affordance.weights=\"weights/parta-small.safetensors\"",
 ];
@@ -94,7 +87,10 @@ const INFORMED: [&str; 8] = [
 /// steps both ways.
 #[test]
 fn parking_informed_policy_decides_as_the_launched_graph() {
-    let episode = one_object_both_ways("park", "test", "table", &INFORMED);
+    // Without hooks: the park is what is compared.
+    let mut settings = ON_PARTA_SMALL.to_vec();
+    settings.push("policy.hook_handleless_parts=false");
+    let episode = one_object_both_ways("park", "test", "table", &settings);
     let steps = episode["records"].as_array().expect("step records");
     assert!(steps.len() >= 2, "parks happen between steps: {steps:?}");
 }
@@ -104,10 +100,7 @@ fn parking_informed_policy_decides_as_the_launched_graph() {
 /// and the sim says it opened.
 #[test]
 fn a_hooked_drawer_opens_as_the_launched_graph_decides() {
-    let mut settings = INFORMED.to_vec();
-    settings.retain(|s| !s.starts_with("policy.hook_handleless_parts"));
-    settings.push("policy.hook_handleless_parts=true");
-    let episode = one_object_both_ways("hook", "test", "table", &settings);
+    let episode = one_object_both_ways("hook", "test", "table", &ON_PARTA_SMALL);
     let first = &episode["records"][0];
     assert_eq!(first["primitive"], "push", "a hook: {first}");
     assert_eq!(first["class"], "slider_drawer", "{first}");
