@@ -177,7 +177,7 @@ fn parta_eval_urdf_reports_each_part_of_a_mesh_asset() {
             "{e}"
         );
     }
-    for part in ["link_door", "link_drawer", "any task"] {
+    for part in ["link_door", "link_drawer", "any part"] {
         let row = part_row(&doc, part);
         assert_eq!(
             row["episodes"], 2,

@@ -1,7 +1,9 @@
-//! `parta eval --method METHOD`: in-process evaluation of a method on generated objects, with
-//! the same success definition for every method: a task's door or drawer open by at least half
-//! its range at the end of the episode (sim truth). The scripted expert is the first method:
-//! the upper bound of the gripper, the motion and the physics (`parta_collect::expert`).
+//! `parta eval --method METHOD`: in-process evaluation of a method on generated objects, on
+//! the objects with a task (a door or drawer the expert can open). The learned methods succeed
+//! when a door or drawer of the object is open by at least half its range at the end of the
+//! episode (sim truth, [`crate::methods`]); the scripted expert, the first method and the upper
+//! bound of the gripper, the motion and the physics (`parta_collect::expert`), only ever acts
+//! on a task's part, and succeeds when that part is.
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -1,8 +1,10 @@
 //! The learned methods of `parta eval --method` (and the random baseline), run in process
 //! ([`crate::inprocess`]) on the objects and with the success definition the scripted expert
 //! is judged by: objects with a task ([`parta_collect::expert::episode_tasks`], read when the
-//! scene first settled), success when a task's door or drawer is open by at least half its range
-//! at the end of the episode (sim truth, never seen by the policy).
+//! scene first settled), success when a door or drawer of the object is open by at least half
+//! its range at the end of the episode (sim truth, never seen by the policy). A task is a part
+//! the expert can open (a handle, or ajar enough to hook); the learned methods also open parts
+//! that are none, and an open door is an open door: `task_open_at_end` keeps the narrower count.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -84,10 +86,11 @@ pub struct MethodEpisode {
     pub seed: u64,
     /// The object's tasks when the scene first settled.
     pub tasks: Vec<Task>,
-    /// A task's part open by the success fraction at the end.
+    /// A door or drawer of the object (a task's part or not) open by the success fraction at
+    /// the end.
     pub success: bool,
-    /// Any door or drawer open by the success fraction at the end (task or not).
-    pub open_at_end: bool,
+    /// A task's part open by the success fraction at the end.
+    pub task_open_at_end: bool,
     /// The policy's own verdict.
     pub perceived_success: bool,
     /// How the policy ended.
@@ -126,6 +129,30 @@ impl MethodEpisode {
         match self.object {
             EvalObject::Generated { category, split } => Some((category, split)),
             EvalObject::Urdf { .. } => None,
+        }
+    }
+}
+
+/// What the sim's truth at the end of an episode says of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Verdict {
+    /// A door or drawer of the object open by the success fraction.
+    pub success: bool,
+    /// A task's part open by the success fraction.
+    pub task_open_at_end: bool,
+}
+
+impl Verdict {
+    /// The verdict on an episode whose object had `tasks` and whose doors and drawers ended as
+    /// `parts` say; `fraction` is the success fraction of their range.
+    pub fn of(tasks: &[Task], parts: &[PartTruth], fraction: f32) -> Self {
+        let open = |p: &&PartTruth| p.last >= fraction;
+        Self {
+            success: parts.iter().any(|p| open(&p)),
+            task_open_at_end: parts
+                .iter()
+                .filter(open)
+                .any(|p| tasks.iter().any(|t| t.part == p.part)),
         }
     }
 }
@@ -180,14 +207,12 @@ pub fn run_episode(
     let fraction = expert.success_fraction;
     let tasks = graph.first_tasks().to_vec();
     let parts = graph.truth().to_vec();
-    let success = tasks
-        .iter()
-        .any(|t| parts.iter().any(|p| p.part == t.part && p.last >= fraction));
+    let verdict = Verdict::of(&tasks, &parts, fraction);
     Ok(MethodEpisode {
         object: object.clone(),
         seed,
-        success,
-        open_at_end: parts.iter().any(|p| p.last >= fraction),
+        success: verdict.success,
+        task_open_at_end: verdict.task_open_at_end,
         perceived_success: result.outcome == Outcome::Success,
         outcome: result.outcome,
         reason: result.reason,
@@ -310,6 +335,12 @@ pub struct MethodRow {
     pub episodes: usize,
     /// True successes.
     pub successes: usize,
+    /// Episodes that ended with a task's part open (the narrower count, within `successes`).
+    pub task_part_open: usize,
+    /// Objects without a task (not in `episodes`) that ended with a door or drawer open
+    /// anyway: parts the expert does not try (closed, or ajar by less than a hook needs) that
+    /// the method opened.
+    pub opened_without_task: usize,
     /// `successes / episodes`.
     pub rate: f64,
     /// Wilson 95 % interval.
@@ -341,6 +372,8 @@ fn method_row(split: &str, group: String, of: &[&MethodEpisode]) -> MethodRow {
         objects: of.len(),
         episodes: n,
         successes,
+        task_part_open: counted.iter().filter(|e| e.task_open_at_end).count(),
+        opened_without_task: of.iter().filter(|e| !e.counts() && e.success).count(),
         rate: if n > 0 {
             successes as f64 / n as f64
         } else {
@@ -398,20 +431,21 @@ pub fn method_table(
     rows
 }
 
-/// One door or drawer of a URDF over a method's episodes on it, or (part `any task`) the
+/// One door or drawer of a URDF over a method's episodes on it, or (part `any part`) the
 /// file's success as the main table counts it.
 #[derive(Debug, Clone, Serialize)]
 pub struct PartRow {
     /// The URDF ([`urdf_name`]).
     pub file: String,
-    /// The part's link name, or `any task`.
+    /// The part's link name, or `any part`.
     pub part: String,
-    /// Its class (`gapartnet_name`), empty for `any task`.
+    /// Its class (`gapartnet_name`), empty for `any part`.
     pub class: String,
     /// Episodes in which the part was a task (closed by more than the success fraction at the
-    /// start, and graspable or ajar); for `any task`, episodes with a task.
+    /// start, and graspable or ajar); for `any part`, episodes with a task.
     pub episodes: usize,
-    /// Of those, episodes that ended with the part open by the success fraction.
+    /// Of those, episodes that ended with the part (for `any part`, any door or drawer) open
+    /// by the success fraction.
     pub opened: usize,
     /// `opened / episodes`.
     pub rate: f64,
@@ -461,7 +495,7 @@ pub(crate) fn counted(items: impl IntoIterator<Item = String>) -> String {
 }
 
 /// Per URDF: one row per door and drawer (opened at the end of the episodes in which it was a
-/// task), then the file's `any task` row.
+/// task), then the file's `any part` row.
 pub fn urdf_part_table(episodes: &[MethodEpisode], fraction: f32) -> Vec<PartRow> {
     let mut files: Vec<&Path> = Vec::new();
     for e in episodes {
@@ -511,7 +545,7 @@ pub fn urdf_part_table(episodes: &[MethodEpisode], fraction: f32) -> Vec<PartRow
         );
         rows.push(part_row(
             name,
-            "any task".into(),
+            "any part".into(),
             String::new(),
             &opened,
             outcomes,
@@ -548,27 +582,31 @@ pub fn part_markdown(rows: &[PartRow]) -> String {
 /// The table as Markdown.
 pub fn method_markdown(rows: &[MethodRow], method: &str, command: &str) -> String {
     let mut out = format!(
-        "`{command}`\n\nMethod `{method}`. Success: a task's door or drawer open by ≥ 0.5 of its \
-         range at the end of the episode (sim truth); objects without a task count in `objects` \
-         only. `agree`: perceived success equals true success.\n\n\
-         | split | group | objects | episodes | success | rate | 95 % interval | perceived | agree | mean steps | mean s |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n"
+        "`{command}`\n\nMethod `{method}`. Success: a door or drawer of the object open by ≥ 0.5 \
+         of its range at the end of the episode (sim truth); `task part`: of those, the \
+         episodes in which it was a task's part. Objects without a task count in `objects` \
+         only; `no task, opened`: those of them that ended with a door or drawer open anyway. \
+         `agree`: perceived success equals true success.\n\n\
+         | split | group | objects | episodes | success | task part | rate | 95 % interval | perceived | agree | mean steps | mean s | no task, opened |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n"
     );
     for r in rows {
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.1} % | {:.1}–{:.1} % | {} | {} | {:.1} | {:.1} |\n",
+            "| {} | {} | {} | {} | {} | {} | {:.1} % | {:.1}–{:.1} % | {} | {} | {:.1} | {:.1} | {} |\n",
             r.split,
             r.group,
             r.objects,
             r.episodes,
             r.successes,
+            r.task_part_open,
             100.0 * r.rate,
             100.0 * r.interval[0],
             100.0 * r.interval[1],
             r.perceived,
             r.agree,
             r.mean_steps,
-            r.mean_wall_s
+            r.mean_wall_s,
+            r.opened_without_task
         ));
     }
     out
@@ -602,20 +640,33 @@ mod tests {
                 PartClass::SliderDrawer
             }
         };
+        let tasks: Vec<Task> = tasks
+            .iter()
+            .map(|&part| Task {
+                part,
+                class: class(part),
+                kind: TaskKind::Handle { handle: 9 },
+                initial_fraction: 0.0,
+            })
+            .collect();
+        let parts: Vec<PartTruth> = last
+            .iter()
+            .map(|&(part, f)| PartTruth {
+                part,
+                link: format!("link_{part}"),
+                class: class(part),
+                initial: 0.0,
+                max: f,
+                last: f,
+            })
+            .collect();
+        let verdict = Verdict::of(&tasks, &parts, 0.5);
         MethodEpisode {
             object: EvalObject::Urdf { file: file.into() },
             seed,
-            tasks: tasks
-                .iter()
-                .map(|&part| Task {
-                    part,
-                    class: class(part),
-                    kind: TaskKind::Handle { handle: 9 },
-                    initial_fraction: 0.0,
-                })
-                .collect(),
-            success: last.iter().any(|&(id, f)| tasks.contains(&id) && f >= 0.5),
-            open_at_end: false,
+            tasks,
+            success: verdict.success,
+            task_open_at_end: verdict.task_open_at_end,
             perceived_success: false,
             outcome: if seed == 0 {
                 Outcome::Success
@@ -626,21 +677,52 @@ mod tests {
             steps: 1,
             progress: None,
             records: Vec::new(),
-            parts: last
-                .iter()
-                .map(|&(part, f)| PartTruth {
-                    part,
-                    link: format!("link_{part}"),
-                    class: class(part),
-                    initial: 0.0,
-                    max: f,
-                    last: f,
-                })
-                .collect(),
+            parts,
             observed_truth: Vec::new(),
             sim_time_s: 0.0,
             wall_time_s: 0.0,
         }
+    }
+
+    #[test]
+    fn any_open_door_or_drawer_is_a_success_and_the_task_count_stays_apart() {
+        let episodes = [
+            // The task's door opened.
+            episode("/a/x.urdf", 0, &[2], &[(2, 0.6), (3, 0.0)]),
+            // The task's door stayed shut; the drawer, no task, ended open by exactly half.
+            episode("/a/x.urdf", 1, &[2], &[(2, 0.1), (3, 0.5)]),
+            // Opened for a while, closed again by the end: the highest opening does not count.
+            episode("/a/x.urdf", 2, &[2, 3], &[(2, 0.49), (3, 0.2)]),
+            // No task: the opened door counts in `objects` and `opened_without_task` only.
+            episode("/a/x.urdf", 3, &[], &[(2, 0.9)]),
+            episode("/a/x.urdf", 4, &[], &[(2, 0.2)]),
+        ];
+        let (e1, e2) = (&episodes[1], &episodes[2]);
+        assert!(e1.success && !e1.task_open_at_end);
+        assert!(!e2.success && !e2.task_open_at_end);
+        let e0 = &episodes[0];
+        assert!(e0.success && e0.task_open_at_end);
+        let of: Vec<&MethodEpisode> = episodes.iter().collect();
+        let row = method_row("test", "all".into(), &of);
+        assert_eq!(
+            (
+                row.objects,
+                row.episodes,
+                row.successes,
+                row.task_part_open,
+                row.opened_without_task
+            ),
+            (5, 3, 2, 1, 1)
+        );
+        assert!((row.rate - 2.0 / 3.0).abs() < 1e-12);
+        // The helper's policy never perceives success: only the episode that did not open agrees.
+        assert_eq!((row.perceived, row.agree), (0, 1));
+        let text = method_markdown(&[row], "ours", "parta eval");
+        assert!(
+            text.contains("| test | all | 5 | 3 | 2 | 1 | 66.7 % |"),
+            "{text}"
+        );
+        assert!(text.trim_end().ends_with("| 1 |"), "{text}");
     }
 
     #[test]
@@ -671,7 +753,7 @@ mod tests {
         assert!((drawer.rate - 0.5).abs() < 1e-12);
         assert_eq!(drawer.interval, crate::evaluate::wilson(1, 2));
         assert_eq!(drawer.outcomes, "success 1, failed 1");
-        let any = row("cab/mobility", "any task");
+        let any = row("cab/mobility", "any part");
         assert_eq!((any.episodes, any.opened, any.class.as_str()), (2, 2, ""));
         let other = row("b/other", "link_3");
         assert_eq!((other.episodes, other.opened), (1, 0));
@@ -690,9 +772,9 @@ mod tests {
             [
                 ("cab/mobility", "link_2"),
                 ("cab/mobility", "link_3"),
-                ("cab/mobility", "any task"),
+                ("cab/mobility", "any part"),
                 ("b/other", "link_3"),
-                ("b/other", "any task"),
+                ("b/other", "any part"),
             ]
         );
         let text = part_markdown(&rows);
