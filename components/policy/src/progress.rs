@@ -184,6 +184,12 @@ pub const SWING_TOLERANCE_M: f64 = 0.08;
 /// normal to the segment's mean normal, for the segment to be the door seen in part.
 pub const HINGE_PLANE_TOLERANCE_M: f64 = 0.03;
 
+/// Most points a re-identified segment may have, as a multiple of the points the part had when
+/// tracking began. With 4×, oven drawers whose segments had grown 2.6–3.6× by taking in the
+/// surfaces around them read as pulled out when they had not moved; 1.5× opens more and agrees
+/// as often or more (docs/benchmarks.md, "Episodes in one process").
+pub const MOST_GROWTH: f64 = 1.5;
+
 /// A door seen in part (the camera sees the far half of a wide-open flap) has its centroid
 /// this many times its first distance from the hinge line, at most; a coplanar neighbour
 /// beside a door lies three door half-widths out.
@@ -296,14 +302,14 @@ impl Tracker {
     }
 
     /// The instance in a new observation that is the tracked part: an articulated class, the
-    /// centroid nearest to the last one seen, within the gate, with between a quarter and four
-    /// times the points it had when tracking began. A door with a known swing is first looked
-    /// for on it: the instance of that size whose centroid lies nearest its swing circle,
-    /// within [`SWING_TOLERANCE_M`], of any actionable class (an open door seen from behind is
-    /// easily taken for a large handle; a door that swung far moves its centroid past the
-    /// gate, while a neighbour near the last centroid is off the circle); then, seen only in
-    /// part (its centroid off the circle), on a plane through its hinge line
-    /// ([`HINGE_PLANE_TOLERANCE_M`]).
+    /// centroid nearest to the last one seen, within the gate, with between a quarter and
+    /// [`MOST_GROWTH`] times the points it had when tracking began. A door with a known swing
+    /// is first looked for on it: the instance of that size whose centroid lies nearest its
+    /// swing circle, within [`SWING_TOLERANCE_M`], of any actionable class (an open door seen
+    /// from behind is easily taken for a large handle; a door that swung far moves its
+    /// centroid past the gate, while a neighbour near the last centroid is off the circle);
+    /// then, seen only in part (its centroid off the circle), on a plane through its hinge
+    /// line ([`HINGE_PLANE_TOLERANCE_M`]).
     pub fn reidentify(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<u16> {
         self.find(header, points).map(|(i, _)| i)
     }
@@ -330,10 +336,13 @@ impl Tracker {
             }
         }
         // The part seen now has about as many points as when tracking began: a door that
-        // swung far shows fewer, but a segment four times larger or smaller is another part
-        // (a sliver of the body taken for a door, or the whole front merged into one).
+        // swung far shows fewer, but a segment four times smaller is another part (a sliver
+        // of the body taken for a door); one that grew by more than half took in its
+        // neighbours (the whole front, an oven's drawer and door as one), and its front and
+        // centroid moved with what it took in, not with the part.
         let similar_size = |i: usize| {
-            4 * counts[i] >= self.first_points && counts[i] <= 4 * self.first_points.max(1)
+            4 * counts[i] >= self.first_points
+                && counts[i] as f64 <= MOST_GROWTH * self.first_points.max(1) as f64
         };
         if let Some(swing) = &self.swing {
             let on_swing = nearest(
@@ -613,9 +622,10 @@ mod tests {
         let (h0, p0) = scene(0.0, hinge);
         let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25, None).unwrap();
         let (h, mut p) = scene(0.6, hinge);
-        // As many unmoved body points (front normal +x) as door points, mislabelled as door.
+        // Half as many unmoved body points (front normal +x) as door points, mislabelled as
+        // door (more would make the segment another part, `MOST_GROWTH`).
         let door: Vec<PointAffordance> = p.iter().filter(|q| q.instance == 0).copied().collect();
-        for q in door {
+        for q in door.into_iter().step_by(2).take(13) {
             p.push(PointAffordance {
                 normal: [1.0, 0.0, 0.0],
                 ..q
@@ -687,7 +697,7 @@ mod tests {
     }
 
     #[test]
-    fn a_segment_four_times_larger_or_smaller_is_another_part() {
+    fn a_segment_four_times_smaller_or_grown_by_more_than_half_is_another_part() {
         let hinge = Vec3::new(0.5, 0.3, 0.8);
         for with_hinge in [true, false] {
             let [with, without] = door_trackers(hinge, 0.3);
@@ -695,12 +705,17 @@ mod tests {
             let (h, p) = scene(0.1, hinge);
             let door: Vec<PointAffordance> =
                 p.iter().filter(|q| q.instance == 0).copied().collect();
+            // The door's segment with `extra` more points on it (27 at the start).
+            let grown = |extra: usize| {
+                let mut q = p.clone();
+                q.extend(door.iter().cycle().take(extra).copied());
+                q
+            };
+            assert_eq!(door.len(), 27);
             // The whole front merged into the door's segment: five times its points.
-            let mut merged = p.clone();
-            for _ in 0..4 {
-                merged.extend(door.iter().copied());
-            }
-            assert_eq!(t.update(&h, &merged), None, "hinge {with_hinge}");
+            assert_eq!(t.update(&h, &grown(4 * 27)), None, "hinge {with_hinge}");
+            // 41 points: more than 1.5 × 27.
+            assert_eq!(t.update(&h, &grown(14)), None, "hinge {with_hinge}");
             // A sliver of it: a fifth of its points.
             let sliver: Vec<PointAffordance> = p
                 .iter()
@@ -709,12 +724,19 @@ mod tests {
                 .map(|(_, q)| *q)
                 .collect();
             assert_eq!(t.update(&h, &sliver), None, "hinge {with_hinge}");
-            // Four times as many is still the part.
-            let mut grown = p.clone();
-            for _ in 0..3 {
-                grown.extend(door.iter().copied());
-            }
-            assert!(t.update(&h, &grown).is_some(), "hinge {with_hinge}");
+            // 40 points, within 1.5 × 27, and a quarter of them are still the part.
+            assert!(t.update(&h, &grown(13)).is_some(), "hinge {with_hinge}");
+            let quarter: Vec<PointAffordance> = p
+                .iter()
+                .enumerate()
+                .filter(|(k, q)| q.instance != 0 || k % 4 == 0)
+                .map(|(_, q)| *q)
+                .collect();
+            assert!(
+                4 * quarter.iter().filter(|q| q.instance == 0).count() >= 27,
+                "a quarter at least"
+            );
+            assert!(t.update(&h, &quarter).is_some(), "hinge {with_hinge}");
         }
     }
 
@@ -740,26 +762,25 @@ mod tests {
         let (h, p) = scene(0.8, hinge);
         let got = without.update(&h, &p).unwrap();
         assert!((got - 0.8 / 1.2).abs() < 1e-6, "read {got}");
-        // A drawer whose front percentile jumped 0.3 m (a patch in front of it taken in, and
-        // one behind) while its centroid came out 2 cm reads the 2 cm.
-        let (h0, p0) = scene(0.0, hinge);
+        // A drawer whose front percentile jumped 0.3 m (a patch in front of it taken in, one
+        // behind, two of its own points hidden) while its centroid came out 2 cm reads the 2 cm.
+        let drawer_point = |x: f32, y: f32| PointAffordance {
+            position: [x, y, 0.2],
+            normal: [1.0, 0.0, 0.0],
+            instance: 2,
+            ..Default::default()
+        };
+        let (h0, mut p0) = scene(0.0, hinge);
+        p0.extend([drawer_point(0.5, -0.05), drawer_point(0.5, 0.05)]);
         let mut drawer = Tracker::start(&h0, &p0, 2, 1.2, 0.2, 0.25, None).unwrap();
         let (h, mut p) = scene(0.0, hinge);
         for q in p.iter_mut().filter(|q| q.instance == 2) {
             q.position[0] += 0.02;
         }
-        for (x, y) in [(0.8, -0.05), (0.8, 0.05), (0.8, 0.1)].into_iter().chain([
-            (0.24, -0.05),
-            (0.24, 0.05),
-            (0.24, 0.1),
-        ]) {
-            p.push(PointAffordance {
-                position: [x, y, 0.2],
-                normal: [1.0, 0.0, 0.0],
-                instance: 2,
-                ..Default::default()
-            });
-        }
+        // 2 × 0.52 + 3 × 0.8 − 0.32 = 6 × 0.52: the centroid stays 2 cm out.
+        p.extend(
+            [(0.8, -0.05), (0.8, 0.05), (0.8, 0.1), (-0.32, 0.0)].map(|(x, y)| drawer_point(x, y)),
+        );
         let got = drawer.update(&h, &p).unwrap();
         assert!((got - 0.02 / 0.2).abs() < 1e-5, "read {got}");
     }
