@@ -1,10 +1,11 @@
 //! The learned methods of `parta eval --method` (and the random baseline), run in process
-//! ([`crate::inprocess`]) on the objects and with the success definition the scripted expert
-//! is judged by: objects with a task ([`parta_collect::expert::episode_tasks`], read when the
-//! scene first settled), success when a door or drawer of the object is open by at least half
-//! its range at the end of the episode (sim truth, never seen by the policy). A task is a part
-//! the expert can open (a handle, or ajar enough to hook); the learned methods also open parts
-//! that are none, and an open door is an open door: `task_open_at_end` keeps the narrower count.
+//! ([`crate::inprocess`]) on the objects the scripted expert is judged on: objects with a task
+//! ([`parta_collect::expert::episode_tasks`], read when the scene first settled: a part the
+//! expert can open, by a handle or a hook). Success is issue 14's: a door or drawer of the
+//! object open by at least half its range at the end of the episode (sim truth, never seen by
+//! the policy), a task's part or not; the learned methods also open parts the expert does not
+//! try (a closed handle-less flap a push drops), and `task_open_at_end` keeps the narrower
+//! count.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
