@@ -724,6 +724,10 @@ mod tests {
             "{text}"
         );
         assert!(text.trim_end().ends_with("| 1 |"), "{text}");
+        // No episode with a task: a zero rate and the whole interval, not NaN.
+        let none = method_row("test", "all".into(), &of[3..]);
+        assert_eq!((none.episodes, none.opened_without_task), (0, 1));
+        assert_eq!((none.rate, none.interval), (0.0, [0.0, 1.0]));
     }
 
     #[test]
@@ -806,6 +810,8 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let (_, mut base) = launch_document(&root.join("launch/mesh-cabinet.toml"), &[]).unwrap();
         base.sim.object.scale = 0.5;
+        // A base that names an object spec file: a URDF episode must not load it instead.
+        base.sim.object.spec_file = Some("/x/spec.json".into());
         let generated = EvalObject::Generated {
             category: Category::Oven,
             split: Split::Test,
