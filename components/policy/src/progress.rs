@@ -716,22 +716,19 @@ mod tests {
             assert_eq!(t.update(&h, &grown(4 * 27)), None, "hinge {with_hinge}");
             // 41 points: more than 1.5 × 27.
             assert_eq!(t.update(&h, &grown(14)), None, "hinge {with_hinge}");
+            // The scene with every `n`th of the door's points only.
+            let thinned = |n: usize| -> Vec<PointAffordance> {
+                p.iter()
+                    .enumerate()
+                    .filter(|(k, q)| q.instance != 0 || k % n == 0)
+                    .map(|(_, q)| *q)
+                    .collect()
+            };
             // A sliver of it: a fifth of its points.
-            let sliver: Vec<PointAffordance> = p
-                .iter()
-                .enumerate()
-                .filter(|(k, q)| q.instance != 0 || k % 5 == 0)
-                .map(|(_, q)| *q)
-                .collect();
-            assert_eq!(t.update(&h, &sliver), None, "hinge {with_hinge}");
+            assert_eq!(t.update(&h, &thinned(5)), None, "hinge {with_hinge}");
             // 40 points, within 1.5 × 27, and a quarter of them are still the part.
             assert!(t.update(&h, &grown(13)).is_some(), "hinge {with_hinge}");
-            let quarter: Vec<PointAffordance> = p
-                .iter()
-                .enumerate()
-                .filter(|(k, q)| q.instance != 0 || k % 4 == 0)
-                .map(|(_, q)| *q)
-                .collect();
+            let quarter = thinned(4);
             assert!(
                 4 * quarter.iter().filter(|q| q.instance == 0).count() >= 27,
                 "a quarter at least"
