@@ -185,9 +185,10 @@ pub const SWING_TOLERANCE_M: f64 = 0.08;
 pub const HINGE_PLANE_TOLERANCE_M: f64 = 0.03;
 
 /// Most points a re-identified segment may have, as a multiple of the points the part had when
-/// tracking began. With 4×, oven drawers whose segments had grown 2.6–3.6× by taking in the
-/// surfaces around them read as pulled out when they had not moved; 1.5× opens more and agrees
-/// as often or more (docs/benchmarks.md, "Episodes in one process").
+/// tracking began. With 4×, oven drawers whose segments had grown 2.6–3.5× read as pulled out
+/// when they had not moved. With the learned segmentation 1.5× opens as many or more and
+/// agrees as often or more; with the sim's masks, whose drawers show their sides as they come
+/// out, it agrees less (docs/benchmarks.md, "Episodes in one process"; docs/results.md).
 pub const MOST_GROWTH: f64 = 1.5;
 
 /// A door seen in part (the camera sees the far half of a wide-open flap) has its centroid
@@ -337,9 +338,9 @@ impl Tracker {
         }
         // The part seen now has about as many points as when tracking began: a door that
         // swung far shows fewer, but a segment four times smaller is another part (a sliver
-        // of the body taken for a door); one that grew by more than half took in its
-        // neighbours (the whole front, an oven's drawer and door as one), and its front and
-        // centroid moved with what it took in, not with the part.
+        // of the body taken for a door); one that grew by more than half has taken in other
+        // surfaces (the whole front, an oven's drawer and door as one) or shows the part's
+        // sides, and its front and centroid move with more than the part.
         let similar_size = |i: usize| {
             4 * counts[i] >= self.first_points
                 && counts[i] as f64 <= MOST_GROWTH * self.first_points.max(1) as f64
