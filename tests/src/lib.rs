@@ -301,12 +301,13 @@ pub fn absolute_weights(doc: &mut toml::Table) {
     }
 }
 
-/// Makes the policy of a launch document act for 20 steps whatever it perceives: for tests that
-/// watch a running graph (topics, profiles, live viewers) for longer than the main job's
-/// episode, which ends after a step or two once the door is seen open.
-pub fn keep_acting(mut doc: toml::Table) -> toml::Table {
+/// Makes the policy of a launch document act for `steps` steps whatever it perceives: for tests
+/// that watch a running graph (topics, profiles, live viewers) for longer than the main job's
+/// episode, which ends after a step or two once the door is seen open, or that must reach a
+/// given step.
+pub fn keep_acting(mut doc: toml::Table, steps: u32) -> toml::Table {
     let policy = node_settings(&mut doc, "policy");
-    policy.insert("step_budget".into(), 20.into());
+    policy.insert("step_budget".into(), i64::from(steps).into());
     // A fraction no part reaches: perceived success never ends the episode early.
     policy.insert("target_open_fraction".into(), 10.0.into());
     doc

@@ -73,7 +73,9 @@ impl Fault {
 /// perception deadline (a lost frame shows as an abort in seconds, not minutes) and a restart
 /// budget of two.
 fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
-    let mut doc = sim_launch(summary);
+    // The fault lands at step 2, so every run must reach it: a door perceived open at step 1
+    // must not end the episode first.
+    let mut doc = parta_e2e::keep_acting(sim_launch(summary), 3);
     let camera = node_settings(&mut doc, "sim")
         .get_mut("camera")
         .and_then(toml::Value::as_table_mut)
@@ -81,10 +83,6 @@ fn fault_graph(clock: Clock, summary: &Path) -> toml::Table {
     camera.insert("width".into(), 400.into());
     camera.insert("height".into(), 400.into());
     let policy = node_settings(&mut doc, "policy");
-    policy.insert("step_budget".into(), 3.into());
-    // The fault lands at step 2, so every run must reach it: a fraction no part reaches keeps
-    // a door perceived open at step 1 from ending the episode first.
-    policy.insert("target_open_fraction".into(), 10.0.into());
     policy.insert("perception_deadline_s".into(), 15.0.into());
     policy.insert("episode_deadline_s".into(), 150.0.into());
     for node in ["sim", "sensor", "segmenter", "affordance"] {

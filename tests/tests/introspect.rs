@@ -39,7 +39,7 @@ fn topics_nodes_and_profile_see_the_running_main_graph() {
     let summary = parta_e2e::scratch_file("e2e-introspect", "summary.json");
     let launch_file = parta_e2e::write_launch_doc(
         "e2e-introspect",
-        &parta_e2e::keep_acting(parta_e2e::sim_launch(&summary)),
+        &parta_e2e::keep_acting(parta_e2e::sim_launch(&summary), 20),
         "sim.toml",
     );
     let mut graph = Launch::start(&launch_file, &namespace);

@@ -253,7 +253,7 @@ fn a_websocket_client_watches_the_launched_graph_live() {
     let summary = parta_e2e::scratch_file("e2e-live-view", "summary.json");
     let file = parta_e2e::write_launch_doc(
         "e2e-live-view",
-        &parta_e2e::keep_acting(parta_e2e::sim_launch(&summary)),
+        &parta_e2e::keep_acting(parta_e2e::sim_launch(&summary), 20),
         "sim.toml",
     );
     let mut graph = Launch::start_with(&file, &namespace, &["--view", "127.0.0.1:0"]);
