@@ -306,7 +306,16 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
             steps_per_epoch,
             epochs,
             first_epoch,
+            fresh_from_init,
         } => {
+            if !fresh_from_init.is_empty() {
+                bar.suspend(|| {
+                    println!(
+                        "--init: {} start fresh (the init's head options shape them otherwise)",
+                        fresh_from_init.join(", ")
+                    )
+                });
+            }
             bar.set_length((*steps_per_epoch * epochs) as u64);
             bar.set_position((*steps_per_epoch * first_epoch) as u64);
         }

@@ -796,6 +796,30 @@ impl Model {
 
     /// Overwrites this model's weights from a safetensors file, checking names and shapes.
     pub fn load_weights(&self, weights: &Path) -> Result<(), ModelError> {
+        self.load_weights_except(weights, |_| false).map(|_| ())
+    }
+
+    /// Starts training from another run's weights (`parta train --init`): every tensor is
+    /// taken from `weights` except those whose shape the two runs' head options decide — the
+    /// residual's input layer (`residual_from_features`) and the point-level head
+    /// (`point_level_hidden`) — which keep this model's initialisation when the file's differ
+    /// or are absent. A backbone pre-trained on scene-only data (no residual signal there)
+    /// can so start a run whose residual reads the backbone's features. Returns the tensors
+    /// left at initialisation; any other difference is refused as [`Self::load_weights`] does.
+    pub fn load_init_weights(&self, weights: &Path) -> Result<Vec<String>, ModelError> {
+        self.load_weights_except(weights, |name| {
+            name == "res1.weight" || name.starts_with("point_level.")
+        })
+    }
+
+    /// [`Self::load_weights`] where a tensor `optional` names may be missing or shaped
+    /// otherwise in the file (it is then left as it is, and named in the result) and may be
+    /// in the file when the model has none.
+    fn load_weights_except(
+        &self,
+        weights: &Path,
+        optional: impl Fn(&str) -> bool,
+    ) -> Result<Vec<String>, ModelError> {
         let path = weights.to_path_buf();
         if let Err(source) = std::fs::metadata(weights) {
             return Err(ModelError::Io { path, source });
@@ -814,14 +838,20 @@ impl Model {
         )?;
         // Check everything before changing any variable, so a failed load leaves the model as is.
         let vars = self.sorted_vars();
+        let mut kept = Vec::new();
         for (name, var) in &vars {
+            let fits = |t: &Tensor| t.dims() == var.dims() && t.dtype() == DType::F32;
+            if optional(name) && !tensors.get(name).is_some_and(fits) {
+                kept.push(name.clone());
+                continue;
+            }
             let Some(t) = tensors.get(name) else {
                 return Err(ModelError::MissingTensor {
                     path,
                     tensor: name.clone(),
                 });
             };
-            if t.dims() != var.dims() || t.dtype() != DType::F32 {
+            if !fits(t) {
                 return Err(ModelError::TensorMismatch {
                     path,
                     tensor: name.clone(),
@@ -833,7 +863,7 @@ impl Model {
         }
         let mut extra: Vec<&String> = tensors
             .keys()
-            .filter(|k| !vars.iter().any(|(n, _)| n == *k))
+            .filter(|k| !optional(k) && !vars.iter().any(|(n, _)| n == *k))
             .collect();
         extra.sort();
         if let Some(name) = extra.first() {
@@ -843,11 +873,14 @@ impl Model {
             });
         }
         for (name, var) in &vars {
+            if kept.contains(name) {
+                continue;
+            }
             if let Some(t) = tensors.remove(name) {
                 var.set(&t)?;
             }
         }
-        Ok(())
+        Ok(kept)
     }
 }
 

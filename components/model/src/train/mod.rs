@@ -175,6 +175,9 @@ pub enum Progress {
         epochs: usize,
         /// First epoch (> 0 on resume).
         first_epoch: usize,
+        /// Tensors `init` did not give, left at the seed's initialisation
+        /// ([`Model::load_init_weights`]); empty without `init`.
+        fresh_from_init: Vec<String>,
     },
     /// One optimizer step done.
     Step {
@@ -260,9 +263,10 @@ pub fn train(
     }
     let dev = Device::Cpu;
     let model = Model::new(config.model.clone(), &dev, config.seed)?;
-    if let Some(init) = &config.init {
-        model.load_weights(init)?;
-    }
+    let fresh_from_init = match &config.init {
+        Some(init) => model.load_init_weights(init)?,
+        None => Vec::new(),
+    };
     let mut first_epoch = 0;
     if resume {
         let state_path = checkpoint_state_path(out);
@@ -293,6 +297,7 @@ pub fn train(
         steps_per_epoch,
         epochs: config.epochs,
         first_epoch,
+        fresh_from_init,
     });
     let started = Instant::now();
     let mut steps = 0;
@@ -809,6 +814,73 @@ pub(crate) mod tests {
         )
         .expect_err("other sizes");
         assert!(matches!(err, ModelError::TensorMismatch { .. }), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn an_init_with_other_head_options_gives_everything_but_those_heads() {
+        let scenes: Vec<TrainScene> = (0..4).map(toy_scene).collect();
+        let dir =
+            std::env::temp_dir().join(format!("parta-train-init-heads-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        // A scene-only pre-training run: residual from points, a point-level head.
+        let start = Model::new(
+            ModelConfig {
+                point_level_hidden: 4,
+                ..ModelConfig::tiny()
+            },
+            &Device::Cpu,
+            99,
+        )
+        .expect("model");
+        let start_path = dir.join("start.safetensors");
+        start.save(&start_path).expect("save");
+        let model = ModelConfig {
+            residual_from_features: true,
+            ..ModelConfig::tiny()
+        };
+        let config = TrainConfig {
+            model: model.clone(),
+            learning_rate: 0.0,
+            weight_decay: 0.0,
+            max_steps: 1,
+            init: Some(start_path),
+            ..TrainConfig::tiny()
+        };
+        let out = dir.join("out.safetensors");
+        let mut fresh = None;
+        train(&scenes, &config, &out, false, &mut |p| {
+            if let Progress::Start {
+                fresh_from_init, ..
+            } = p
+            {
+                fresh = Some(fresh_from_init.clone());
+            }
+        })
+        .expect("train");
+        assert_eq!(fresh, Some(vec!["res1.weight".to_string()]));
+        let trained = Model::load(&out, &Device::Cpu).expect("load");
+        let seeded = Model::new(model, &Device::Cpu, config.seed).expect("model");
+        let by_name = |m: &Model| -> std::collections::BTreeMap<String, Vec<f32>> {
+            m.sorted_vars()
+                .into_iter()
+                .map(|(n, v)| {
+                    (
+                        n,
+                        v.flatten_all().and_then(|t| t.to_vec1()).expect("values"),
+                    )
+                })
+                .collect()
+        };
+        let (trained, seeded, start) = (by_name(&trained), by_name(&seeded), by_name(&start));
+        for (name, values) in &trained {
+            let want = if name == "res1.weight" {
+                &seeded[name]
+            } else {
+                &start[name]
+            };
+            assert_eq!(values, want, "{name}");
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 
