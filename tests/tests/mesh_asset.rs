@@ -64,9 +64,15 @@ fn the_launched_graph_runs_an_episode_on_a_mesh_asset() {
             .unwrap_or_else(|e| panic!("no policy summary: {e}\n{transcript}")),
     )
     .expect("summary JSON");
-    assert_eq!(summary["steps"], 2, "{summary}");
+    // One step when the first one opens a part, else the whole budget.
+    let steps = summary["steps"].as_u64().expect("steps");
+    assert!((1..=2).contains(&steps), "{summary}");
     let records = summary["step_records"].as_array().expect("step records");
-    assert_eq!(records.len(), 2, "{summary}");
+    assert_eq!(records.len() as u64, steps, "{summary}");
+    assert!(
+        steps == 2 || summary["success"] == true,
+        "an episode that stopped early was a perceived success: {summary}"
+    );
     println!(
         "mesh asset: launcher exit {exit:?}, {} ({}), progress {}",
         summary["outcome"], summary["reason"], summary["progress"]

@@ -29,6 +29,8 @@ fn every_shipped_weights_file_loads_and_scores_every_point() {
         "parta-small",
         "parta-feature-residual",
         "parta-open-mixed",
+        "parta-scenes",
+        "parta-affordance",
         "m-where2act",
     ] {
         assert!(names.iter().any(|n| n == shipped), "{shipped} in {names:?}");
