@@ -277,19 +277,16 @@ mod motion {
         let mut start = 0;
         for i in 1..s.len() {
             let (a, b) = (&s[i - 1].setpoint, &s[i].setpoint);
+            // The generator publishes exactly zero velocities at rest, and a motion's first
+            // setpoint has j·dt²/2 > 0: a pose that changes between two setpoints at rest is
+            // a jump, whatever its size. (A size threshold of j·dt³ over the pair's own dt
+            // can let a small resync through where due times are uneven, and the divided
+            // differences around it read a jerk far over the limit: the realtime sim-SIGSTOP
+            // row failed so once, at rest, j −4 211 m/s³, 2026-12-24.)
             if at_rest(a) && at_rest(b) && (a.pose != b.pose) {
-                let dt = time(&s[i]) - time(&s[i - 1]);
-                let moved = (0..3)
-                    .map(|k| (b.pose.position[k] - a.pose.position[k]).abs())
-                    .fold(0.0, f64::max);
-                // A motion from rest moves by at most j·dt³/6 in its first cycle.
-                if moved > c.linear.max_jerk * dt.powi(3)
-                    || a.pose.orientation != b.pose.orientation
-                {
-                    v.resyncs += 1;
-                    segments.push(&s[start..i]);
-                    start = i;
-                }
+                v.resyncs += 1;
+                segments.push(&s[start..i]);
+                start = i;
             }
         }
         segments.push(&s[start..]);
