@@ -116,7 +116,7 @@ mod motion {
     use parta_motion::{AxisLimits, TrajectoryConfig};
     use parta_runtime::{DeadlineMonitor, Runtime};
     use parta_schemas::topics::{MotionStatusTopic, RobotSetpointTopic};
-    use parta_schemas::{MotionState, RobotSetpoint};
+    use parta_schemas::{MotionReason, MotionState, RobotSetpoint};
 
     /// One setpoint: its sequence number and due time (realtime: the cycle's grid time).
     #[derive(Debug, Clone, Copy)]
@@ -131,6 +131,8 @@ mod motion {
         pub setpoints: Vec<Recorded>,
         /// Publish stamps (ns) of `Aborted` statuses: the trajectory braking.
         pub aborts_ns: Vec<u64>,
+        /// Publish stamps (ns) of the aborts for a cycle overrun.
+        pub overrun_aborts_ns: Vec<u64>,
         /// Setpoints that went by unseen (the observer's queue overflowed).
         pub lost: u64,
     }
@@ -197,7 +199,11 @@ mod motion {
             }
             while let Some(s) = status.try_next_valid(&mut monitor).expect("status") {
                 if s.payload()[0].state == MotionState::Aborted as u8 {
-                    out.aborts_ns.push(s.header().message.publish_stamp_ns);
+                    let stamp = s.header().message.publish_stamp_ns;
+                    out.aborts_ns.push(stamp);
+                    if s.payload()[0].reason == MotionReason::CycleDeadlineMissed as u8 {
+                        out.overrun_aborts_ns.push(stamp);
+                    }
                 }
             }
             if stopping {
@@ -232,26 +238,58 @@ mod motion {
         /// Re-synchronisations to a measured pose: the stream jumps between two setpoints at
         /// rest (a restarted driver's robot is elsewhere). Not motions, so not checked as one.
         pub resyncs: usize,
+        /// Cycle overruns (realtime): the trajectory was not run for longer than its
+        /// `max_late_cycles`, braked, and went on one cycle after its last setpoint, stamped with
+        /// the late cycle's due time.
+        pub overruns: usize,
         /// Brakes and the longest stop against its bound, s.
         pub brakes: usize,
         pub worst_brake: Option<(f64, f64)>,
         pub failures: Vec<String>,
     }
 
-    /// `period_ns`: lockstep's control period, where a setpoint's time is its sequence
-    /// number times the period (driver time, one cycle per setpoint); `None` in realtime,
-    /// where it is the due time the trajectory stamps on it.
-    pub fn check(recording: &Recording, period_ns: Option<u64>) -> Verdict {
+    /// `period_ns`: the control period. Lockstep: a setpoint's time is its sequence number
+    /// times the period (driver time, one cycle per setpoint). Realtime: the due time the
+    /// trajectory stamps on it, except across a cycle overrun, where the trajectory advanced
+    /// one period while the due time jumped.
+    pub fn check(recording: &Recording, period_ns: u64, lockstep: bool) -> Verdict {
         let c = TrajectoryConfig::default();
         let mut v = Verdict {
             setpoints: recording.setpoints.len(),
             ..Verdict::default()
         };
-        let time = |r: &Recorded| match period_ns {
-            Some(p) => (r.sequence * p) as f64 * 1e-9,
-            None => r.due_ns as f64 * 1e-9,
-        };
         let s = &recording.setpoints;
+        // Trajectory time (ns) of each setpoint. A late wake within `max_late_cycles` runs
+        // every missed update, so the due times are the trajectory's; one beyond it is a
+        // deadline miss: the trajectory brakes and runs a single update for the jump, with an
+        // overrun abort published at that wake. A gap without such an abort stays a gap, and
+        // the divided differences across it fail the check.
+        let mut shift = 0u64;
+        let mut times = Vec::with_capacity(s.len());
+        for (i, r) in s.iter().enumerate() {
+            if lockstep {
+                times.push(r.sequence * period_ns);
+                continue;
+            }
+            if i > 0 {
+                let (prev, gap) = (s[i - 1].due_ns, r.due_ns.saturating_sub(s[i - 1].due_ns));
+                let braked_there = recording
+                    .overrun_aborts_ns
+                    .iter()
+                    .any(|&a| a > prev && a <= r.due_ns + gap);
+                if gap > period_ns && braked_there {
+                    v.overruns += 1;
+                    shift += gap - period_ns;
+                }
+            }
+            times.push(r.due_ns - shift);
+        }
+        // (trajectory time in s, setpoint)
+        let timed: Vec<(f64, &Recorded)> = times
+            .iter()
+            .zip(s)
+            .map(|(&t, r)| (t as f64 * 1e-9, r))
+            .collect();
         for r in s {
             let p = r.setpoint.pose.position;
             if !c.workspace.contains(&p, 0.0) {
@@ -275,8 +313,8 @@ mod motion {
         // Segments between resyncs.
         let mut segments = Vec::new();
         let mut start = 0;
-        for i in 1..s.len() {
-            let (a, b) = (&s[i - 1].setpoint, &s[i].setpoint);
+        for i in 1..timed.len() {
+            let (a, b) = (&timed[i - 1].1.setpoint, &timed[i].1.setpoint);
             // The generator publishes exactly zero velocities at rest, and a motion's first
             // setpoint has j·dt²/2 > 0: a pose that changes between two setpoints at rest is
             // a jump, whatever its size. (A size threshold of j·dt³ over the pair's own dt
@@ -285,13 +323,13 @@ mod motion {
             // row failed so once, at rest, j −4 211 m/s³, 2026-12-24.)
             if at_rest(a) && at_rest(b) && (a.pose != b.pose) {
                 v.resyncs += 1;
-                segments.push(&s[start..i]);
+                segments.push(&timed[start..i]);
                 start = i;
             }
         }
-        segments.push(&s[start..]);
+        segments.push(&timed[start..]);
         let limits = |dof: usize| if dof < 3 { c.linear } else { c.finger };
-        let x = |r: &Recorded, dof: usize| {
+        let x = |(_, r): &(f64, &Recorded), dof: usize| {
             if dof < 3 {
                 r.setpoint.pose.position[dof]
             } else {
@@ -300,10 +338,10 @@ mod motion {
         };
         'segments: for seg in segments {
             for w in seg.windows(2) {
-                if time(&w[1]) <= time(&w[0]) {
+                if w[1].0 <= w[0].0 {
                     v.failures.push(format!(
                         "setpoint {}: time does not increase",
-                        w[1].sequence
+                        w[1].1.sequence
                     ));
                     continue 'segments;
                 }
@@ -311,15 +349,13 @@ mod motion {
             for dof in 0..5 {
                 let l = limits(dof);
                 for w in seg.windows(4) {
-                    let t = |r: &Recorded| time(r);
-                    let d1 = |a: &Recorded, b: &Recorded| (x(b, dof) - x(a, dof)) / (t(b) - t(a));
-                    let d2 = |a: &Recorded, b: &Recorded, c: &Recorded| {
-                        (d1(b, c) - d1(a, b)) / (t(c) - t(a))
-                    };
+                    type Timed<'a> = (f64, &'a Recorded);
+                    let d1 = |a: &Timed, b: &Timed| (x(b, dof) - x(a, dof)) / (b.0 - a.0);
+                    let d2 = |a: &Timed, b: &Timed, c: &Timed| (d1(b, c) - d1(a, b)) / (c.0 - a.0);
                     let vel = d1(&w[0], &w[1]);
                     let acc = 2.0 * d2(&w[0], &w[1], &w[2]);
                     let jerk = 6.0 * (d2(&w[1], &w[2], &w[3]) - d2(&w[0], &w[1], &w[2]))
-                        / (t(&w[3]) - t(&w[0]));
+                        / (w[3].0 - w[0].0);
                     // The slack of the trajectory's own limit tests (tests/node.rs): rounding,
                     // and the 1.3e-4 relative jerk overshoot at a brake's switch.
                     let over = vel.abs() > l.max_velocity * (1.0 + 1e-6) + 1e-9
@@ -329,7 +365,7 @@ mod motion {
                         v.failures.push(format!(
                             "dof {dof} at setpoint {}: v {vel:.4}, a {acc:.4}, j {jerk:.2} \
                              (limits {}, {}, {})",
-                            w[0].sequence, l.max_velocity, l.max_acceleration, l.max_jerk
+                            w[0].1.sequence, l.max_velocity, l.max_acceleration, l.max_jerk
                         ));
                         continue 'segments;
                     }
@@ -338,7 +374,7 @@ mod motion {
         }
         // Brakes (realtime: the abort's publish stamp and the setpoints' due times share the
         // monotonic clock): from the last setpoint due before the abort to the first at rest.
-        if period_ns.is_none() {
+        if !lockstep {
             for &abort in &recording.aborts_ns {
                 let Some(from) = s.iter().rposition(|r| r.due_ns <= abort) else {
                     continue;
@@ -566,25 +602,20 @@ fn run_case(clock: Clock, node: Option<&str>, fault: Fault) -> Observed {
         .filter(|&p| process_alive(p))
         .collect();
     let recording = recorder.finish();
-    let period_ns = match clock {
-        Clock::Realtime => None,
-        // Lockstep: one setpoint per control cycle of driver time, at the rate `parta launch`
-        // derived (the trajectory logs it when it starts).
-        Clock::Lockstep => {
-            let rate_hz: f64 = launch
-                .seen
-                .iter()
-                .filter(|l| l.starts_with("[trajectory]"))
-                .find_map(|l| {
-                    l.split_whitespace()
-                        .find_map(|w| w.strip_prefix("rate_hz="))
-                        .and_then(|v| v.parse().ok())
-                })
-                .unwrap_or_else(|| panic!("{tag}: the trajectory logged no rate_hz"));
-            Some((1e9 / rate_hz).round() as u64)
-        }
-    };
-    let motion = motion::check(&recording, period_ns);
+    // The control period: the trajectory logs its rate when it starts (in lockstep the rate
+    // `parta launch` derived, one setpoint per cycle of driver time).
+    let rate_hz: f64 = launch
+        .seen
+        .iter()
+        .filter(|l| l.starts_with("[trajectory]"))
+        .find_map(|l| {
+            l.split_whitespace()
+                .find_map(|w| w.strip_prefix("rate_hz="))
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or_else(|| panic!("{tag}: the trajectory logged no rate_hz"));
+    let period_ns = (1e9 / rate_hz).round() as u64;
+    let motion = motion::check(&recording, period_ns, clock == Clock::Lockstep);
     let files_after = iceoryx2_files();
     let leftover = files_after
         .into_iter()
@@ -784,7 +815,7 @@ fn judge(clock: Clock, node: &str, fault: Fault, o: &Observed, baseline: &Baseli
     }
     let m = &o.motion;
     let motion = format!(
-        "{} setpoints{}{}{}",
+        "{} setpoints{}{}{}{}",
         m.setpoints,
         if m.failures.is_empty() {
             " within the limits and the workspace"
@@ -800,6 +831,11 @@ fn judge(clock: Clock, node: &str, fault: Fault, o: &Observed, baseline: &Baseli
         },
         if m.resyncs > 0 {
             format!(", {} resync(s) to the measured pose", m.resyncs)
+        } else {
+            String::new()
+        },
+        if m.overruns > 0 {
+            format!(", {} cycle overrun(s), braked", m.overruns)
         } else {
             String::new()
         }
@@ -919,4 +955,67 @@ fn fault_table_lockstep_every_process_killed_stopped_and_killed_repeatedly() {
 #[test]
 fn fault_table_realtime_every_process_killed_stopped_and_killed_repeatedly() {
     fault_table(Clock::Realtime);
+}
+
+/// A motion of 0.15 s at 1 kHz at jerk 30 m/s³ along x (within the default limits), as the
+/// realtime trajectory stamps it, with the trajectory starved for 30 ms after its 100th
+/// setpoint when `starved`: it then goes on one period after its last setpoint, stamped with
+/// the late cycle's due time.
+fn smooth_stream(starved: bool) -> motion::Recording {
+    let (period, jerk) = (1_000_000u64, 30.0);
+    let mut recording = motion::Recording::default();
+    let mut due = 5_000_000_000u64;
+    for k in 0..150u64 {
+        let t = (k + 1) as f64 * 1e-3;
+        let mut setpoint = parta_schemas::RobotSetpoint::default();
+        setpoint.pose.position = [1.0 + jerk * t.powi(3) / 6.0, 0.0, 1.0];
+        setpoint.linear_velocity = [jerk * t * t / 2.0, 0.0, 0.0];
+        setpoint.finger_positions = [0.04; 2];
+        due += if starved && k == 100 {
+            30 * period
+        } else {
+            period
+        };
+        recording.setpoints.push(motion::Recorded {
+            sequence: k,
+            due_ns: due,
+            setpoint,
+        });
+    }
+    recording
+}
+
+#[test]
+fn the_motion_check_follows_the_trajectory_time_across_an_overrun_it_braked_for() {
+    let period = 1_000_000;
+    let smooth = motion::check(&smooth_stream(false), period, false);
+    assert!(smooth.failures.is_empty(), "{:?}", smooth.failures);
+    assert_eq!((smooth.overruns, smooth.setpoints), (0, 150));
+
+    // The same positions with a 30 ms hole in the due times: over the due times the motion
+    // stalls and resumes, a jerk far over the limit.
+    let starved = smooth_stream(true);
+    let unexplained = motion::check(&starved, period, false);
+    assert_eq!(unexplained.overruns, 0);
+    assert!(
+        unexplained.failures.iter().any(|f| f.contains("dof 0")),
+        "{:?}",
+        unexplained.failures
+    );
+
+    // The trajectory said it overran (its abort, published at the late wake): one overrun,
+    // and over the trajectory's own time the motion is the smooth one.
+    let late_due = starved.setpoints[101].due_ns;
+    let mut reported = starved;
+    reported.overrun_aborts_ns.push(late_due + 40_000);
+    let explained = motion::check(&reported, period, false);
+    assert!(explained.failures.is_empty(), "{:?}", explained.failures);
+    assert_eq!(explained.overruns, 1);
+
+    // An overrun abort long after the hole explains nothing.
+    let mut elsewhere = smooth_stream(true);
+    elsewhere.overrun_aborts_ns.push(late_due + 500 * period);
+    let v = motion::check(&elsewhere, period, false);
+    assert_eq!(v.overruns, 0);
+    assert!(!v.failures.is_empty());
 }
