@@ -360,6 +360,17 @@ pub fn informed(
     points: &[PointAffordance],
     s: &PolicySettings,
 ) -> Result<Choice, Refusal> {
+    informed_hooking(choice, header, points, s, s.hook_handleless_parts)
+}
+
+/// [`informed`], hooking handle-less parts only where `hook` says so.
+fn informed_hooking(
+    choice: Choice,
+    header: &AffordanceHeader,
+    points: &[PointAffordance],
+    s: &PolicySettings,
+    hook: bool,
+) -> Result<Choice, Refusal> {
     let mut out = choice;
     let a = &mut out.action;
     let Some(opening) = target_instance(header, points, choice.instance)
@@ -377,7 +388,7 @@ pub fn informed(
         "opening estimate"
     );
     let handle = is_handle(choice.class);
-    if s.hook_handleless_parts
+    if hook
         && !handle
         && opening.instance == choice.instance
         && !has_handle(header, points, choice.instance)
@@ -559,18 +570,43 @@ pub fn next_candidate(
                 choice.action.primitive = Primitive::Pull;
             }
             match informed(choice, header, points, s) {
-                Ok(acted) if acted.action.hook => {
+                Ok(acted)
+                    if acted.action.hook
+                        && !avoid
+                            .iter()
+                            .any(|q| (q - acted.action.point).norm() < MIN_CANDIDATE_SPACING_M) =>
+                {
                     // Every candidate of the part leads to this one hook: it is one try.
                     for c in ranked.iter().filter(|c| c.instance == choice.instance) {
                         tried.extend([c.point_index, c.point_index | PULL_FALLBACK_KEY]);
                     }
-                    if avoid
-                        .iter()
-                        .any(|q| (q - acted.action.point).norm() < MIN_CANDIDATE_SPACING_M)
-                    {
-                        continue;
-                    }
                     acted
+                }
+                Ok(acted) if acted.action.hook => {
+                    // The hook was tried before and the part did not move: its candidates go
+                    // on as they would unhooked (a refused push as a pull at its point), so a
+                    // part whose handle perception missed still gets its grasps and pulls.
+                    let unhooked =
+                        informed_hooking(choice, header, points, s, false).or_else(|_| {
+                            let mut pull = choice;
+                            pull.action.primitive = Primitive::Pull;
+                            informed_hooking(pull, header, points, s, false)
+                        });
+                    match unhooked {
+                        Ok(c)
+                            if avoid
+                                .iter()
+                                .any(|q| (q - c.action.point).norm() < MIN_CANDIDATE_SPACING_M) =>
+                        {
+                            continue;
+                        }
+                        Ok(c) => c,
+                        Err(e) => {
+                            unplannable += 1;
+                            info!(point = choice.point_index, "passing over a candidate: {e}");
+                            continue;
+                        }
+                    }
                 }
                 Ok(choice) => choice,
                 Err(e) => {
@@ -1150,8 +1186,24 @@ mod tests {
         // One try for the part: its other candidates all led here.
         let err = next_candidate(&s, &h, &points, &mut tried, &[]).unwrap_err();
         assert!(err.contains("no candidate left"), "{err}");
-        // Acted on before without progress: not again.
-        let err = next_candidate(&s, &h, &points, &mut Vec::new(), &[a.point]).unwrap_err();
+        // Hooked before without progress: not again; the part's candidates come back
+        // unhooked, the refused pushes as pulls on its face, until they too are spent.
+        let mut tried = Vec::new();
+        let mut avoid = vec![a.point];
+        let unhooked = next_candidate(&s, &h, &points, &mut tried, &avoid).unwrap();
+        assert!(!unhooked.action.hook, "{unhooked:?}");
+        assert_eq!(unhooked.action.primitive, Primitive::Pull);
+        assert_eq!(unhooked.instance, c.instance);
+        assert!((unhooked.action.point - a.point).norm() > MIN_CANDIDATE_SPACING_M);
+        avoid.push(unhooked.action.point);
+        let mut more = 1;
+        while let Ok(next) = next_candidate(&s, &h, &points, &mut tried, &avoid) {
+            assert!(!next.action.hook, "{next:?}");
+            avoid.push(next.action.point);
+            more += 1;
+        }
+        assert!(more > 1, "the part's other candidates, one after another");
+        let err = next_candidate(&s, &h, &points, &mut Vec::new(), &avoid).unwrap_err();
         assert!(err.contains("no candidate left"), "{err}");
         // Not asked to hook: the door's refused pushes come back as pulls on its face.
         let c = next_candidate(&informed_settings(), &h, &points, &mut Vec::new(), &[]).unwrap();
