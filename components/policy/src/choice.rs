@@ -496,7 +496,8 @@ pub fn has_handle(header: &AffordanceHeader, points: &[PointAffordance], part: u
 /// once more as a pull at its point; candidates within [`MIN_CANDIDATE_SPACING_M`] of a point
 /// in `avoid` (acted on before without progress) are passed over; a hook stands for every
 /// candidate of its part (it is one try, and passed over too when its own point is in
-/// `avoid`). The error says why none is left.
+/// `avoid`), and once every other candidate is spent the candidates of a part whose hook is
+/// in `avoid` come back unhooked. The error says why none is left.
 pub fn next_candidate(
     s: &PolicySettings,
     header: &AffordanceHeader,
@@ -529,28 +530,56 @@ pub fn next_candidate(
         .count();
     // First every candidate as proposed (informed: bounded, refused ones passed over), then,
     // informed, each refused push again as a pull at its point (keyed apart in `tried`): the
-    // network chose the place, only the primitive could not open the part there.
-    let proposed = ranked.iter().map(|c| (c.point_index, *c, false));
+    // network chose the place, only the primitive could not open the part there. Last, the
+    // candidates of parts whose hook was tried without progress, unhooked (see
+    // [`Pass::Unhooked`]).
+    let proposed = ranked.iter().map(|c| (c.point_index, *c, Pass::Proposed));
     let fallback = ranked
         .iter()
         .filter(|_| s.informed_actions)
-        .map(|c| (c.point_index | PULL_FALLBACK_KEY, *c, true));
+        .map(|c| (c.point_index | PULL_FALLBACK_KEY, *c, Pass::PullFallback));
+    let unhooked = ranked
+        .iter()
+        .filter(|_| s.informed_actions && s.hook_handleless_parts)
+        .map(|c| (c.point_index | UNHOOKED_KEY, *c, Pass::Unhooked));
+    let avoided = |p: &Vec3| {
+        avoid
+            .iter()
+            .any(|q| (q - p).norm() < MIN_CANDIDATE_SPACING_M)
+    };
     let mut unplannable = 0;
-    for (key, choice, as_pull) in proposed.chain(fallback) {
+    for (key, choice, pass) in proposed.chain(fallback).chain(unhooked) {
         if tried.contains(&key) {
             continue;
         }
-        if s.informed_actions
-            && avoid
-                .iter()
-                .any(|q| (q - choice.action.point).norm() < MIN_CANDIDATE_SPACING_M)
-        {
+        if s.informed_actions && avoided(&choice.action.point) {
             continue;
         }
         let choice = if !s.informed_actions {
             tried.push(key);
             choice
+        } else if pass == Pass::Unhooked {
+            match informed(choice, header, points, s) {
+                Ok(hooked) if hooked.action.hook && avoided(&hooked.action.point) => {}
+                _ => continue,
+            }
+            tried.push(key);
+            let unhooked = informed_hooking(choice, header, points, s, false).or_else(|_| {
+                let mut pull = choice;
+                pull.action.primitive = Primitive::Pull;
+                informed_hooking(pull, header, points, s, false)
+            });
+            match unhooked {
+                Ok(c) if avoided(&c.action.point) => continue,
+                Ok(c) => c,
+                Err(e) => {
+                    unplannable += 1;
+                    info!(point = choice.point_index, "passing over a candidate: {e}");
+                    continue;
+                }
+            }
         } else {
+            let as_pull = pass == Pass::PullFallback;
             let refused = informed(choice, header, points, s).err();
             if as_pull != refused.is_some() {
                 // The proposal pass does not act on refused ones, the fallback only on them.
@@ -570,43 +599,15 @@ pub fn next_candidate(
                 choice.action.primitive = Primitive::Pull;
             }
             match informed(choice, header, points, s) {
-                Ok(acted)
-                    if acted.action.hook
-                        && !avoid
-                            .iter()
-                            .any(|q| (q - acted.action.point).norm() < MIN_CANDIDATE_SPACING_M) =>
-                {
+                Ok(acted) if acted.action.hook => {
                     // Every candidate of the part leads to this one hook: it is one try.
                     for c in ranked.iter().filter(|c| c.instance == choice.instance) {
                         tried.extend([c.point_index, c.point_index | PULL_FALLBACK_KEY]);
                     }
-                    acted
-                }
-                Ok(acted) if acted.action.hook => {
-                    // The hook was tried before and the part did not move: its candidates go
-                    // on as they would unhooked (a refused push as a pull at its point), so a
-                    // part whose handle perception missed still gets its grasps and pulls.
-                    let unhooked =
-                        informed_hooking(choice, header, points, s, false).or_else(|_| {
-                            let mut pull = choice;
-                            pull.action.primitive = Primitive::Pull;
-                            informed_hooking(pull, header, points, s, false)
-                        });
-                    match unhooked {
-                        Ok(c)
-                            if avoid
-                                .iter()
-                                .any(|q| (q - c.action.point).norm() < MIN_CANDIDATE_SPACING_M) =>
-                        {
-                            continue;
-                        }
-                        Ok(c) => c,
-                        Err(e) => {
-                            unplannable += 1;
-                            info!(point = choice.point_index, "passing over a candidate: {e}");
-                            continue;
-                        }
+                    if avoided(&acted.action.point) {
+                        continue;
                     }
+                    acted
                 }
                 Ok(choice) => choice,
                 Err(e) => {
@@ -627,7 +628,7 @@ pub fn next_candidate(
                     direction = ?a.direction.as_slice(),
                     path = ?a.path,
                     hook = a.hook,
-                    fallback = as_pull,
+                    pass = ?pass,
                     "candidate"
                 );
                 return Ok(choice);
@@ -651,6 +652,22 @@ pub fn next_candidate(
 
 /// Marks a refused push tried again as a pull in `tried` (payload indices stay far below).
 pub const PULL_FALLBACK_KEY: u32 = 1 << 31;
+/// Marks a candidate offered unhooked in `tried`.
+pub const UNHOOKED_KEY: u32 = 1 << 30;
+
+/// The passes of [`next_candidate`] over one message's ranking.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    /// Each candidate as the network proposed it, bounded by [`informed`].
+    Proposed,
+    /// Each push [`informed`] refused, as a pull at its point.
+    PullFallback,
+    /// Each candidate of a part whose hook was acted on before without progress (its point
+    /// in `avoid`), bounded as without hooking (a refused push as a pull): a part whose
+    /// handle perception missed still gets its grasps and pulls, once the other parts have
+    /// had their turn.
+    Unhooked,
+}
 
 #[cfg(test)]
 mod tests {
@@ -1209,6 +1226,53 @@ mod tests {
         let c = next_candidate(&informed_settings(), &h, &points, &mut Vec::new(), &[]).unwrap();
         assert!(!c.action.hook);
         assert_eq!(c.action.primitive, Primitive::Pull);
+    }
+
+    #[test]
+    fn a_part_whose_hook_failed_comes_back_unhooked_after_the_other_parts() {
+        let (mut h, mut points) = ajar_handleless_door();
+        // A drawer (no handle either) in the same front below the door, scored lower.
+        let mut drawer_best = None;
+        for (k, p) in points.iter_mut().enumerate() {
+            if p.instance == -1 && p.position[1].abs() < 0.2 && p.position[2] < 0.29 {
+                p.instance = 1;
+                p.direction = [-1.0, 0.0, 0.0];
+                p.primitive = Primitive::Push as u8;
+                p.score = 0.4;
+                drawer_best.get_or_insert(k as u32);
+            }
+        }
+        let door = h.parts[0];
+        h = header(&[
+            door,
+            part(
+                1,
+                PartClass::SliderDrawer,
+                0.4,
+                drawer_best.expect("drawer points"),
+            ),
+        ]);
+        let s = hooking();
+        let hook = next_candidate(&s, &h, &points, &mut Vec::new(), &[]).unwrap();
+        assert!(hook.action.hook && hook.instance == 0, "{hook:?}");
+        // The hook moved nothing: the drawer has its turn (its own hook) first, then the
+        // door's candidates come back unhooked, and the drawer's after them.
+        let mut avoid = vec![hook.action.point];
+        let (mut tried, mut order) = (Vec::new(), Vec::new());
+        while let Ok(c) = next_candidate(&s, &h, &points, &mut tried, &avoid) {
+            avoid.push(c.action.point);
+            order.push((c.instance, c.action.hook));
+        }
+        assert_eq!(order.first(), Some(&(1, true)), "{order:?}");
+        let door_again = order
+            .iter()
+            .position(|&(i, _)| i == 0)
+            .expect("the door comes back");
+        assert!(
+            order[door_again..].iter().all(|&(_, hook)| !hook),
+            "{order:?}"
+        );
+        assert!(order.len() > door_again + 1, "{order:?}");
     }
 
     #[test]
