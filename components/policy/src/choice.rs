@@ -569,15 +569,11 @@ pub fn next_candidate(
                 pull.action.primitive = Primitive::Pull;
                 informed_hooking(pull, header, points, s, false)
             });
-            match unhooked {
-                Ok(c) if avoided(&c.action.point) => continue,
-                Ok(c) => c,
-                Err(e) => {
-                    unplannable += 1;
-                    info!(point = choice.point_index, "passing over a candidate: {e}");
-                    continue;
-                }
-            }
+            // Only a push is ever refused, so the pull is there.
+            let Ok(unhooked) = unhooked else {
+                continue;
+            };
+            unhooked
         } else {
             let as_pull = pass == Pass::PullFallback;
             let refused = informed(choice, header, points, s).err();
@@ -1222,10 +1218,30 @@ mod tests {
         assert!(more > 1, "the part's other candidates, one after another");
         let err = next_candidate(&s, &h, &points, &mut Vec::new(), &avoid).unwrap_err();
         assert!(err.contains("no candidate left"), "{err}");
-        // Not asked to hook: the door's refused pushes come back as pulls on its face.
-        let c = next_candidate(&informed_settings(), &h, &points, &mut Vec::new(), &[]).unwrap();
-        assert!(!c.action.hook);
-        assert_eq!(c.action.primitive, Primitive::Pull);
+        // Not asked to hook: the door's refused pushes come back as pulls on its face, each
+        // once.
+        let mut tried = Vec::new();
+        let mut pulled = Vec::new();
+        while let Ok(c) = next_candidate(&informed_settings(), &h, &points, &mut tried, &[]) {
+            assert!(!c.action.hook);
+            assert_eq!(c.action.primitive, Primitive::Pull);
+            assert!(!pulled.contains(&c.point_index), "{c:?} again");
+            pulled.push(c.point_index);
+        }
+        assert!(pulled.len() > 1, "{pulled:?}");
+        // The policy as written never hooks, asked to or not, and offers each candidate once.
+        let raw = PolicySettings {
+            hook_handleless_parts: true,
+            ..PolicySettings::default()
+        };
+        let mut tried = Vec::new();
+        let mut offered = Vec::new();
+        while let Ok(c) = next_candidate(&raw, &h, &points, &mut tried, &[a.point]) {
+            assert!(!c.action.hook);
+            assert!(!offered.contains(&c.point_index), "{c:?} again");
+            offered.push(c.point_index);
+        }
+        assert!(!offered.is_empty());
     }
 
     #[test]
