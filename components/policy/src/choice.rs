@@ -1272,7 +1272,7 @@ mod tests {
         let hook = next_candidate(&s, &h, &points, &mut Vec::new(), &[]).unwrap();
         assert!(hook.action.hook && hook.instance == 0, "{hook:?}");
         // The hook moved nothing: the drawer has its turn (its own hook) first, then the
-        // door's candidates come back unhooked, and the drawer's after them.
+        // door's candidates come back unhooked, more than one.
         let mut avoid = vec![hook.action.point];
         let (mut tried, mut order) = (Vec::new(), Vec::new());
         while let Ok(c) = next_candidate(&s, &h, &points, &mut tried, &avoid) {
