@@ -63,6 +63,10 @@ pub struct TrainArgs {
     /// over the whole cloud does, instead of the cloud's points (overrides the preset).
     #[arg(long)]
     pub residual_from_features: Option<bool>,
+    /// Range of the augmentation's uniform scale about the cloud's centroid, `LO,HI`
+    /// (log-uniform; no preset scales: `1,1`).
+    #[arg(long, value_parser = parse_scale_range, value_name = "LO,HI")]
+    pub augment_scale: Option<[f32; 2]>,
     /// Also write the final report (losses, validation metrics) as JSON here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -251,8 +255,25 @@ fn losses_text(l: &parta_model::train::Losses) -> String {
     text + ")"
 }
 
-/// `parta train`.
-pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
+/// `LO,HI`: two positive factors, `LO ≤ HI`.
+fn parse_scale_range(text: &str) -> Result<[f32; 2], String> {
+    let values: Vec<&str> = text.split(',').map(str::trim).collect();
+    let [lo, hi] = values[..] else {
+        return Err(format!("{text:?}: want two factors, LO,HI"));
+    };
+    let factor = |v: &str| {
+        v.parse::<f32>()
+            .map_err(|e| format!("{text:?}: {v:?} is not a number ({e})"))
+    };
+    let (lo, hi) = (factor(lo)?, factor(hi)?);
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+        return Err(format!("{text:?}: want positive factors with LO ≤ HI"));
+    }
+    Ok([lo, hi])
+}
+
+/// The training settings `args` ask for: the preset's, with the flags' overrides.
+fn train_config(args: &TrainArgs) -> TrainConfig {
     let mut config = match args.preset {
         TrainPreset::Tiny => TrainConfig::tiny(),
         TrainPreset::Small => TrainConfig::small(),
@@ -262,6 +283,9 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
     config.init = args.init.clone();
     if let Some(on) = args.residual_from_features {
         config.model.residual_from_features = on;
+    }
+    if let Some(range) = args.augment_scale {
+        config.augment_scale = range;
     }
     if let Some(m) = args.max_steps {
         config.max_steps = m;
@@ -275,6 +299,12 @@ pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
     if let Some(t) = args.time_budget_s {
         config.time_budget_s = t;
     }
+    config
+}
+
+/// `parta train`.
+pub fn run_train(args: TrainArgs) -> Result<ExitCode> {
+    let config = train_config(&args);
     let mut scenes = Vec::new();
     for (d, dir) in args.data.iter().enumerate() {
         // Scene indices restart in every dataset; keep them unique (kNN cache, reports).
@@ -422,4 +452,42 @@ pub(crate) fn synthetic_scene() -> Result<TrainScene> {
         normals: cloud.iter().map(|p| p.normal).collect(),
         ..Default::default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Train {
+        #[command(flatten)]
+        args: TrainArgs,
+    }
+
+    fn config_of(flags: &[&str]) -> Result<TrainConfig, clap::Error> {
+        let argv = ["train", "--data", "d", "--out", "w.safetensors"];
+        Train::try_parse_from(argv.iter().chain(flags)).map(|t| train_config(&t.args))
+    }
+
+    #[test]
+    fn no_preset_scales_and_the_flag_sets_the_scale_range_alone() {
+        for preset in ["tiny", "small", "scenes", "m-where2act"] {
+            let config = config_of(&["--preset", preset]).unwrap();
+            assert_eq!(config.augment_scale, [1.0, 1.0], "{preset}");
+        }
+        let set = config_of(&["--preset", "scenes", "--augment-scale", "0.8, 1.25"]).unwrap();
+        assert_eq!(set.augment_scale, [0.8, 1.25]);
+        // Everything else stays the preset's.
+        assert_eq!(
+            TrainConfig {
+                augment_scale: [1.0, 1.0],
+                ..set
+            },
+            TrainConfig::scenes()
+        );
+        for bad in ["1.1", "0.9,1.1,1.2", "a,b", "1.2,0.8", "0,1", "nan,1"] {
+            assert!(config_of(&["--augment-scale", bad]).is_err(), "{bad}");
+        }
+    }
 }

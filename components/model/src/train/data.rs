@@ -120,17 +120,33 @@ pub(super) fn augment(
     let (s, c) = yaw.sin_cos();
     let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
     let rot = |v: [f32; 3]| [0, 1, 2].map(|i| rz[i][0] * v[0] + rz[i][1] * v[1] + rz[i][2] * v[2]);
+    let [lo, hi] = config.augment_scale;
+    let scale = if lo < hi {
+        (rng.uniform(f64::from(lo.ln()), f64::from(hi.ln()))).exp() as f32
+    } else {
+        lo
+    };
+    // About the cloud's (turned) centroid, so the scaled scene stays where the camera saw it.
+    let pivot = rot(centre(&scene.positions).1);
+    let moved = |p: [f32; 3]| {
+        let r = rot(p);
+        if scale == 1.0 {
+            // Bit for bit the rigid motion runs without a scale range have always had.
+            [0, 1, 2].map(|a| r[a] + d[a])
+        } else {
+            [0, 1, 2].map(|a| pivot[a] + scale * (r[a] - pivot[a]) + d[a])
+        }
+    };
     let mut out = scene.clone();
     for p in &mut out.positions {
-        let r = rot(*p);
-        *p = [r[0] + d[0], r[1] + d[1], r[2] + d[2]];
+        *p = moved(*p);
     }
     for n in &mut out.normals {
         *n = rot(*n);
     }
     for inst in &mut out.instances {
-        let t = rot(inst.translation);
-        inst.translation = [t[0] + d[0], t[1] + d[1], t[2] + d[2]];
+        inst.translation = moved(inst.translation);
+        inst.scale *= scale;
         let r = inst.rotation;
         inst.rotation =
             [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| rz[i][k] * r[k][j]).sum()));

@@ -114,7 +114,8 @@ impl Losses {
 }
 
 /// kNN indices per training scene (by [`TrainScene::index`]), computed once: the augmentation
-/// is a rigid motion, which leaves the neighbours as they are (`../shared/notes/candle-cpu.md`),
+/// is a rigid motion and a uniform scale, which leave the neighbours as they are
+/// (`../shared/notes/candle-cpu.md`; up to ties of equal distance, which rounding may break),
 /// and the graph costs ≈ 2.7 ms a cloud. Holds `N·k` u32 per scene (128 KiB at 2048 × 16).
 #[derive(Debug, Default)]
 pub struct NeighbourCache {

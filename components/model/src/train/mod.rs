@@ -73,6 +73,11 @@ pub struct TrainConfig {
     pub augment_yaw_rad: f32,
     /// Largest translation per horizontal axis of the augmentation (m).
     pub augment_translation_m: f32,
+    /// Range `[lo, hi]` of the augmentation's uniform scale about the cloud's centroid, drawn
+    /// log-uniformly; `[1, 1]` scales nothing (and draws nothing, so runs without it keep
+    /// their random sequence). The networks see clouds in metres: without it they know only
+    /// the sizes the training objects come in.
+    pub augment_scale: [f32; 2],
     /// Standard deviation of the noise added to canonical coordinates (NPCS units).
     pub canonical_noise: f32,
     /// Loss weights.
@@ -98,6 +103,7 @@ impl Default for TrainConfig {
             validation_every: 8,
             augment_yaw_rad: 0.5,
             augment_translation_m: 0.1,
+            augment_scale: [1.0, 1.0],
             canonical_noise: 0.02,
             weights: LossWeights::default(),
             time_budget_s: 0.0,
@@ -140,6 +146,9 @@ impl TrainConfig {
             epochs: 16,
             clouds_per_step: 8,
             max_steps: 7000,
+            // No scale augmentation: ±25 % (`parta train --augment-scale 0.8,1.25`), which
+            // spans the test split's larger objects, left the test-split segmentation where it
+            // was and opened fewer episodes (docs/benchmarks.md "Scale augmentation").
             ..Self::default()
         }
     }
@@ -260,6 +269,12 @@ pub fn train(
              (model.point_level_hidden = 0)"
                 .into(),
         ));
+    }
+    let [lo, hi] = config.augment_scale;
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+        return Err(ModelError::InvalidConfig(format!(
+            "augment_scale = [{lo}, {hi}] is not a range of positive factors (lo ≤ hi)"
+        )));
     }
     let dev = Device::Cpu;
     let model = Model::new(config.model.clone(), &dev, config.seed)?;
@@ -496,6 +511,143 @@ pub(crate) mod tests {
             let _ = k;
         }
         s
+    }
+
+    /// How far each instance point lies from where its pose and canonical coordinates put it.
+    fn canonical_residuals(scene: &TrainScene) -> Vec<f32> {
+        (0..scene.positions.len())
+            .filter(|&i| scene.instance[i] >= 0)
+            .map(|i| {
+                let inst = &scene.instances[scene.instance[i] as usize];
+                let q = scene.npcs[i];
+                let placed = [0, 1, 2].map(|a| {
+                    inst.translation[a]
+                        + inst.scale * (0..3).map(|b| inst.rotation[a][b] * q[b]).sum::<f32>()
+                });
+                let p = scene.positions[i];
+                (0..3)
+                    .map(|a| (placed[a] - p[a]).powi(2))
+                    .sum::<f32>()
+                    .sqrt()
+            })
+            .collect()
+    }
+
+    fn mean_distance_to_centroid(positions: &[[f32; 3]]) -> f32 {
+        let (centred, _) = centre(positions);
+        centred
+            .iter()
+            .map(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt())
+            .sum::<f32>()
+            / positions.len() as f32
+    }
+
+    #[test]
+    fn augmentation_scales_the_scene_about_its_centroid_and_keeps_its_canonical_labels_true() {
+        let scene = toy_scene(3);
+        assert!(canonical_residuals(&scene).iter().all(|&r| r < 1e-5));
+        let config = TrainConfig {
+            augment_yaw_rad: 0.7,
+            augment_translation_m: 0.1,
+            augment_scale: [0.8, 1.25],
+            ..TrainConfig::tiny()
+        };
+        let spread = mean_distance_to_centroid(&scene.positions);
+        let centroid = centre(&scene.positions).1;
+        let mut rng = SplitMix64::new(11);
+        let mut factors = Vec::new();
+        let rigid = TrainConfig {
+            augment_scale: [1.0, 1.0],
+            ..config.clone()
+        };
+        for _ in 0..64 {
+            // The same turn and shift the rigid motion draws first, from the same stream.
+            let rigid_out = augment(&scene, &rigid, &mut rng.clone());
+            let out = augment(&scene, &config, &mut rng);
+            let k = out.instances[0].scale / scene.instances[0].scale;
+            assert!((0.8..=1.25).contains(&k), "scale factor {k}");
+            let k_handle = out.instances[1].scale / scene.instances[1].scale;
+            assert!((k_handle - k).abs() < 1e-5, "{k_handle} against {k}");
+            let grown = mean_distance_to_centroid(&out.positions) / spread;
+            assert!(
+                (grown - k).abs() < 1e-4,
+                "the cloud grew {grown}, the parts {k}"
+            );
+            // The pivot is the centroid: it turns with the yaw (read off the door's pose, the
+            // identity before) and moves by the horizontal translation, and no further.
+            let r = out.instances[0].rotation;
+            let turned = [
+                r[0][0] * centroid[0] + r[0][1] * centroid[1],
+                r[1][0] * centroid[0] + r[1][1] * centroid[1],
+            ];
+            let moved = centre(&out.positions).1;
+            let rigid_moved = centre(&rigid_out.positions).1;
+            assert!((0..3).all(|a| (moved[a] - rigid_moved[a]).abs() < 1e-5));
+            assert!((moved[2] - centroid[2]).abs() < 1e-5);
+            assert!((moved[0] - turned[0]).hypot(moved[1] - turned[1]) <= 0.1 * 2f32.sqrt() + 1e-5);
+            let worst = canonical_residuals(&out).into_iter().fold(0f32, f32::max);
+            assert!(
+                worst < 1e-5,
+                "a point is {worst} m from its canonical place"
+            );
+            for (n0, n1) in scene.normals.iter().zip(&out.normals) {
+                let len = (n1[0] * n1[0] + n1[1] * n1[1] + n1[2] * n1[2]).sqrt();
+                assert!((len - 1.0).abs() < 1e-5 && (n1[2] - n0[2]).abs() < 1e-6);
+            }
+            factors.push(k);
+        }
+        assert!(factors.iter().any(|&k| k < 0.9) && factors.iter().any(|&k| k > 1.1));
+        // Log-uniform over a log-symmetric range: shrinking as likely as growing.
+        let mean_log = factors.iter().map(|k| k.ln()).sum::<f32>() / factors.len() as f32;
+        assert!(mean_log.abs() < 0.06, "mean log factor {mean_log}");
+    }
+
+    #[test]
+    fn without_a_scale_range_the_augmentation_stays_the_rigid_motion_it_was() {
+        let scene = toy_scene(4);
+        let config = TrainConfig {
+            augment_yaw_rad: 0.7,
+            augment_translation_m: 0.1,
+            ..TrainConfig::tiny()
+        };
+        assert_eq!(config.augment_scale, [1.0, 1.0]);
+        let mut rng = SplitMix64::new(5);
+        let out = augment(&scene, &config, &mut rng);
+        // The same three draws as before scales existed, and nothing after them.
+        let mut replay = SplitMix64::new(5);
+        let yaw = replay.uniform(-1.0, 1.0) as f32 * 0.7;
+        let d = [0, 1].map(|_| replay.uniform(-1.0, 1.0) as f32 * 0.1);
+        assert_eq!(rng.next_f64(), replay.next_f64());
+        let (s, c) = yaw.sin_cos();
+        for (p, q) in scene.positions.iter().zip(&out.positions) {
+            let want = [c * p[0] - s * p[1] + d[0], s * p[0] + c * p[1] + d[1], p[2]];
+            assert_eq!(*q, want);
+        }
+        for (a, b) in scene.instances.iter().zip(&out.instances) {
+            assert_eq!(a.scale, b.scale);
+        }
+    }
+
+    #[test]
+    fn training_refuses_a_scale_range_that_is_not_one() {
+        let scenes = vec![toy_scene(0), toy_scene(1), toy_scene(2)];
+        let dir = std::env::temp_dir().join(format!("parta-scale-range-{}", std::process::id()));
+        for bad in [[1.25, 0.8], [0.0, 1.0], [f32::NAN, 1.0]] {
+            let config = TrainConfig {
+                augment_scale: bad,
+                ..TrainConfig::tiny()
+            };
+            let err = train(
+                &scenes,
+                &config,
+                &dir.join("w.safetensors"),
+                false,
+                &mut |_| {},
+            )
+            .expect_err("a bad range trains");
+            assert!(err.to_string().contains("augment_scale"), "{err}");
+        }
+        assert!(!dir.join("w.safetensors").exists());
     }
 
     #[test]
