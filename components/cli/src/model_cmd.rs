@@ -67,6 +67,10 @@ pub struct TrainArgs {
     /// (log-uniform; no preset scales: `1,1`).
     #[arg(long, value_parser = parse_scale_range, value_name = "LO,HI")]
     pub augment_scale: Option<[f32; 2]>,
+    /// Exponent β of the segmentation term's class balance: each class's points weigh
+    /// `share^-β`, from the training scenes (0: unweighted, every preset's).
+    #[arg(long, value_name = "BETA")]
+    pub seg_class_balance: Option<f32>,
     /// Also write the final report (losses, validation metrics) as JSON here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -122,6 +126,9 @@ pub struct MetricsArgs {
     /// Dataset directory.
     #[arg(long)]
     pub data: PathBuf,
+    /// Also write the metrics (with the per-class confusion counts) as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
 }
 
 /// Scenes with fewer points are not used (the kNN graph needs more than `k`).
@@ -240,6 +247,50 @@ fn print_metrics(m: &Metrics) {
     }
 }
 
+/// Per class: its true points, IoU, the classes its points are mistaken for (largest shares
+/// first, those of at least 2 %) and the share of its instances found. Classes neither in
+/// the truth nor predicted are left out.
+fn class_table(m: &Metrics) -> String {
+    let mut text = format!(
+        "  {:<20} {:>8} {:>6}  {:<56} instances found\n",
+        "class", "points", "IoU", "mistaken for (share of its points)"
+    );
+    for class in PartClass::ALL {
+        let c = class.index() as usize;
+        let truth: u64 = m.confusion[c].iter().sum();
+        let predicted: u64 = m.confusion.iter().map(|row| row[c]).sum();
+        if truth == 0 && predicted == 0 {
+            continue;
+        }
+        let iou = m
+            .class_iou(class)
+            .map_or_else(|| "-".to_owned(), |v| format!("{v:.3}"));
+        let mut mistaken: Vec<(u64, PartClass)> = PartClass::ALL
+            .into_iter()
+            .filter(|&o| o != class)
+            .map(|o| (m.confusion[c][o.index() as usize], o))
+            .filter(|&(n, _)| truth > 0 && n * 50 >= truth && n > 0)
+            .collect();
+        mistaken.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.index().cmp(&b.1.index())));
+        let mistaken = mistaken
+            .iter()
+            .map(|&(n, o)| format!("{} {:.2}", o.gapartnet_name(), n as f64 / truth as f64))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let [instances, found] = m.class_instances[c];
+        let found = if instances == 0 {
+            "-".to_owned()
+        } else {
+            format!("{found} of {instances}")
+        };
+        text += &format!(
+            "  {:<20} {truth:>8} {iou:>6}  {mistaken:<56} {found}\n",
+            class.gapartnet_name()
+        );
+    }
+    text
+}
+
 /// The loss terms of a step or an epoch on one line (the point-level head's only when on).
 fn losses_text(l: &parta_model::train::Losses) -> String {
     let mut text = format!(
@@ -286,6 +337,9 @@ fn train_config(args: &TrainArgs) -> TrainConfig {
     }
     if let Some(range) = args.augment_scale {
         config.augment_scale = range;
+    }
+    if let Some(beta) = args.seg_class_balance {
+        config.seg_class_balance = beta;
     }
     if let Some(m) = args.max_steps {
         config.max_steps = m;
@@ -397,6 +451,11 @@ pub fn run_eval(cmd: EvalCommand) -> Result<ExitCode> {
             let m = evaluate(&model, &refs)?;
             println!("{} on {}:", args.weights.display(), args.data.display());
             print_metrics(&m);
+            print!("{}", class_table(&m));
+            if let Some(path) = &args.json {
+                std::fs::write(path, serde_json::to_string_pretty(&m)? + "\n")
+                    .with_context(|| format!("writing {}", path.display()))?;
+            }
             Ok(ExitCode::SUCCESS)
         }
         EvalCommand::Invariance(args) => run_invariance(args),
@@ -471,6 +530,24 @@ mod tests {
     }
 
     #[test]
+    fn no_preset_balances_classes_and_the_flag_sets_the_exponent_alone() {
+        for preset in ["tiny", "small", "scenes", "m-where2act"] {
+            let config = config_of(&["--preset", preset]).unwrap();
+            assert_eq!(config.seg_class_balance, 0.0, "{preset}");
+            assert_eq!(config.weights.seg_class, None, "{preset}");
+        }
+        let set = config_of(&["--preset", "scenes", "--seg-class-balance", "0.5"]).unwrap();
+        assert_eq!(set.seg_class_balance, 0.5);
+        assert_eq!(
+            TrainConfig {
+                seg_class_balance: 0.0,
+                ..set
+            },
+            TrainConfig::scenes()
+        );
+    }
+
+    #[test]
     fn no_preset_scales_and_the_flag_sets_the_scale_range_alone() {
         for preset in ["tiny", "small", "scenes", "m-where2act"] {
             let config = config_of(&["--preset", preset]).unwrap();
@@ -489,5 +566,48 @@ mod tests {
         for bad in ["1.1", "0.9,1.1,1.2", "a,b", "1.2,0.8", "0,1", "nan,1"] {
             assert!(config_of(&["--augment-scale", bad]).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn the_class_table_names_what_each_class_is_mistaken_for() {
+        let mut m = Metrics::default();
+        let [other, bar, door, drawer] = [
+            PartClass::Other,
+            PartClass::LineFixedHandle,
+            PartClass::HingeDoor,
+            PartClass::SliderDrawer,
+        ]
+        .map(|c| c.index() as usize);
+        m.confusion[other][other] = 1000;
+        m.confusion[door][door] = 90;
+        m.confusion[door][drawer] = 7;
+        m.confusion[door][other] = 2;
+        m.confusion[door][bar] = 1;
+        m.confusion[bar][door] = 10;
+        m.confusion[bar][bar] = 20;
+        m.confusion[bar][drawer] = 30;
+        m.class_instances[door] = [4, 3];
+        let table = class_table(&m);
+        let row = |name: &str| {
+            table
+                .lines()
+                .find(|l| l.split_whitespace().next() == Some(name))
+                .unwrap_or_else(|| panic!("no {name} row in\n{table}"))
+                .split_whitespace()
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        assert_eq!(
+            row("hinge_door"),
+            "hinge_door 100 0.818 slider_drawer 0.07, other 0.02 3 of 4"
+        );
+        assert_eq!(
+            row("line_fixed_handle"),
+            "line_fixed_handle 60 0.328 slider_drawer 0.50, hinge_door 0.17 -"
+        );
+        // Predicted but never true: a row without an IoU.
+        assert_eq!(row("slider_drawer"), "slider_drawer 0 - -");
+        assert!(!table.contains("hinge_lid"), "{table}");
+        assert_eq!(table.lines().count(), 5, "{table}");
     }
 }

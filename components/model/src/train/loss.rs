@@ -18,6 +18,10 @@ pub struct LossWeights {
     pub point_level: f32,
     /// The point-level head's direction (world frame).
     pub point_level_direction: f32,
+    /// Per-class weights of the segmentation term's points (wire order), the loss their
+    /// weighted mean; `None` weighs every point alike. [`TrainConfig::seg_class_balance`]
+    /// derives them from the training scenes.
+    pub seg_class: Option<[f32; PartClass::COUNT]>,
 }
 
 impl LossWeights {
@@ -33,6 +37,7 @@ impl LossWeights {
             residual: 0.0,
             point_level: 0.0,
             point_level_direction: 0.0,
+            seg_class: None,
         }
     }
 
@@ -62,8 +67,33 @@ impl Default for LossWeights {
             residual: 1.0,
             point_level: 0.0,
             point_level_direction: 0.0,
+            seg_class: None,
         }
     }
+}
+
+/// Cross-entropy of `logits` (n × classes) at `labels`, each point weighted by its true
+/// class's `class_weight`: Σ wᵢ·nllᵢ / Σ wᵢ (0 when every weight is 0).
+pub(super) fn weighted_cross_entropy(
+    logits: &Tensor,
+    labels: &[u32],
+    class_weight: &[f32; PartClass::COUNT],
+) -> Result<Tensor, ModelError> {
+    let dev = logits.device();
+    let n = labels.len();
+    let weights: Vec<f32> = labels.iter().map(|&c| class_weight[c as usize]).collect();
+    let total: f32 = weights.iter().sum();
+    if total <= 0.0 {
+        return Ok(Tensor::zeros((), DType::F32, dev)?);
+    }
+    let log_p = candle_nn::ops::log_softmax(logits, D::Minus1)?;
+    let picked = log_p
+        .gather(&Tensor::from_slice(labels, (n, 1), dev)?, 1)?
+        .squeeze(1)?;
+    Ok(picked
+        .mul(&Tensor::from_vec(weights, n, dev)?)?
+        .sum_all()?
+        .affine(-1.0 / total as f64, 0.0)?)
 }
 
 /// Per-head losses of one step (or their means over an epoch).
@@ -195,8 +225,12 @@ pub fn scene_loss_with_knn(
     let input = input_tensor(&centred, &scene.normals, &dev)?;
     let out = model.forward(&input, idx)?;
     let labels: Vec<u32> = scene.class.iter().map(|c| c.index() as u32).collect();
-    let seg =
-        candle_nn::loss::cross_entropy(&out.class_logits, &Tensor::from_vec(labels, n, &dev)?)?;
+    let seg = match &w.seg_class {
+        Some(class_weight) => weighted_cross_entropy(&out.class_logits, &labels, class_weight)?,
+        None => {
+            candle_nn::loss::cross_entropy(&out.class_logits, &Tensor::from_vec(labels, n, &dev)?)?
+        }
+    };
 
     // Per-instance point lists and true centroids (of the observed points).
     let mut rows: Vec<Vec<u32>> = vec![Vec::new(); scene.instances.len()];

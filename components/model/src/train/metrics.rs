@@ -26,6 +26,28 @@ pub struct Metrics {
     pub part_ranking_pairs: [usize; 2],
     /// Scenes evaluated.
     pub scenes: usize,
+    /// Point counts by true class (row) and predicted class (column), in wire order: what a
+    /// class is mistaken for.
+    #[serde(default)]
+    pub confusion: [[u64; PartClass::COUNT]; PartClass::COUNT],
+    /// True instances of each class, and how many of them a predicted part matched.
+    #[serde(default)]
+    pub class_instances: [[u64; 2]; PartClass::COUNT],
+}
+
+impl Metrics {
+    /// IoU of one class's points; `None` where the ground truth has no such point (the mean
+    /// IoU's rule).
+    pub fn class_iou(&self, class: PartClass) -> Option<f64> {
+        let c = class.index() as usize;
+        let truth: u64 = self.confusion[c].iter().sum();
+        if truth == 0 {
+            return None;
+        }
+        let predicted: u64 = self.confusion.iter().map(|row| row[c]).sum();
+        let hit = self.confusion[c][c];
+        Some(hit as f64 / (truth + predicted - hit) as f64)
+    }
 }
 
 pub(super) fn rot_angle_deg(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> f64 {
@@ -42,10 +64,24 @@ pub(super) fn rot_angle_deg(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> f64 {
 /// Validation metrics of `model` on `scenes`, through the inference API (predicted
 /// segmentation, fitted poses, the affordance stage on them).
 pub fn evaluate(model: &Model, scenes: &[&TrainScene]) -> Result<Metrics, ModelError> {
+    evaluate_segmented(model, scenes, |perception, _, cloud| {
+        perception.segment(cloud)
+    })
+}
+
+/// [`evaluate`] with the segmentation of each scene from `segment`.
+fn evaluate_segmented(
+    model: &Model,
+    scenes: &[&TrainScene],
+    mut segment: impl FnMut(
+        &Perception<&Model>,
+        &TrainScene,
+        CloudView,
+    ) -> Result<Segmentation, ModelError>,
+) -> Result<Metrics, ModelError> {
     let perception = Perception::from_model_ref(model, PerceptionConfig::default());
-    let mut inter = [0f64; PartClass::COUNT];
-    let mut union = [0f64; PartClass::COUNT];
-    let mut present = [false; PartClass::COUNT];
+    let mut confusion = [[0u64; PartClass::COUNT]; PartClass::COUNT];
+    let mut class_instances = [[0u64; 2]; PartClass::COUNT];
     let (mut inst_total, mut inst_hit) = (0usize, 0usize);
     let (mut npcs_sum, mut npcs_n) = (0f64, 0usize);
     let (mut rot_sum, mut trans_sum, mut pose_n) = (0f64, 0f64, 0usize);
@@ -56,17 +92,10 @@ pub fn evaluate(model: &Model, scenes: &[&TrainScene]) -> Result<Metrics, ModelE
             positions: &scene.positions,
             normals: &scene.normals,
         };
-        let seg: Segmentation = perception.segment(cloud)?;
+        let seg: Segmentation = segment(&perception, scene, cloud)?;
         let aff = perception.affordance(cloud, &seg)?;
         for (gt, pred) in scene.class.iter().zip(&seg.point_class) {
-            present[gt.index() as usize] = true;
-            if gt == pred {
-                inter[gt.index() as usize] += 1.0;
-                union[gt.index() as usize] += 1.0;
-            } else {
-                union[gt.index() as usize] += 1.0;
-                union[pred.index() as usize] += 1.0;
-            }
+            confusion[gt.index() as usize][pred.index() as usize] += 1;
         }
         // Match true instances to predicted ones.
         let mut matched: Vec<Option<usize>> = vec![None; scene.instances.len()];
@@ -78,6 +107,7 @@ pub fn evaluate(model: &Model, scenes: &[&TrainScene]) -> Result<Metrics, ModelE
                 continue;
             }
             inst_total += 1;
+            class_instances[inst.class.index() as usize][0] += 1;
             let group = symmetry_group(inst.class);
             // NPCS error (symmetry-aware), on the true instance's points.
             let best = group
@@ -112,6 +142,7 @@ pub fn evaluate(model: &Model, scenes: &[&TrainScene]) -> Result<Metrics, ModelE
                 if iou >= 0.5 {
                     matched[t] = Some(p);
                     inst_hit += 1;
+                    class_instances[inst.class.index() as usize][1] += 1;
                     let r_gt = inst.rotation.map(|row| row.map(f64::from));
                     let fit = &part.world_from_part;
                     let err = group
@@ -176,9 +207,14 @@ pub fn evaluate(model: &Model, scenes: &[&TrainScene]) -> Result<Metrics, ModelE
             }
         }
     }
-    let ious: Vec<f64> = (0..PartClass::COUNT)
-        .filter(|&c| present[c] && union[c] > 0.0)
-        .map(|c| inter[c] / union[c])
+    let mut metrics = Metrics {
+        confusion,
+        class_instances,
+        ..Metrics::default()
+    };
+    let ious: Vec<f64> = PartClass::ALL
+        .iter()
+        .filter_map(|&c| metrics.class_iou(c))
         .collect();
     let mean = |s: f64, n: usize| if n > 0 { s / n as f64 } else { f64::NAN };
     let (l2, corr) = if pairs.is_empty() {
@@ -193,7 +229,7 @@ pub fn evaluate(model: &Model, scenes: &[&TrainScene]) -> Result<Metrics, ModelE
         let vy: f64 = pairs.iter().map(|(_, y)| (y - my).powi(2)).sum();
         (l2, cov / (vp.sqrt() * vy.sqrt()).max(1e-12))
     };
-    Ok(Metrics {
+    metrics = Metrics {
         segmentation_miou: mean(ious.iter().sum(), ious.len()),
         instance_accuracy: mean(inst_hit as f64, inst_total),
         npcs_error: mean(npcs_sum, npcs_n),
@@ -204,5 +240,140 @@ pub fn evaluate(model: &Model, scenes: &[&TrainScene]) -> Result<Metrics, ModelE
         part_ranking_accuracy: mean(rank_ok as f64, rank_n),
         part_ranking_pairs: [rank_pairs, rank_n],
         scenes: scenes.len(),
-    })
+        ..metrics
+    };
+    Ok(metrics)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::infer::PartEstimate;
+    use crate::pose::Similarity;
+    use crate::train::tests::toy_scene;
+
+    #[test]
+    fn a_class_iou_counts_its_points_mistaken_both_ways_and_absent_classes_have_none() {
+        let mut m = Metrics::default();
+        let (door, drawer, other) = (
+            PartClass::HingeDoor.index() as usize,
+            PartClass::SliderDrawer.index() as usize,
+            PartClass::Other.index() as usize,
+        );
+        m.confusion[door][door] = 6;
+        m.confusion[door][drawer] = 2;
+        m.confusion[drawer][drawer] = 3;
+        m.confusion[other][door] = 1;
+        // Door: 6 right of 8 true and 7 predicted.
+        assert_eq!(m.class_iou(PartClass::HingeDoor), Some(6.0 / 9.0));
+        // Drawer: 3 right of 3 true and 5 predicted.
+        assert_eq!(m.class_iou(PartClass::SliderDrawer), Some(3.0 / 5.0));
+        assert_eq!(m.class_iou(PartClass::Other), Some(0.0));
+        assert_eq!(m.class_iou(PartClass::HingeLid), None);
+    }
+
+    #[test]
+    fn per_class_counts_add_up_to_the_summary_metrics() {
+        let config = crate::train::TrainConfig::tiny();
+        let model = Model::new(config.model.clone(), &candle_core::Device::Cpu, 3).expect("model");
+        let scenes: Vec<TrainScene> = (0..3).map(toy_scene).collect();
+        let refs: Vec<&TrainScene> = scenes.iter().collect();
+        let m = evaluate(&model, &refs).expect("evaluate");
+        let points: usize = scenes.iter().map(|s| s.positions.len()).sum();
+        assert_eq!(m.confusion.iter().flatten().sum::<u64>(), points as u64);
+        for class in PartClass::ALL {
+            let truth = scenes
+                .iter()
+                .flat_map(|s| &s.class)
+                .filter(|&&c| c == class)
+                .count();
+            let c = class.index() as usize;
+            assert_eq!(
+                m.confusion[c].iter().sum::<u64>(),
+                truth as u64,
+                "{class:?}"
+            );
+            assert_eq!(m.class_iou(class).is_some(), truth > 0, "{class:?}");
+        }
+        // Each toy scene has one door and one handle instance.
+        let [doors, handles] = [PartClass::HingeDoor, PartClass::LineFixedHandle]
+            .map(|c| m.class_instances[c.index() as usize]);
+        assert_eq!((doors[0], handles[0]), (3, 3));
+        let total: u64 = m.class_instances.iter().map(|c| c[0]).sum();
+        let found: u64 = m.class_instances.iter().map(|c| c[1]).sum();
+        assert_eq!(total, 6);
+        assert!(found <= total);
+        assert_eq!(m.instance_accuracy, found as f64 / total as f64);
+        let ious: Vec<f64> = PartClass::ALL
+            .iter()
+            .filter_map(|&c| m.class_iou(c))
+            .collect();
+        assert_eq!(ious.len(), 3);
+        let mean = ious.iter().sum::<f64>() / 3.0;
+        assert!((m.segmentation_miou - mean).abs() < 1e-12);
+    }
+
+    /// The segmentation a perfect segmenter gives: the true classes, one part per true
+    /// instance on its true points and pose.
+    fn true_segmentation(scene: &TrainScene) -> Segmentation {
+        let parts = scene
+            .instances
+            .iter()
+            .enumerate()
+            .map(|(t, inst)| PartEstimate {
+                class: inst.class,
+                confidence: 1.0,
+                points: (0..scene.instance.len() as u32)
+                    .filter(|&i| scene.instance[i as usize] == t as i16)
+                    .collect(),
+                world_from_part: Similarity {
+                    scale: inst.scale as f64,
+                    rotation: inst.rotation.map(|row| row.map(f64::from)),
+                    translation: inst.translation.map(f64::from),
+                },
+                inlier_ratio: 1.0,
+            })
+            .collect();
+        Segmentation {
+            point_class: scene.class.clone(),
+            point_instance: scene.instance.clone(),
+            npcs: scene.npcs.clone(),
+            parts,
+            oracle: true,
+        }
+    }
+
+    #[test]
+    fn a_true_segmentation_scores_every_class_and_instance_whole() {
+        let model = Model::new(
+            crate::train::TrainConfig::tiny().model,
+            &candle_core::Device::Cpu,
+            3,
+        )
+        .expect("model");
+        let scenes: Vec<TrainScene> = (0..3).map(toy_scene).collect();
+        let refs: Vec<&TrainScene> = scenes.iter().collect();
+        let m = evaluate_segmented(&model, &refs, |_, scene, _| Ok(true_segmentation(scene)))
+            .expect("evaluate");
+        for class in [
+            PartClass::Other,
+            PartClass::HingeDoor,
+            PartClass::LineFixedHandle,
+        ] {
+            assert_eq!(m.class_iou(class), Some(1.0), "{class:?}");
+        }
+        assert_eq!(m.class_iou(PartClass::SliderDrawer), None);
+        assert_eq!(m.segmentation_miou, 1.0);
+        assert_eq!(
+            m.class_instances[PartClass::HingeDoor.index() as usize],
+            [3, 3]
+        );
+        assert_eq!(
+            m.class_instances[PartClass::LineFixedHandle.index() as usize],
+            [3, 3]
+        );
+        assert_eq!(m.instance_accuracy, 1.0);
+        assert!(m.npcs_error < 1e-6 && m.rotation_error_deg < 1e-3, "{m:?}");
+        assert!(m.translation_error_m < 1e-6, "{m:?}");
+    }
 }

@@ -78,6 +78,11 @@ pub struct TrainConfig {
     /// their random sequence). The networks see clouds in metres: without it they know only
     /// the sizes the training objects come in.
     pub augment_scale: [f32; 2],
+    /// Exponent β of the segmentation term's class balance: where `weights.seg_class` is
+    /// unset and β > 0, each class's points weigh `f^-β` (f: the class's share of the
+    /// training scenes' points), scaled to a mean of 1 over those points. Handles are well
+    /// under 1 % of a cloud's points: unweighted, the term hardly sees them. 0 = no balance.
+    pub seg_class_balance: f32,
     /// Standard deviation of the noise added to canonical coordinates (NPCS units).
     pub canonical_noise: f32,
     /// Loss weights.
@@ -104,6 +109,7 @@ impl Default for TrainConfig {
             augment_yaw_rad: 0.5,
             augment_translation_m: 0.1,
             augment_scale: [1.0, 1.0],
+            seg_class_balance: 0.0,
             canonical_noise: 0.02,
             weights: LossWeights::default(),
             time_budget_s: 0.0,
@@ -203,8 +209,9 @@ pub enum Progress {
         epoch: usize,
         /// Mean training losses.
         losses: Losses,
-        /// Validation metrics.
-        metrics: Metrics,
+        /// Validation metrics (boxed: with their per-class counts they outweigh the other
+        /// events many times over).
+        metrics: Box<Metrics>,
         /// Wall time since the start (s).
         elapsed_s: f64,
     },
@@ -276,6 +283,27 @@ pub fn train(
             "augment_scale = [{lo}, {hi}] is not a range of positive factors (lo ≤ hi)"
         )));
     }
+    let balance = config.seg_class_balance;
+    if !(balance.is_finite() && balance >= 0.0) {
+        return Err(ModelError::InvalidConfig(format!(
+            "seg_class_balance = {balance} is not a finite exponent ≥ 0"
+        )));
+    }
+    // The derived weights become part of the run's settings: the checkpoint and the report
+    // record what was trained with, and a resume on the same data derives the same.
+    let balanced;
+    let config = if balance > 0.0 && config.weights.seg_class.is_none() {
+        balanced = TrainConfig {
+            weights: LossWeights {
+                seg_class: Some(class_balance(&train_set, balance)),
+                ..config.weights.clone()
+            },
+            ..config.clone()
+        };
+        &balanced
+    } else {
+        config
+    };
     let dev = Device::Cpu;
     let model = Model::new(config.model.clone(), &dev, config.seed)?;
     let fresh_from_init = match &config.init {
@@ -373,7 +401,7 @@ pub fn train(
         progress(&Progress::Epoch {
             epoch,
             losses: last_losses,
-            metrics,
+            metrics: Box::new(metrics),
             elapsed_s: started.elapsed().as_secs_f64(),
         });
         if (config.time_budget_s > 0.0 && started.elapsed().as_secs_f64() > config.time_budget_s)
@@ -406,6 +434,33 @@ pub fn optimizer(model: &Model, config: &TrainConfig) -> Result<candle_nn::AdamW
             ..Default::default()
         },
     )?)
+}
+
+/// Per-class weights `f^-β` of the segmentation term, `f` each class's share of the points
+/// of `scenes`, scaled so that their mean over those points is 1; classes without points
+/// weigh 0.
+pub fn class_balance(scenes: &[&TrainScene], beta: f32) -> [f32; PartClass::COUNT] {
+    let mut count = [0u64; PartClass::COUNT];
+    for scene in scenes {
+        for class in &scene.class {
+            count[class.index() as usize] += 1;
+        }
+    }
+    let total: u64 = count.iter().sum();
+    // count^-β: the share's total is a common factor, which the scaling below removes.
+    let mut weight = [0f64; PartClass::COUNT];
+    for (w, &c) in weight.iter_mut().zip(&count) {
+        if c > 0 {
+            *w = (c as f64).powf(-beta as f64);
+        }
+    }
+    let mean: f64 = weight
+        .iter()
+        .zip(&count)
+        .map(|(w, &c)| w * c as f64)
+        .sum::<f64>()
+        / (total.max(1)) as f64;
+    weight.map(|w| if mean > 0.0 { (w / mean) as f32 } else { 0.0 })
 }
 
 /// One optimisation step on `batch` (augmented with `rng`): the mean of the scenes' losses,
@@ -648,6 +703,183 @@ pub(crate) mod tests {
             assert!(err.to_string().contains("augment_scale"), "{err}");
         }
         assert!(!dir.join("w.safetensors").exists());
+    }
+
+    #[test]
+    fn class_balance_weighs_rarer_classes_more_and_averages_one_over_the_points() {
+        let scenes = [toy_scene(0), toy_scene(1)];
+        let mut rare = toy_scene(2);
+        // A third of the toy's points are door points; make all but 4 of them body points.
+        let mut kept = 0;
+        for c in rare.class.iter_mut() {
+            if *c == PartClass::HingeDoor {
+                kept += 1;
+                if kept > 4 {
+                    *c = PartClass::Other;
+                }
+            }
+        }
+        let refs: Vec<&TrainScene> = scenes.iter().chain([&rare]).collect();
+        let w = class_balance(&refs, 0.5);
+        let count = |class: PartClass| {
+            refs.iter()
+                .flat_map(|s| &s.class)
+                .filter(|&&c| c == class)
+                .count() as f64
+        };
+        let total = count(PartClass::Other)
+            + count(PartClass::HingeDoor)
+            + count(PartClass::LineFixedHandle);
+        let mean: f64 = [
+            PartClass::Other,
+            PartClass::HingeDoor,
+            PartClass::LineFixedHandle,
+        ]
+        .iter()
+        .map(|&c| w[c.index() as usize] as f64 * count(c))
+        .sum::<f64>()
+            / total;
+        assert!((mean - 1.0).abs() < 1e-6, "{w:?}");
+        // Weights go as share^-β: their ratio is the inverse ratio of the counts' roots.
+        let (door, body) = (w[PartClass::HingeDoor.index() as usize], w[0]);
+        let want = (count(PartClass::Other) / count(PartClass::HingeDoor)).sqrt();
+        assert!(
+            ((door / body) as f64 - want).abs() < 1e-4,
+            "{door} / {body}, want {want}"
+        );
+        assert!(door > w[PartClass::LineFixedHandle.index() as usize]);
+        assert_eq!(
+            w[PartClass::SliderDrawer.index() as usize],
+            0.0,
+            "no drawer points"
+        );
+        // β = 0 weighs every class with points alike.
+        let flat = class_balance(&refs, 0.0);
+        assert!(flat[..5].iter().all(|&v| v == 1.0 || v == 0.0), "{flat:?}");
+        assert_eq!(flat[PartClass::HingeDoor.index() as usize], 1.0);
+    }
+
+    #[test]
+    fn the_weighted_segmentation_loss_is_the_weighted_mean_of_the_points_losses() {
+        let dev = Device::Cpu;
+        let logits = Tensor::from_vec(
+            vec![
+                2.0f32, 0.5, -1.0, 0.1, 0.0, 1.5, -0.3, 0.8, 0.2, 1.0, 1.0, 1.0,
+            ],
+            (4, 3),
+            &dev,
+        )
+        .expect("logits");
+        let labels = [0u32, 2, 1, 2];
+        let plain = candle_nn::loss::cross_entropy(
+            &logits,
+            &Tensor::from_slice(&labels, 4, &dev).expect("labels"),
+        )
+        .and_then(|t| t.to_scalar::<f32>())
+        .expect("ce");
+        let weighted = |w: [f32; PartClass::COUNT]| {
+            let padded = logits
+                .pad_with_zeros(1, 0, PartClass::COUNT - 3)
+                .expect("pad");
+            loss::weighted_cross_entropy(&padded, &labels, &w)
+                .and_then(|t| Ok(t.to_scalar::<f32>()?))
+                .expect("weighted")
+        };
+        // Padding with zero logits changes the softmax, so compare like with like: every
+        // point's loss from the padded logits by hand.
+        let padded = logits
+            .pad_with_zeros(1, 0, PartClass::COUNT - 3)
+            .expect("pad");
+        let nll: Vec<f32> = (0..4)
+            .map(|i| {
+                let row: Vec<f32> = padded.get(i).and_then(|r| r.to_vec1()).expect("row");
+                let lse = row.iter().map(|v| v.exp()).sum::<f32>().ln();
+                lse - row[labels[i] as usize]
+            })
+            .collect();
+        let mut w = [1.0f32; PartClass::COUNT];
+        let mean = nll.iter().sum::<f32>() / 4.0;
+        assert!(
+            (weighted(w) - mean).abs() < 1e-5,
+            "{} vs {mean}",
+            weighted(w)
+        );
+        // A uniform scale of the weights changes nothing; a class at 0 drops its points.
+        assert!((weighted([3.0; PartClass::COUNT]) - mean).abs() < 1e-5);
+        w[2] = 0.0;
+        assert!((weighted(w) - (nll[0] + nll[2]) / 2.0).abs() < 1e-5);
+        w[0] = 3.0;
+        let want = (3.0 * nll[0] + nll[2]) / 4.0;
+        assert!(
+            (weighted(w) - want).abs() < 1e-5,
+            "{} vs {want}",
+            weighted(w)
+        );
+        assert_eq!(weighted([0.0; PartClass::COUNT]), 0.0);
+        // Unpadded, equal weights give candle's own cross-entropy.
+        let three = loss::weighted_cross_entropy(&logits, &labels, &[1.0; PartClass::COUNT])
+            .and_then(|t| Ok(t.to_scalar::<f32>()?))
+            .expect("three classes");
+        assert!((three - plain).abs() < 1e-6, "{three} vs {plain}");
+    }
+
+    #[test]
+    fn a_balanced_run_records_the_weights_it_derived_and_refuses_a_bad_exponent() {
+        let scenes = vec![toy_scene(0), toy_scene(1), toy_scene(2), toy_scene(3)];
+        let dir = std::env::temp_dir().join(format!("parta-balance-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let out = dir.join("w.safetensors");
+        for bad in [-0.5, f32::NAN] {
+            let config = TrainConfig {
+                seg_class_balance: bad,
+                ..TrainConfig::tiny()
+            };
+            let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad β");
+            assert!(err.to_string().contains("seg_class_balance"), "{err}");
+        }
+        let config = TrainConfig {
+            seg_class_balance: 0.5,
+            ..TrainConfig::tiny()
+        };
+        train(&scenes, &config, &out, false, &mut |_| {}).expect("train");
+        let state: Checkpoint = serde_json::from_str(
+            &std::fs::read_to_string(checkpoint_state_path(&out)).expect("state"),
+        )
+        .expect("json");
+        let (train_set, _) = split(&scenes, config.validation_every);
+        assert_eq!(
+            state.config.weights.seg_class,
+            Some(class_balance(&train_set, 0.5))
+        );
+        // The same request resumes (it derives the same weights).
+        train(&scenes, &config, &out, true, &mut |_| {}).expect("resume");
+        // Weights given by hand are kept; without β nothing is derived.
+        let mut given = [1.0; PartClass::COUNT];
+        given[PartClass::LineFixedHandle.index() as usize] = 4.0;
+        for (beta, seg_class, want) in [
+            (0.5, Some(given), Some(given)),
+            (0.0, None, None),
+            (0.0, Some(given), Some(given)),
+        ] {
+            let config = TrainConfig {
+                seg_class_balance: beta,
+                weights: LossWeights {
+                    seg_class,
+                    ..LossWeights::default()
+                },
+                ..TrainConfig::tiny()
+            };
+            train(&scenes, &config, &out, false, &mut |_| {}).expect("train");
+            let state: Checkpoint = serde_json::from_str(
+                &std::fs::read_to_string(checkpoint_state_path(&out)).expect("state"),
+            )
+            .expect("json");
+            assert_eq!(
+                state.config.weights.seg_class, want,
+                "β {beta}, {seg_class:?}"
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
