@@ -494,7 +494,8 @@ pub fn has_handle(header: &AffordanceHeader, points: &[PointAffordance], part: u
 /// With [`PolicySettings::informed_actions`]: each is bounded by [`informed`] first; parts
 /// below `min_part_score` follow the others; after every proposal, each refused push is offered
 /// once more as a pull at its point; candidates within [`MIN_CANDIDATE_SPACING_M`] of a point
-/// in `avoid` (acted on before without progress) are passed over; a hook stands for every
+/// in `avoid` (acted on before without progress) are passed over, and so is a handle's grasp
+/// whose grip is (every candidate on the handle leads to that grip); a hook stands for every
 /// candidate of its part (it is one try, and passed over too when its own point is in
 /// `avoid`), and once every other candidate is spent the candidates of a part whose hook is
 /// in `avoid` come back unhooked. The error says why none is left.
@@ -605,6 +606,9 @@ pub fn next_candidate(
                     }
                     acted
                 }
+                // A grasp moves the point to the handle's grip, which the handle's other
+                // candidates share: acted on without progress, it is spent for all of them.
+                Ok(grasped) if avoided(&grasped.action.point) => continue,
                 Ok(choice) => choice,
                 Err(e) => {
                     unplannable += 1;
@@ -925,32 +929,36 @@ mod tests {
         }
     }
 
+    /// A point of a front facing +x, proposed as a push into it.
+    fn facing_front(position: [f32; 3], instance: i16) -> PointAffordance {
+        PointAffordance {
+            position,
+            normal: [1.0, 0.0, 0.0],
+            direction: [-1.0, 0.0, 0.0],
+            instance,
+            primitive: Primitive::Push as u8,
+            ..Default::default()
+        }
+    }
+
     /// A closed side-hinged door at x = 0.5 (y in [0, 0.4], z in [0.2, 1.0], front +x) with a
     /// vertical bar handle near its free edge y = 0.37, and the message that perceives them.
     fn door_with_handle() -> (AffordanceHeader, Vec<PointAffordance>) {
         let mut points = Vec::new();
         for a in 0..=20 {
             for b in 0..=20 {
-                points.push(PointAffordance {
-                    position: [0.5, 0.4 * a as f32 / 20.0, 0.2 + 0.8 * b as f32 / 20.0],
-                    normal: [1.0, 0.0, 0.0],
-                    direction: [-1.0, 0.0, 0.0],
-                    instance: 0,
-                    primitive: Primitive::Push as u8,
-                    ..Default::default()
-                });
+                points.push(facing_front(
+                    [0.5, 0.4 * a as f32 / 20.0, 0.2 + 0.8 * b as f32 / 20.0],
+                    0,
+                ));
             }
         }
         for b in 0..=20 {
             for a in 0..3 {
-                points.push(PointAffordance {
-                    position: [0.53, 0.365 + 0.005 * a as f32, 0.5 + 0.2 * b as f32 / 20.0],
-                    normal: [1.0, 0.0, 0.0],
-                    direction: [-1.0, 0.0, 0.0],
-                    instance: 1,
-                    primitive: Primitive::Push as u8,
-                    ..Default::default()
-                });
+                points.push(facing_front(
+                    [0.53, 0.365 + 0.005 * a as f32, 0.5 + 0.2 * b as f32 / 20.0],
+                    1,
+                ));
             }
         }
         let h = header(&[
@@ -1112,6 +1120,53 @@ mod tests {
             n += 1;
         }
         assert_eq!(n, MAX_POINTS_PER_PART);
+    }
+
+    /// A closed door as in [`door_with_handle`], with a round knob (a ring of points of
+    /// radius 3 cm, no bar direction) in place of the bar: every candidate on it is grasped at
+    /// the ring's middle, 3 cm from each of its points.
+    fn door_with_knob() -> (AffordanceHeader, Vec<PointAffordance>) {
+        let (_, mut points) = door_with_handle();
+        points.retain(|p| p.instance == 0);
+        let door_points = points.len() as u32;
+        for k in 0..24 {
+            let a = std::f32::consts::TAU * k as f32 / 24.0;
+            points.push(facing_front(
+                [0.53, 0.33 + 0.03 * a.cos(), 0.6 + 0.03 * a.sin()],
+                1,
+            ));
+        }
+        let h = header(&[
+            part(0, PartClass::HingeDoor, 0.3, 0),
+            part(1, PartClass::RoundFixedHandle, 0.7, door_points),
+        ]);
+        (h, points)
+    }
+
+    #[test]
+    fn a_grasp_acted_on_without_progress_is_avoided_whichever_point_led_to_it() {
+        let (h, points) = door_with_knob();
+        let s = informed_settings();
+        let first = next_candidate(&s, &h, &points, &mut Vec::new(), &[]).unwrap();
+        assert_eq!(first.class, PartClass::RoundFixedHandle);
+        let grip = Vec3::new(0.53, 0.33, 0.6);
+        assert!(
+            (first.action.point - grip).norm() < 1e-3,
+            "{:?}",
+            first.action.point
+        );
+        let raw = points[first.point_index as usize].position.map(f64::from);
+        assert!(
+            (Vec3::from(raw) - grip).norm() > 0.025,
+            "the knob's points are off its middle"
+        );
+        let next = next_candidate(&s, &h, &points, &mut Vec::new(), &[first.action.point]).unwrap();
+        assert_eq!(
+            next.class,
+            PartClass::HingeDoor,
+            "the knob's one grasp is spent"
+        );
+        assert!((next.action.point - grip).norm() >= MIN_CANDIDATE_SPACING_M);
     }
 
     #[test]

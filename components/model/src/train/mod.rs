@@ -289,6 +289,13 @@ pub fn train(
             "seg_class_balance = {balance} is not a finite exponent ≥ 0"
         )));
     }
+    if let Some(w) = &config.weights.seg_class
+        && !w.iter().all(|v| v.is_finite() && *v >= 0.0)
+    {
+        return Err(ModelError::InvalidConfig(format!(
+            "weights.seg_class = {w:?}: each class's weight must be finite and ≥ 0"
+        )));
+    }
     // The derived weights become part of the run's settings: the checkpoint and the report
     // record what was trained with, and a resume on the same data derives the same.
     let balanced;
@@ -837,6 +844,20 @@ pub(crate) mod tests {
             let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad β");
             assert!(err.to_string().contains("seg_class_balance"), "{err}");
         }
+        for bad in [-1.0, f32::INFINITY] {
+            let mut seg_class = [1.0; PartClass::COUNT];
+            seg_class[PartClass::HingeDoor.index() as usize] = bad;
+            let config = TrainConfig {
+                weights: LossWeights {
+                    seg_class: Some(seg_class),
+                    ..LossWeights::default()
+                },
+                ..TrainConfig::tiny()
+            };
+            let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad weight");
+            assert!(err.to_string().contains("weights.seg_class"), "{err}");
+        }
+        assert!(!out.exists(), "nothing written for a refused run");
         let config = TrainConfig {
             seg_class_balance: 0.5,
             ..TrainConfig::tiny()
