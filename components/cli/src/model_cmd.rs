@@ -248,7 +248,7 @@ fn print_metrics(m: &Metrics) {
 }
 
 /// Per class: its true points, IoU, the classes its points are mistaken for (largest shares
-/// first, those of at least 2 %) and the share of its instances found. Classes neither in
+/// first, those of at least 2 %) and how many of its instances were found. Classes neither in
 /// the truth nor predicted are left out.
 fn class_table(m: &Metrics) -> String {
     let mut text = format!(

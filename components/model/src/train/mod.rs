@@ -296,8 +296,8 @@ pub fn train(
             "weights.seg_class = {w:?}: each class's weight must be finite and ≥ 0"
         )));
     }
-    // The derived weights become part of the run's settings: the checkpoint and the report
-    // record what was trained with, and a resume on the same data derives the same.
+    // The derived weights become part of the run's settings: the checkpoint records what was
+    // trained with, and a resume on the same data derives the same.
     let balanced;
     let config = if balance > 0.0 && config.weights.seg_class.is_none() {
         balanced = TrainConfig {
