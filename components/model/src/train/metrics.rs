@@ -82,7 +82,6 @@ fn evaluate_segmented(
     let perception = Perception::from_model_ref(model, PerceptionConfig::default());
     let mut confusion = [[0u64; PartClass::COUNT]; PartClass::COUNT];
     let mut class_instances = [[0u64; 2]; PartClass::COUNT];
-    let (mut inst_total, mut inst_hit) = (0usize, 0usize);
     let (mut npcs_sum, mut npcs_n) = (0f64, 0usize);
     let (mut rot_sum, mut trans_sum, mut pose_n) = (0f64, 0f64, 0usize);
     let mut pairs: Vec<(f64, f64)> = Vec::new();
@@ -106,7 +105,6 @@ fn evaluate_segmented(
             if truth.is_empty() {
                 continue;
             }
-            inst_total += 1;
             class_instances[inst.class.index() as usize][0] += 1;
             let group = symmetry_group(inst.class);
             // NPCS error (symmetry-aware), on the true instance's points.
@@ -141,7 +139,6 @@ fn evaluate_segmented(
                 let iou = common as f64 / (part.points.len() + truth.len() - common) as f64;
                 if iou >= 0.5 {
                     matched[t] = Some(p);
-                    inst_hit += 1;
                     class_instances[inst.class.index() as usize][1] += 1;
                     let r_gt = inst.rotation.map(|row| row.map(f64::from));
                     let fit = &part.world_from_part;
@@ -207,15 +204,18 @@ fn evaluate_segmented(
             }
         }
     }
-    let mut metrics = Metrics {
+    let per_class = Metrics {
         confusion,
         class_instances,
         ..Metrics::default()
     };
     let ious: Vec<f64> = PartClass::ALL
         .iter()
-        .filter_map(|&c| metrics.class_iou(c))
+        .filter_map(|&c| per_class.class_iou(c))
         .collect();
+    let [instances, found] = class_instances
+        .iter()
+        .fold([0, 0], |[n, f], [cn, cf]| [n + cn, f + cf]);
     let mean = |s: f64, n: usize| if n > 0 { s / n as f64 } else { f64::NAN };
     let (l2, corr) = if pairs.is_empty() {
         (f64::NAN, f64::NAN)
@@ -229,9 +229,9 @@ fn evaluate_segmented(
         let vy: f64 = pairs.iter().map(|(_, y)| (y - my).powi(2)).sum();
         (l2, cov / (vp.sqrt() * vy.sqrt()).max(1e-12))
     };
-    metrics = Metrics {
+    Ok(Metrics {
         segmentation_miou: mean(ious.iter().sum(), ious.len()),
-        instance_accuracy: mean(inst_hit as f64, inst_total),
+        instance_accuracy: mean(found as f64, instances as usize),
         npcs_error: mean(npcs_sum, npcs_n),
         rotation_error_deg: mean(rot_sum, pose_n),
         translation_error_m: mean(trans_sum, pose_n),
@@ -240,9 +240,8 @@ fn evaluate_segmented(
         part_ranking_accuracy: mean(rank_ok as f64, rank_n),
         part_ranking_pairs: [rank_pairs, rank_n],
         scenes: scenes.len(),
-        ..metrics
-    };
-    Ok(metrics)
+        ..per_class
+    })
 }
 
 #[cfg(test)]
