@@ -5,8 +5,11 @@
 //! [`HandleStyle`]. The seven [`Category`] generators differ in proportions and cell layouts.
 //!
 //! Splits: [`Split::Train`] and [`Split::Test`] sample shape parameters from disjoint ranges
-//! ([`ShapeRanges`]), and the train split never uses [`GeneratorConfig::held_out_handle`], so
-//! test objects are unseen both in shape and in handle style.
+//! ([`ShapeRanges`]), handle dimensions included, and each category's train split never uses
+//! its held-out handle style ([`GeneratorConfig::held_out_handles`]), so test objects are unseen
+//! in shape and handle size, and some in their category's pairing with a handle style. Every
+//! style is held out somewhere yet seen elsewhere: holding one style out everywhere would make
+//! a part class the segmenter is tested on but never taught.
 //!
 //! ```
 //! use parta_world::{Category, Generator, GeneratorConfig, Split};
@@ -567,8 +570,9 @@ pub struct GeneratorConfig {
     pub train: ShapeRanges,
     /// Shape ranges of the test split.
     pub test: ShapeRanges,
-    /// The handle style only the test split uses.
-    pub held_out_handle: HandleStyle,
+    /// Per category, the handle style only its test split uses. A category that is not listed
+    /// holds none out; listing one twice is refused.
+    pub held_out_handles: Vec<(Category, HandleStyle)>,
     /// Door friction range (N·m).
     pub door_friction: [f32; 2],
     /// Drawer friction range (N).
@@ -582,7 +586,19 @@ impl Default for GeneratorConfig {
         Self {
             train: ShapeRanges::train(),
             test: ShapeRanges::test(),
-            held_out_handle: HandleStyle::Knob,
+            // Each style is held out from one or two categories and taught by the rest. Storage
+            // furniture and ovens keep the knob held out, as every category did until
+            // 2026-12-25, so their train objects (the main job's default object among them)
+            // are the ones of before.
+            held_out_handles: vec![
+                (Category::StorageFurniture, HandleStyle::Knob),
+                (Category::Table, HandleStyle::Bar),
+                (Category::Dishwasher, HandleStyle::Recessed),
+                (Category::Microwave, HandleStyle::None),
+                (Category::Oven, HandleStyle::Knob),
+                (Category::Refrigerator, HandleStyle::Bar),
+                (Category::Safe, HandleStyle::None),
+            ],
             door_friction: [0.3, 1.0],
             drawer_friction: [1.0, 4.0],
             initial_open: [0.0, 0.3],
@@ -667,6 +683,17 @@ impl Generator {
         if config.initial_open[1] > 1.0 {
             return Err(config_err("initial_open", "fractions must be ≤ 1"));
         }
+        for (i, (category, _)) in config.held_out_handles.iter().enumerate() {
+            if config.held_out_handles[..i]
+                .iter()
+                .any(|(c, _)| c == category)
+            {
+                return Err(config_err(
+                    "held_out_handles",
+                    format!("{} is listed twice", category_name(*category)),
+                ));
+            }
+        }
         Ok(Self { config })
     }
 
@@ -675,15 +702,25 @@ impl Generator {
         &self.config
     }
 
-    /// The handle styles objects of `split` are drawn from.
-    pub fn handle_styles(&self, split: Split) -> Vec<HandleStyle> {
-        match split {
-            Split::Test => HandleStyle::ALL.to_vec(),
-            Split::Train => HandleStyle::ALL
-                .into_iter()
-                .filter(|s| *s != self.config.held_out_handle)
-                .collect(),
-        }
+    /// The handle style `category`'s train split never uses, if any.
+    pub fn held_out_handle(&self, category: Category) -> Option<HandleStyle> {
+        self.config
+            .held_out_handles
+            .iter()
+            .find(|(c, _)| *c == category)
+            .map(|(_, style)| *style)
+    }
+
+    /// The handle styles objects of `category` in `split` are drawn from.
+    pub fn handle_styles(&self, category: Category, split: Split) -> Vec<HandleStyle> {
+        let held_out = match split {
+            Split::Test => None,
+            Split::Train => self.held_out_handle(category),
+        };
+        HandleStyle::ALL
+            .into_iter()
+            .filter(|s| Some(*s) != held_out)
+            .collect()
     }
 
     /// An object of a category chosen by the seed.
@@ -709,7 +746,7 @@ impl Generator {
             Split::Test => &self.config.test,
         };
         let mut rng = Rng::new_mixed(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ category as u64);
-        let styles = self.handle_styles(split);
+        let styles = self.handle_styles(category, split);
         let style = rng.pick(&styles);
         let handle = HandleParams {
             style,

@@ -40,11 +40,12 @@ fn same_seed_gives_the_same_spec_and_every_spec_is_valid() {
 }
 
 #[test]
-fn splits_differ_in_shape_ranges_and_hold_out_a_handle_style() {
+fn splits_differ_in_shape_ranges_and_hold_out_a_handle_style_per_category() {
     let g = generator();
-    let held = g.config().held_out_handle;
-    let mut test_styles = std::collections::HashSet::new();
+    let mut train_styles = std::collections::HashSet::new();
+    let mut test_pairings = std::collections::HashSet::new();
     for category in Category::ALL {
+        let held = g.held_out_handle(category);
         for seed in 0..40 {
             let train = g.layout(category, Split::Train, seed);
             let test = g.layout(category, Split::Test, seed);
@@ -60,9 +61,14 @@ fn splits_differ_in_shape_ranges_and_hold_out_a_handle_style() {
                         parta_world::Front::Panel => continue,
                     };
                     if split == Split::Train {
-                        assert_ne!(handle.style, held, "train must not use {held:?}");
+                        assert_ne!(
+                            Some(handle.style),
+                            held,
+                            "{category:?}'s train split must not use {held:?}"
+                        );
+                        train_styles.insert(handle.style);
                     } else {
-                        test_styles.insert(handle.style);
+                        test_pairings.insert((category, handle.style));
                     }
                     assert!((r.bar_thickness[0]..=r.bar_thickness[1]).contains(&handle.thickness));
                     assert!((r.standoff[0]..=r.standoff[1]).contains(&handle.standoff));
@@ -70,14 +76,47 @@ fn splits_differ_in_shape_ranges_and_hold_out_a_handle_style() {
             }
         }
     }
-    assert!(
-        test_styles.contains(&held),
-        "test split uses the held-out style"
-    );
+    for category in Category::ALL {
+        let held = g
+            .held_out_handle(category)
+            .expect("every category holds a style out");
+        assert!(
+            test_pairings.contains(&(category, held)),
+            "{category:?}'s test split uses its held-out {held:?}"
+        );
+        assert!(!g.handle_styles(category, Split::Train).contains(&held));
+        assert_eq!(g.handle_styles(category, Split::Test), HandleStyle::ALL);
+    }
+    // No style is held out everywhere: the segmenter is taught every part class it is tested on.
+    for style in HandleStyle::ALL {
+        assert!(
+            train_styles.contains(&style),
+            "{style:?} never in the train split"
+        );
+    }
     let (tr, te) = (&g.config().train, &g.config().test);
     assert!(tr.size_scale[1] <= te.size_scale[0]);
     assert!(tr.bar_thickness[1] <= te.bar_thickness[0]);
-    assert!(!g.handle_styles(Split::Train).contains(&HandleStyle::Knob));
+}
+
+#[test]
+fn a_category_listed_twice_among_held_out_handles_is_refused() {
+    let mut config = GeneratorConfig::default();
+    config
+        .held_out_handles
+        .push((Category::Safe, HandleStyle::Bar));
+    let err = Generator::new(config).expect_err("safe twice").to_string();
+    assert!(
+        err.contains("held_out_handles") && err.contains("safe"),
+        "{err}"
+    );
+    let mut config = GeneratorConfig::default();
+    config.held_out_handles.clear();
+    let open = Generator::new(config).expect("nothing held out is a valid config");
+    assert_eq!(
+        open.handle_styles(Category::Safe, Split::Train),
+        HandleStyle::ALL
+    );
 }
 
 #[test]
