@@ -577,10 +577,10 @@ pub fn next_candidate(
             unhooked
         } else {
             let as_pull = pass == Pass::PullFallback;
-            let refused = informed(choice, header, points, s).err();
-            if as_pull != refused.is_some() {
+            let proposed = informed(choice, header, points, s);
+            if as_pull != proposed.is_err() {
                 // The proposal pass does not act on refused ones, the fallback only on them.
-                if let (false, Some(e)) = (as_pull, refused) {
+                if let (false, Err(e)) = (as_pull, &proposed) {
                     unplannable += 1;
                     info!(
                         instance = choice.instance,
@@ -591,31 +591,34 @@ pub fn next_candidate(
                 continue;
             }
             tried.push(key);
-            let mut choice = choice;
-            if as_pull {
-                choice.action.primitive = Primitive::Pull;
-            }
-            match informed(choice, header, points, s) {
-                Ok(acted) if acted.action.hook => {
-                    // Every candidate of the part leads to this one hook: it is one try.
-                    for c in ranked.iter().filter(|c| c.instance == choice.instance) {
-                        tried.extend([c.point_index, c.point_index | PULL_FALLBACK_KEY]);
-                    }
-                    if avoided(&acted.action.point) {
-                        continue;
-                    }
-                    acted
-                }
-                // A grasp moves the point to the handle's grip, which the handle's other
-                // candidates share: acted on without progress, it is spent for all of them.
-                Ok(grasped) if avoided(&grasped.action.point) => continue,
-                Ok(choice) => choice,
+            let acted = if as_pull {
+                let mut pull = choice;
+                pull.action.primitive = Primitive::Pull;
+                informed(pull, header, points, s)
+            } else {
+                proposed
+            };
+            let acted = match acted {
+                Ok(acted) => acted,
                 Err(e) => {
                     unplannable += 1;
                     info!(point = choice.point_index, "passing over a candidate: {e}");
                     continue;
                 }
+            };
+            if acted.action.hook {
+                // Every candidate of the part leads to this one hook: it is one try.
+                for c in ranked.iter().filter(|c| c.instance == choice.instance) {
+                    tried.extend([c.point_index, c.point_index | PULL_FALLBACK_KEY]);
+                }
             }
+            // A hook or a handle's grasp moves the point (behind the part's edge, to the
+            // handle's grip), which the part's or handle's other candidates share: acted on
+            // without progress, it is spent for all of them.
+            if avoided(&acted.action.point) {
+                continue;
+            }
+            acted
         };
         match geometry::first_goal(&choice.action, s) {
             Ok(_) => {
