@@ -305,6 +305,12 @@ impl MotionGenerator {
         Ok(())
     }
 
+    /// Writes the present state into `out` without advancing: after [`Self::reset`], the
+    /// setpoint at rest at the new pose, published on its own before a motion from there.
+    pub fn current(&self, out: &mut Setpoint) {
+        self.write(out);
+    }
+
     /// The progress of the current goal.
     pub fn progress(&self) -> Progress {
         let fraction = match self.plan {

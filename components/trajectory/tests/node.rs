@@ -523,6 +523,60 @@ fn a_driver_back_at_another_pose_is_resynchronized_before_the_next_goal() {
     );
 }
 
+/// The state comes back at another pose and a goal arrives in the same wake (the node was
+/// stopped while both were sent, as when a loaded machine wakes it late after a stalled sim):
+/// the stream shows the measured pose at rest on its own before the motion starts there, so
+/// the jump is a resync a driver can tell apart, never a motion's first setpoint. The CI's
+/// realtime fault table read such a hidden jump as a jerk of −691 m/s³ (2026-12-25).
+#[test]
+fn a_goal_in_the_wake_the_state_came_back_in_starts_after_a_setpoint_at_the_measured_pose() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = namespace("resync-goal");
+    let node = NodeProcess::start(&ns, &tolerant_settings());
+    let mut driver = Driver::new(&ns);
+    driver.wait_ready();
+    driver.publish_state = false;
+    driver.run_for(Duration::from_millis(400));
+
+    node.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(30));
+    driver.follow_setpoints = false;
+    driver.step();
+    let before = driver.setpoints.len();
+    let moved = [START[0] + 0.01, START[1], START[2]];
+    driver.robot.pose.position = moved;
+    driver.publish_state = true;
+    driver.step();
+    driver.send_goal(41, &[waypoint(START, 0.0, 0.04)], 0);
+    driver.follow_setpoints = true;
+    node.signal(libc::SIGCONT);
+    assert!(
+        driver.run_until(Duration::from_secs(5), |d| d
+            .status(41, MotionState::Done)
+            .is_some()),
+        "the goal sent with the returning state did not finish: {:?}",
+        driver.statuses
+    );
+
+    let after = &driver.setpoints[before..];
+    let first_new = after
+        .iter()
+        .position(|r| r.sp.pose.position != START)
+        .expect("the stream never left the old pose");
+    let resync = &after[first_new];
+    assert_eq!(
+        (resync.sp.pose.position, speed(&resync.sp)),
+        (moved, 0.0),
+        "the first setpoint off the old pose is not the measured pose at rest"
+    );
+    check_limits(&after[first_new..]);
+    let end = after.last().expect("setpoints").sp.pose.position;
+    assert!(
+        end.iter().zip(START).all(|(a, b)| (a - b).abs() < 1e-9),
+        "ended at {end:?}"
+    );
+}
+
 #[test]
 fn bad_goals_are_rejected_with_their_reason() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

@@ -147,7 +147,12 @@ impl Core {
             now: (wake as i128 - self.t0 as i128) as f64 * 1e-9,
             contact: self.state.in_contact != 0,
         };
-        let progress = generator.update(&input, &mut self.setpoint);
+        let progress = if std::mem::take(&mut self.resynced_unpublished) {
+            generator.current(&mut self.setpoint);
+            generator.progress()
+        } else {
+            generator.update(&input, &mut self.setpoint)
+        };
         self.report.cycles += 1;
         self.publish_setpoint(self.state_origin_ns);
         self.lockstep.awaiting_since_ns = Some(now_ns());

@@ -225,6 +225,11 @@ struct Core {
     resync_pending: bool,
     /// The pending resync was refused (a measured pose the generator cannot take).
     resync_refused: bool,
+    /// The generator was re-synchronized and the stream still shows the old pose: the next
+    /// cycle publishes the measured pose at rest without advancing, so a goal accepted in the
+    /// wake the state came back in starts one cycle later and the jump never hides inside a
+    /// motion's first setpoint (a driver, and the fault table, tell a resync by it).
+    resynced_unpublished: bool,
     running: Option<(u64, u64)>,
     duplicates: u64,
     next_status_ns: u64,
@@ -330,6 +335,7 @@ impl Core {
                 Ok(()) => {
                     self.resync_pending = false;
                     self.resync_refused = false;
+                    self.resynced_unpublished = true;
                     info!("re-synchronized to the measured robot pose");
                 }
                 // Planning on from the old pose would hand the driver a jump: goals stay
@@ -669,6 +675,7 @@ pub fn run(
         state_lost: false,
         resync_pending: false,
         resync_refused: false,
+        resynced_unpublished: false,
         running: None,
         duplicates: 0,
         next_status_ns: 0,

@@ -58,15 +58,21 @@ impl Core {
         let contact = self.state.in_contact != 0;
         let first = k_now + 1 - updates;
         let mut progress = generator.progress();
-        for k in first..=k_now {
-            let now = (self.t0 + k * self.period_ns) as i128 - self.t0 as i128;
-            progress = generator.update(
-                &CycleInput {
-                    now: now as f64 * 1e-9,
-                    contact,
-                },
-                &mut self.setpoint,
-            );
+        if std::mem::take(&mut self.resynced_unpublished) {
+            // At rest: nothing to catch up on.
+            generator.current(&mut self.setpoint);
+            updates = 1;
+        } else {
+            for k in first..=k_now {
+                let now = (self.t0 + k * self.period_ns) as i128 - self.t0 as i128;
+                progress = generator.update(
+                    &CycleInput {
+                        now: now as f64 * 1e-9,
+                        contact,
+                    },
+                    &mut self.setpoint,
+                );
+            }
         }
         self.report.cycles += 1;
         self.report.catch_up_updates += updates - 1;
