@@ -11,8 +11,10 @@
 //! pose fit carries the network's NPCS error (several degrees, centimetres), and the difference
 //! of two noisy poses reads as motion. The sensor's normals and the segmented points are
 //! sharper: a door's angle is the angle between the mean normal of its points now and at the
-//! first observation; a drawer's travel is how far the front of its points (the 75th percentile
-//! of their positions along the first mean normal) has come out. Both err on the low side when
+//! first observation; a drawer's travel is how far its front face (the 75th percentile of the
+//! positions, along the first mean normal, of the points that face that way) has come out, and
+//! a drawer whose facing points turned is not read at all (a drawer slides; a door the
+//! segmentation now calls by the drawer's instance turns). Both err on the low side when
 //! the segmentation mixes in body points (their normals and positions do not move), so noise
 //! delays a success rather than faking one. The points' centroid gives a second reading of the
 //! same motion (its swing about a door's estimated hinge, its travel along a drawer's first
@@ -184,12 +186,29 @@ pub const SWING_TOLERANCE_M: f64 = 0.08;
 /// normal to the segment's mean normal, for the segment to be the door seen in part.
 pub const HINGE_PLANE_TOLERANCE_M: f64 = 0.03;
 
-/// Most points a re-identified segment may have, as a multiple of the points the part had when
-/// tracking began. With 4×, oven drawers whose segments had grown 2.6–3.5× read as pulled out
-/// when they had not moved. With the learned segmentation 1.5× opens as many or more and
-/// agrees as often or more; with the sim's masks, whose drawers show their sides as they come
-/// out, it agrees less (docs/benchmarks.md, "Episodes in one process"; docs/results.md).
+/// Most points a re-identified door's segment may have, as a multiple of the points the part
+/// had when tracking began. With 4×, parts whose segments had grown 1.7–3.5× read as opened
+/// when they had not moved; 1.5× opens as many or more and agrees as often or more
+/// (docs/benchmarks.md, "Episodes in one process").
 pub const MOST_GROWTH: f64 = 1.5;
+
+/// [`MOST_GROWTH`] for a drawer: one pulled far out shows its sides and inside as well as its
+/// front (a table's drawer pulled out grew 2.3×, and at 1.5× its tracker lost it). Its front
+/// is read on the points facing its way, and a front that turned is not read, so the surfaces
+/// a grown segment took in do not read as travel (docs/benchmarks.md, "Drawers that grew").
+pub const MOST_DRAWER_GROWTH: f64 = 4.0;
+
+/// A point faces along a drawer's first normal if its normal is within this cosine of it
+/// (45°): the front face, not the sides, the inside or a coplanar neighbour's top.
+pub const FRONT_FACING_COS: f64 = 0.707;
+
+/// A re-identified drawer's facing points keep their mean normal within this cosine of the
+/// first one (15°); sensor normals scatter by a few degrees, a door ajar by a quarter of its
+/// range turns by 20° or more.
+pub const MIN_FRONT_KEPT_COS: f64 = 0.966;
+
+/// Fewest facing points for the front to be read on them alone.
+const MIN_FACING_POINTS: usize = 3;
 
 /// A door seen in part (the camera sees the far half of a wide-open flap) has its centroid
 /// this many times its first distance from the hinge line, at most; a coplanar neighbour
@@ -304,13 +323,13 @@ impl Tracker {
 
     /// The instance in a new observation that is the tracked part: an articulated class, the
     /// centroid nearest to the last one seen, within the gate, with between a quarter and
-    /// [`MOST_GROWTH`] times the points it had when tracking began. A door with a known swing
-    /// is first looked for on it: the instance of that size whose centroid lies nearest its
-    /// swing circle, within [`SWING_TOLERANCE_M`], of any actionable class (an open door seen
-    /// from behind is easily taken for a large handle; a door that swung far moves its
-    /// centroid past the gate, while a neighbour near the last centroid is off the circle);
-    /// then, seen only in part (its centroid off the circle), on a plane through its hinge
-    /// line ([`HINGE_PLANE_TOLERANCE_M`]).
+    /// [`MOST_GROWTH`] ([`MOST_DRAWER_GROWTH`] for a drawer) times the points it had when
+    /// tracking began. A door with a known swing is first looked for on it: the instance of
+    /// that size whose centroid lies nearest its swing circle, within [`SWING_TOLERANCE_M`], of
+    /// any actionable class (an open door seen from behind is easily taken for a large handle;
+    /// a door that swung far moves its centroid past the gate, while a neighbour near the last
+    /// centroid is off the circle); then, seen only in part (its centroid off the circle), on a
+    /// plane through its hinge line ([`HINGE_PLANE_TOLERANCE_M`]).
     pub fn reidentify(&self, header: &AffordanceHeader, points: &[PointAffordance]) -> Option<u16> {
         self.find(header, points).map(|(i, _)| i)
     }
@@ -341,9 +360,13 @@ impl Tracker {
         // of the body taken for a door); one that grew by more than half has taken in other
         // surfaces (the whole front, an oven's drawer and door as one) or shows the part's
         // sides, and its front and centroid move with more than the part.
+        let growth = match self.articulation {
+            Articulation::Revolute => MOST_GROWTH,
+            Articulation::Prismatic => MOST_DRAWER_GROWTH,
+        };
         let similar_size = |i: usize| {
             4 * counts[i] >= self.first_points
-                && counts[i] as f64 <= MOST_GROWTH * self.first_points.max(1) as f64
+                && counts[i] as f64 <= growth * self.first_points.max(1) as f64
         };
         if let Some(swing) = &self.swing {
             let on_swing = nearest(
@@ -408,6 +431,13 @@ impl Tracker {
                 by_normals.min(by_centroid)
             }
             (Articulation::Prismatic, _) => {
+                // A drawer slides: its front keeps its normal. One that turned is a door (or
+                // a patch of one) the segmentation now calls by the drawer's instance.
+                if facing_normal(points, i, &self.first_normal)
+                    .is_some_and(|n| n.dot(&self.first_normal) < MIN_FRONT_KEPT_COS)
+                {
+                    return None;
+                }
                 let by_front = front(points, i, &self.first_normal)? - self.first_front;
                 let by_centroid =
                     (self.last_centroid - self.first_centroid).dot(&self.first_normal);
@@ -474,11 +504,29 @@ pub(crate) fn mean_normal(points: &[PointAffordance], i: usize) -> Option<Vec3> 
     (norm > 1e-9).then(|| sum / norm)
 }
 
-/// The 75th percentile of instance `i`'s point positions along `axis` (its front face).
-fn front(points: &[PointAffordance], i: usize, axis: &Vec3) -> Option<f64> {
-    let mut along: Vec<f64> = points
+/// Unit mean normal of instance `i`'s points that face along `axis` (within
+/// [`FRONT_FACING_COS`]), if there are [`MIN_FACING_POINTS`] of them.
+fn facing_normal(points: &[PointAffordance], i: usize, axis: &Vec3) -> Option<Vec3> {
+    let normals: Vec<Vec3> = points
         .iter()
         .filter(|p| p.instance == i as i16)
+        .map(crate::opening::point_normal)
+        .filter(|n| n.dot(axis) >= FRONT_FACING_COS)
+        .collect();
+    let sum: Vec3 = normals.iter().sum();
+    (normals.len() >= MIN_FACING_POINTS && sum.norm() > 1e-9).then(|| sum.normalize())
+}
+
+/// The 75th percentile of instance `i`'s point positions along `axis` (its front face), over
+/// the points that face along `axis` (within [`FRONT_FACING_COS`]) when there are
+/// [`MIN_FACING_POINTS`] of them, else over all of them.
+fn front(points: &[PointAffordance], i: usize, axis: &Vec3) -> Option<f64> {
+    let own = || points.iter().filter(|p| p.instance == i as i16);
+    let facing =
+        |p: &&PointAffordance| crate::opening::point_normal(p).dot(axis) >= FRONT_FACING_COS;
+    let use_facing = own().filter(facing).count() >= MIN_FACING_POINTS;
+    let mut along: Vec<f64> = own()
+        .filter(|p| !use_facing || facing(p))
         .map(|p| {
             Vec3::new(
                 p.position[0] as f64,
@@ -917,5 +965,110 @@ mod tests {
         }
         let got = with.update(&h, &p).expect("the door, on its swing");
         assert!((got - 0.2 / 1.2).abs() < 1e-6, "{got}");
+    }
+
+    /// A closed drawer, instance 0: a front of 5 × 3 points facing +x at x = 0.5, centred on
+    /// y = 0, z = 0.4, moved out by `travel`.
+    fn drawer(travel: f64) -> (AffordanceHeader, Vec<PointAffordance>) {
+        let mut header = AffordanceHeader {
+            part_count: 1,
+            ..Default::default()
+        };
+        header.parts[0] = PartScore {
+            instance: 0,
+            class: PartClass::SliderDrawer as u8,
+            ..Default::default()
+        };
+        let mut points = Vec::new();
+        for y in [-0.2, -0.1, 0.0, 0.1, 0.2] {
+            for z in [0.35, 0.4, 0.45] {
+                points.push(point([0.5 + travel, y, z], [1.0, 0.0, 0.0]));
+            }
+        }
+        (header, points)
+    }
+
+    fn point(position: [f64; 3], normal: [f64; 3]) -> PointAffordance {
+        PointAffordance {
+            position: position.map(|x| x as f32),
+            normal: normal.map(|x| x as f32),
+            instance: 0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_drawer_pulled_far_out_reads_its_front_though_its_sides_and_inside_joined_it() {
+        let (h0, p0) = drawer(0.0);
+        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25, None).unwrap();
+        let (h, mut p) = drawer(0.2);
+        // Its inside (facing up) and a side (facing −y), between the old front and the new:
+        // 30 more points, three times the front's, more than a door may grow.
+        for k in 0..15 {
+            let x = 0.5 + 0.2 * k as f64 / 15.0;
+            p.push(point([x, 0.0, 0.3], [0.0, 0.0, 1.0]));
+            p.push(point([x, -0.22, 0.4], [0.0, -1.0, 0.0]));
+        }
+        assert!(p.len() as f64 > MOST_GROWTH * p0.len() as f64);
+        let progress = t.update(&h, &p).expect("the drawer, grown");
+        // The front's travel, 0.2 m; the centroid, pulled back by the inside, reads less.
+        assert!((0.5..=1.0).contains(&progress), "{progress}");
+        let by_centroid = progress * 0.2;
+        let inside = 0.2 * 7.0 / 15.0;
+        let centroid = (15.0 * 0.2 + 30.0 * inside) / 45.0;
+        assert!(
+            (by_centroid - centroid).abs() < 1e-3,
+            "{by_centroid} vs {centroid}"
+        );
+        // More than four times the points: another part.
+        let (h, mut far) = drawer(0.2);
+        for k in 0..46 {
+            far.push(point([0.5 + 0.004 * k as f64, 0.0, 0.3], [0.0, 0.0, 1.0]));
+        }
+        assert_eq!(t.update(&h, &far), None);
+    }
+
+    #[test]
+    fn surfaces_that_joined_a_drawer_without_facing_its_way_do_not_read_as_travel() {
+        let (h0, p0) = drawer(0.0);
+        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25, None).unwrap();
+        // A bottom-hinged door below it lies open, flat in front of it, in the drawer's
+        // segment: its points face up and lie up to 0.4 m out, and they pull the centroid out.
+        let (h, mut p) = drawer(0.0);
+        for k in 0..20 {
+            p.push(point([0.52 + 0.02 * k as f64, 0.0, 0.3], [0.0, 0.0, 1.0]));
+        }
+        assert_eq!(t.update(&h, &p), Some(0.0));
+        // Without the facing filter the whole segment's front would have read 0.3 m out.
+        let own: Vec<f64> = p.iter().map(|q| q.position[0] as f64).collect();
+        let mut sorted = own.clone();
+        sorted.sort_by(f64::total_cmp);
+        assert!(sorted[(sorted.len() - 1) * 3 / 4] - 0.5 > 0.2);
+    }
+
+    #[test]
+    fn a_front_that_turned_is_not_a_drawer_that_slid() {
+        let (h0, p0) = drawer(0.0);
+        let mut t = Tracker::start(&h0, &p0, 0, 1.2, 0.2, 0.25, None).unwrap();
+        // The segment is now a door swung by 25° about a vertical line through its −y edge:
+        // its free edge and centroid came out, and so would the front of all its points.
+        let r = Rotation::from_axis_angle(&Vec3::z_axis(), 25f64.to_radians());
+        let hinge = Vec3::new(0.5, -0.2, 0.0);
+        let (h, mut p) = drawer(0.0);
+        for q in &mut p {
+            let at = hinge + r * (crate::opening::point_position(q) - hinge);
+            let n = r * Vec3::x();
+            *q = point([at.x, at.y, at.z], [n.x, n.y, n.z]);
+        }
+        assert_eq!(t.update(&h, &p), None);
+        // Turned by 10° (sensor noise, a slightly skewed drawer): still read.
+        let r = Rotation::from_axis_angle(&Vec3::z_axis(), 10f64.to_radians());
+        let (h, mut p) = drawer(0.1);
+        for q in &mut p {
+            let n = r * Vec3::x();
+            q.normal = [n.x as f32, n.y as f32, n.z as f32];
+        }
+        let progress = t.update(&h, &p).expect("a drawer");
+        assert!((progress - 0.5).abs() < 1e-6, "{progress}");
     }
 }
