@@ -1039,6 +1039,12 @@ mod tests {
             p.push(point([0.52 + 0.02 * k as f64, 0.0, 0.3], [0.0, 0.0, 1.0]));
         }
         assert_eq!(t.update(&h, &p), Some(0.0));
+        // A handle that came into view, two points standing 5 cm proud: the front is a
+        // percentile of the face, not its farthest point.
+        let (h, mut knob) = drawer(0.0);
+        knob.push(point([0.55, 0.0, 0.4], [1.0, 0.0, 0.0]));
+        knob.push(point([0.55, 0.02, 0.4], [1.0, 0.0, 0.0]));
+        assert_eq!(t.update(&h, &knob), Some(0.0));
         // Without the facing filter the whole segment's front would have read 0.3 m out.
         let own: Vec<f64> = p.iter().map(|q| q.position[0] as f64).collect();
         let mut sorted = own.clone();
@@ -1070,5 +1076,14 @@ mod tests {
         }
         let progress = t.update(&h, &p).expect("a drawer");
         assert!((progress - 0.5).abs() < 1e-6, "{progress}");
+        // Two facing points turned by 30° are too few to say the front turned: the drawer,
+        // seen from above now (its other points face up), is still read.
+        let turned = Rotation::from_axis_angle(&Vec3::z_axis(), 30f64.to_radians()) * Vec3::x();
+        let (h, mut p) = drawer(0.0);
+        for (k, q) in p.iter_mut().enumerate() {
+            let n = if k < 2 { turned } else { Vec3::z() };
+            q.normal = [n.x as f32, n.y as f32, n.z as f32];
+        }
+        assert_eq!(t.update(&h, &p), Some(0.0));
     }
 }
