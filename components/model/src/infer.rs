@@ -49,6 +49,25 @@ pub struct PerceptionConfig {
     pub max_parts: usize,
     /// RANSAC settings of the pose fit.
     pub ransac: RansacConfig,
+    /// Where a part's score comes from. Default [`PartScoreSource::Head`].
+    pub part_score: PartScoreSource,
+    /// τ of [`PartScoreSource::Points`]: the truncated mean counts the point scores above it.
+    /// Default 0.1, the τ of the collected part-score labels (`parta collect --tau`).
+    pub part_score_tau: f32,
+}
+
+/// Where the part score of the affordance stage comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PartScoreSource {
+    /// The part-score head: the paper's part-level affordance, regressed on the truncated
+    /// mean of each part's collected point scores.
+    Head,
+    /// The same truncated mean (point scores above `part_score_tau`) taken over the part's
+    /// predicted final point scores `A`: the label's definition applied to the point map the
+    /// network predicts, for weights whose part-score head ranks parts worse than their points
+    /// do (docs/results.md).
+    Points,
 }
 
 impl Default for PerceptionConfig {
@@ -58,8 +77,21 @@ impl Default for PerceptionConfig {
             min_part_points: 12,
             max_parts: parta_schemas::MAX_PARTS,
             ransac: RansacConfig::default(),
+            part_score: PartScoreSource::Head,
+            part_score_tau: 0.1,
         }
     }
+}
+
+/// The truncated mean of the point scores of `rows` for primitive `prim` above `tau` (0 when
+/// none is above): what the collection computes for a part's label (`parta_collect::labels`).
+fn truncated_mean(points: &[PointScore], rows: &[u32], prim: usize, tau: f32) -> f32 {
+    let (sum, count) = rows
+        .iter()
+        .map(|&r| points[r as usize].score[prim])
+        .filter(|&s| s > tau)
+        .fold((0.0f32, 0usize), |(sum, n), s| (sum + s, n + 1));
+    if count == 0 { 0.0 } else { sum / count as f32 }
 }
 
 /// One segmented part instance.
@@ -388,6 +420,10 @@ impl<M: Borrow<Model>> Perception<M> {
             for prim in 0..2 {
                 if let Some(best) = best_of(&points, rows, prim) {
                     ranking.best_point[prim] = best;
+                }
+                if self.config.part_score == PartScoreSource::Points {
+                    ranking.score[prim] =
+                        truncated_mean(&points, rows, prim, self.config.part_score_tau);
                 }
             }
         }
@@ -851,6 +887,66 @@ mod tests {
             })
             .expect_err("empty");
         assert!(err.to_string().contains("0 points"), "{err}");
+    }
+
+    #[test]
+    fn a_part_score_from_points_is_the_truncated_mean_of_its_final_point_scores() {
+        let scene = crate::train::tests::toy_scene(2);
+        let cloud = CloudView {
+            positions: &scene.positions,
+            normals: &scene.normals,
+        };
+        let labels: Vec<u16> = scene.instance.iter().map(|&i| (i + 1) as u16).collect();
+        let with = |part_score, part_score_tau| {
+            let perception = Perception::from_model(
+                Model::new(ModelConfig::tiny(), &Device::Cpu, 3).expect("model"),
+                PerceptionConfig {
+                    min_part_points: 4,
+                    part_score,
+                    part_score_tau,
+                    ..Default::default()
+                },
+            );
+            let seg = perception
+                .segment_with_labels(cloud, &labels)
+                .expect("oracle");
+            let aff = perception.affordance(cloud, &seg).expect("affordance");
+            (seg, aff)
+        };
+        let (seg, head) = with(PartScoreSource::Head, 0.1);
+        for tau in [0.0, 0.4, 0.6] {
+            let (_, points) = with(PartScoreSource::Points, tau);
+            // Same weights, same seed: the point map is the head run's.
+            assert_eq!(points.points, head.points);
+            for (p, (part, ranking)) in seg.parts.iter().zip(&points.parts).enumerate() {
+                for prim in 0..2 {
+                    let above: Vec<f32> = part
+                        .points
+                        .iter()
+                        .map(|&r| head.points[r as usize].score[prim])
+                        .filter(|&s| s > tau)
+                        .collect();
+                    let mean = if above.is_empty() {
+                        0.0
+                    } else {
+                        above.iter().sum::<f32>() / above.len() as f32
+                    };
+                    assert!(
+                        (ranking.score[prim] - mean).abs() < 1e-6,
+                        "part {p} primitive {prim} tau {tau}: {} vs {mean}",
+                        ranking.score[prim]
+                    );
+                    assert_eq!(ranking.best_point, head.parts[p].best_point);
+                }
+            }
+            if tau == 0.0 {
+                assert_ne!(
+                    points.parts.iter().map(|r| r.score).collect::<Vec<_>>(),
+                    head.parts.iter().map(|r| r.score).collect::<Vec<_>>(),
+                    "the head's scores are not the points' means"
+                );
+            }
+        }
     }
 
     #[test]

@@ -59,6 +59,7 @@ pub fn load_perception(
             expected: "must be at most MAX_PARTS (16): the wire carries no more",
         });
     }
+    check_part_score_tau(config)?;
     let perception =
         Perception::load(&path, config.clone()).map_err(|source| SetupError::Weights {
             path: path.clone(),
@@ -77,7 +78,22 @@ pub fn check_perception_node(
     positive_duration("report_every_s", report_every_s, 1.0)?;
     positive_duration("deadline_ms", deadline_ms, 1e-3)?;
     positive_count("max_points", max_points)?;
+    check_part_score_tau(config)?;
     check_weights_setting(weights, config)
+}
+
+/// `perception.part_score_tau` is a score threshold: in [0, 1).
+fn check_part_score_tau(config: &PerceptionConfig) -> Result<(), SetupError> {
+    let tau = config.part_score_tau;
+    if (0.0..1.0).contains(&tau) {
+        Ok(())
+    } else {
+        Err(SetupError::Setting {
+            key: "perception.part_score_tau",
+            value: tau.to_string(),
+            expected: "must be in [0, 1)",
+        })
+    }
 }
 
 /// What a perception node has once its shared settings are checked and its weights loaded.
@@ -178,6 +194,43 @@ pub fn guarded<T>(f: impl FnOnce() -> Result<T, ModelError>) -> Result<T, String
                 .or_else(|| panic.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
             Err(format!("model panicked: {msg}"))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_part_score_tau_outside_0_to_1_is_refused_by_its_key() {
+        for tau in [-0.1, 1.0, f32::NAN, f32::INFINITY] {
+            let config = PerceptionConfig {
+                part_score_tau: tau,
+                ..Default::default()
+            };
+            let err =
+                check_perception_node(None, &config, (5.0, 150.0, 8192)).expect_err("a bad tau");
+            assert!(
+                err.to_string().contains("perception.part_score_tau"),
+                "{tau}: {err}"
+            );
+            let Err(err) = load_perception(Some(Path::new("missing.safetensors")), &config) else {
+                panic!("{tau}: loaded");
+            };
+            assert!(
+                err.to_string().contains("perception.part_score_tau"),
+                "{tau}: {err}"
+            );
+        }
+        for tau in [0.0, 0.1, 0.99] {
+            let config = PerceptionConfig {
+                part_score_tau: tau,
+                ..Default::default()
+            };
+            let err =
+                check_perception_node(None, &config, (5.0, 150.0, 8192)).expect_err("no weights");
+            assert!(matches!(err, SetupError::NoWeights), "{tau}: {err}");
         }
     }
 }
