@@ -504,14 +504,18 @@ pub(crate) fn mean_normal(points: &[PointAffordance], i: usize) -> Option<Vec3> 
     (norm > 1e-9).then(|| sum / norm)
 }
 
+/// Whether `p`'s normal lies within [`FRONT_FACING_COS`] of `axis`.
+fn faces(p: &PointAffordance, axis: &Vec3) -> bool {
+    crate::opening::point_normal(p).dot(axis) >= FRONT_FACING_COS
+}
+
 /// Unit mean normal of instance `i`'s points that face along `axis` (within
 /// [`FRONT_FACING_COS`]), if there are [`MIN_FACING_POINTS`] of them.
 fn facing_normal(points: &[PointAffordance], i: usize, axis: &Vec3) -> Option<Vec3> {
     let normals: Vec<Vec3> = points
         .iter()
-        .filter(|p| p.instance == i as i16)
+        .filter(|p| p.instance == i as i16 && faces(p, axis))
         .map(crate::opening::point_normal)
-        .filter(|n| n.dot(axis) >= FRONT_FACING_COS)
         .collect();
     let sum: Vec3 = normals.iter().sum();
     (normals.len() >= MIN_FACING_POINTS && sum.norm() > 1e-9).then(|| sum.normalize())
@@ -522,11 +526,9 @@ fn facing_normal(points: &[PointAffordance], i: usize, axis: &Vec3) -> Option<Ve
 /// [`MIN_FACING_POINTS`] of them, else over all of them.
 fn front(points: &[PointAffordance], i: usize, axis: &Vec3) -> Option<f64> {
     let own = || points.iter().filter(|p| p.instance == i as i16);
-    let facing =
-        |p: &&PointAffordance| crate::opening::point_normal(p).dot(axis) >= FRONT_FACING_COS;
-    let use_facing = own().filter(facing).count() >= MIN_FACING_POINTS;
+    let use_facing = own().filter(|p| faces(p, axis)).count() >= MIN_FACING_POINTS;
     let mut along: Vec<f64> = own()
-        .filter(|p| !use_facing || facing(p))
+        .filter(|p| !use_facing || faces(p, axis))
         .map(|p| {
             Vec3::new(
                 p.position[0] as f64,
