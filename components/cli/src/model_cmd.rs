@@ -63,6 +63,11 @@ pub struct TrainArgs {
     /// over the whole cloud does, instead of the cloud's points (overrides the preset).
     #[arg(long)]
     pub residual_from_features: Option<bool>,
+    /// The backbone sees each cloud in its view frame (turned about the vertical axis so its
+    /// mean horizontal normal points along −x): perception that does not change when the
+    /// scene turns about a vertical axis (overrides the preset; `false` in every preset).
+    #[arg(long)]
+    pub view_frame: Option<bool>,
     /// Range of the augmentation's uniform scale about the cloud's centroid, `LO,HI`
     /// (log-uniform; no preset scales: `1,1`).
     #[arg(long, value_parser = parse_scale_range, value_name = "LO,HI")]
@@ -335,6 +340,9 @@ fn train_config(args: &TrainArgs) -> TrainConfig {
     if let Some(on) = args.residual_from_features {
         config.model.residual_from_features = on;
     }
+    if let Some(on) = args.view_frame {
+        config.model.view_frame = on;
+    }
     if let Some(range) = args.augment_scale {
         config.augment_scale = range;
     }
@@ -545,6 +553,18 @@ mod tests {
             },
             TrainConfig::scenes()
         );
+    }
+
+    #[test]
+    fn no_preset_turns_clouds_into_their_view_frame_and_the_flag_does_alone() {
+        for preset in ["tiny", "small", "scenes", "m-where2act"] {
+            let config = config_of(&["--preset", preset]).unwrap();
+            assert!(!config.model.view_frame, "{preset}");
+        }
+        let mut set = config_of(&["--preset", "scenes", "--view-frame", "true"]).unwrap();
+        assert!(set.model.view_frame);
+        set.model.view_frame = false;
+        assert_eq!(set, TrainConfig::scenes());
     }
 
     #[test]

@@ -10,12 +10,15 @@
 //!    inverse of its fitted pose, the point head (`A_pre`, directions in the part frame), the
 //!    residual head over the whole cloud (`A = A_pre + A_res`), the part-score head.
 //!
-//! Inputs are world-frame positions (m) and unit normals; the API centres the cloud itself.
+//! Inputs are world-frame positions (m) and unit normals; the API centres the cloud itself
+//! and, for weights trained so ([`crate::net::ModelConfig::view_frame`]), turns it into its
+//! view frame ([`view_yaw`]) before the backbone; what the backbone returns in its axes
+//! (offsets, the baseline's directions) is read in those axes or turned back.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use std::borrow::Borrow;
+use std::borrow::{Borrow, Cow};
 use std::collections::HashMap;
 use std::sync::Mutex;
 
@@ -401,8 +404,8 @@ impl<M: Borrow<Model>> Perception<M> {
                 .1
                 .features
         } else {
-            let (centred, _) = centre(cloud.positions);
-            input_tensor(&centred, cloud.normals, &dev)?
+            let input = self.backbone_cloud(cloud);
+            input_tensor(&input.positions, &input.normals, &dev)?
         };
         let a_pre: Vec<f32> = points.iter().flat_map(|p| p.score_pre).collect();
         let a_pre = Tensor::from_vec(a_pre, (n, 2), &dev)?;
@@ -443,10 +446,12 @@ impl<M: Borrow<Model>> Perception<M> {
         cloud: CloudView<'_>,
         members: &[Vec<u32>],
     ) -> Result<AffordanceMap, ModelError> {
-        let (_, out) = self.network(cloud, &mut SegmentProfile::default())?;
+        let (input, out) = self.network(cloud, &mut SegmentProfile::default())?;
         let level = self.model().point_level(&out.features)?;
         let score: Vec<f32> = level.score.flatten_all()?.to_vec1()?;
         let dirs: Vec<f32> = level.direction.flatten_all()?.to_vec1()?;
+        // The head speaks in the backbone's axes: world axes again for the consumer.
+        let world_from_view = turn_about_z(-input.yaw);
         let points: Vec<PointScore> = score
             .chunks_exact(2)
             .zip(dirs.chunks_exact(6))
@@ -454,8 +459,8 @@ impl<M: Borrow<Model>> Perception<M> {
                 score: [s[0].clamp(0.0, 1.0), s[1].clamp(0.0, 1.0)],
                 score_pre: [s[0], s[1]],
                 direction: [
-                    normalized([d[0], d[1], d[2]].map(f64::from)),
-                    normalized([d[3], d[4], d[5]].map(f64::from)),
+                    normalized(rotate(&world_from_view, [d[0], d[1], d[2]].map(f64::from))),
+                    normalized(rotate(&world_from_view, [d[3], d[4], d[5]].map(f64::from))),
                 ],
             })
             .collect();
@@ -475,17 +480,38 @@ impl<M: Borrow<Model>> Perception<M> {
         Ok(AffordanceMap { points, parts })
     }
 
-    /// The backbone and its heads on a cloud (centred here): the centred positions and the
-    /// network's outputs; the kNN graph's time goes to `profile.knn`.
-    fn network(
+    /// The cloud as the backbone sees it: centred and, with [`crate::net::ModelConfig::view_frame`],
+    /// turned into its view frame.
+    fn backbone_cloud<'c>(&self, cloud: CloudView<'c>) -> BackboneCloud<'c> {
+        let (centred, _) = centre(cloud.positions);
+        if !self.model().config().view_frame {
+            return BackboneCloud {
+                positions: centred,
+                normals: Cow::Borrowed(cloud.normals),
+                yaw: 0.0,
+            };
+        }
+        let yaw = view_yaw(cloud.normals);
+        let r = turn_about_z(yaw);
+        let turn = |v: &[f32; 3]| rotate(&r, v.map(f64::from)).map(|c| c as f32);
+        BackboneCloud {
+            positions: centred.iter().map(turn).collect(),
+            normals: Cow::Owned(cloud.normals.iter().map(turn).collect()),
+            yaw,
+        }
+    }
+
+    /// The backbone and its heads on a cloud: the cloud as it saw it ([`Self::backbone_cloud`])
+    /// and the network's outputs; the kNN graph's time goes to `profile.knn`.
+    fn network<'c>(
         &self,
-        cloud: CloudView<'_>,
+        cloud: CloudView<'c>,
         profile: &mut SegmentProfile,
-    ) -> Result<(Vec<[f32; 3]>, Outputs), ModelError> {
+    ) -> Result<(BackboneCloud<'c>, Outputs), ModelError> {
         let k = self.model().config().k;
         check_cloud(cloud, k + 1)?;
         let t = Instant::now();
-        let (centred, _) = centre(cloud.positions);
+        let input = self.backbone_cloud(cloud);
         // The index buffer is reused across frames; a concurrent caller (never the processes,
         // which run one frame at a time) gets a fresh one instead of waiting.
         let mut own = Vec::new();
@@ -494,14 +520,15 @@ impl<M: Borrow<Model>> Perception<M> {
             Ok(buffer) => buffer,
             Err(_) => &mut own,
         };
-        knn_into(&centred, k, idx)
+        // Distances do not change under the view frame's turn: the same graph either way.
+        knn_into(&input.positions, k, idx)
             .map_err(|e| ModelError::InvalidInput(format!("kNN graph: {e}")))?;
         profile.knn = t.elapsed();
         let dev = self.model().device();
         let out = self
             .model()
-            .forward(&input_tensor(&centred, cloud.normals, dev)?, idx)?;
-        Ok((centred, out))
+            .forward(&input_tensor(&input.positions, &input.normals, dev)?, idx)?;
+        Ok((input, out))
     }
 
     fn run_backbone(
@@ -510,7 +537,8 @@ impl<M: Borrow<Model>> Perception<M> {
         profile: &mut SegmentProfile,
     ) -> Result<BackboneResult, ModelError> {
         let t = Instant::now();
-        let (centred, out) = self.network(cloud, profile)?;
+        // Offsets come out in the backbone's axes, so instances are clustered there too.
+        let (input, out) = self.network(cloud, profile)?;
         let t = t + profile.knn;
         let classes = self.model().config().num_classes;
         let probs: Vec<f32> = candle_nn::ops::softmax_last_dim(&out.class_logits)?
@@ -532,7 +560,7 @@ impl<M: Borrow<Model>> Perception<M> {
         }
         profile.network = t.elapsed();
         Ok(BackboneResult {
-            centred,
+            centred: input.positions,
             point_class,
             probs,
             classes,
@@ -605,7 +633,16 @@ impl<M: Borrow<Model>> Perception<M> {
     }
 }
 
+/// A cloud in the backbone's axes.
+struct BackboneCloud<'c> {
+    positions: Vec<[f32; 3]>,
+    normals: Cow<'c, [[f32; 3]]>,
+    /// The turn about the vertical axis from world to these axes (rad); 0 without a view frame.
+    yaw: f64,
+}
+
 struct BackboneResult {
+    /// Positions centred, in the backbone's axes (those of `offsets`).
     centred: Vec<[f32; 3]>,
     point_class: Vec<PartClass>,
     /// Class probabilities, `classes` per point.
@@ -697,6 +734,37 @@ pub fn input_tensor(
     device: &Device,
 ) -> Result<Tensor, ModelError> {
     crate::net::cloud_tensor(centred, normals, device)
+}
+
+/// The turn about the vertical axis (rad) that brings the mean horizontal component of
+/// `normals` to −x: the view frame of [`crate::net::ModelConfig::view_frame`]. A sensor orients each normal
+/// toward its camera, so in a partial view the mean points back at the camera, and it turns
+/// with the scene: a cloud turned about a vertical axis by θ has this yaw less θ. 0 when the
+/// mean horizontal component is under 0.01 of a unit normal (a cloud seen from straight
+/// above, or whose faces cancel), where its direction would be noise.
+pub fn view_yaw(normals: &[[f32; 3]]) -> f64 {
+    let (mut x, mut y) = (0f64, 0f64);
+    for n in normals {
+        x += f64::from(n[0]);
+        y += f64::from(n[1]);
+    }
+    let count = normals.len().max(1) as f64;
+    if x.hypot(y) < 0.01 * count {
+        return 0.0;
+    }
+    let yaw = std::f64::consts::PI - y.atan2(x);
+    // In (−π, π]: the same turn, stated the short way.
+    if yaw > std::f64::consts::PI {
+        yaw - 2.0 * std::f64::consts::PI
+    } else {
+        yaw
+    }
+}
+
+/// The rotation by `yaw` (rad) about the vertical axis, row-major.
+pub fn turn_about_z(yaw: f64) -> [[f64; 3]; 3] {
+    let (s, c) = yaw.sin_cos();
+    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
 }
 
 fn rotate(r: &[[f64; 3]; 3], v: [f64; 3]) -> [f64; 3] {
@@ -1027,6 +1095,158 @@ mod tests {
         .expect("zeros");
         let err = plain.point_level(&features).expect_err("no head");
         assert!(err.to_string().contains("point_level_hidden"), "{err}");
+    }
+
+    /// The toy scene with normals that differ from point to point (still facing −x's way
+    /// back at a camera on the +x side), turned by `yaw` about the vertical axis through the
+    /// origin and moved by `shift`.
+    fn turned_toy_cloud(yaw: f64, shift: [f64; 3]) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+        let scene = crate::train::tests::toy_scene(2);
+        let r = turn_about_z(yaw);
+        let positions = scene
+            .positions
+            .iter()
+            .map(|p| {
+                let q = rotate(&r, p.map(f64::from));
+                [0, 1, 2].map(|a| (q[a] + shift[a]) as f32)
+            })
+            .collect();
+        let normals = (0..scene.normals.len())
+            .map(|i| {
+                let t = i as f64;
+                let n = normalized([1.0, 0.4 * (0.7 * t).sin(), 0.3 * (1.3 * t).cos()]);
+                normalized(rotate(&r, n.map(f64::from)))
+            })
+            .collect();
+        (positions, normals)
+    }
+
+    #[test]
+    fn the_view_yaw_turns_the_mean_horizontal_normal_to_minus_x_and_follows_the_cloud() {
+        let turned = |yaw: f64, n: [f64; 3]| rotate(&turn_about_z(yaw), n).map(|v| v as f32);
+        let facing_y = vec![[0.0, 1.0, 0.0], [0.2, 0.9, 0.3], [-0.2, 0.9, -0.3]];
+        let yaw = view_yaw(&facing_y);
+        assert!((yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-6, "{yaw}");
+        let back = turned(yaw, [0.0, 1.0, 0.0].map(f64::from));
+        assert!(
+            (back[0] + 1.0).abs() < 1e-6 && back[1].abs() < 1e-6,
+            "{back:?}"
+        );
+        // Already along −x: no turn. Along +x: half a turn, stated as +π, not −π.
+        assert!(view_yaw(&[[-1.0, 0.0, 0.0], [-0.8, 0.0, 0.6]]).abs() < 1e-9);
+        assert!((view_yaw(&[[1.0, 0.0, 0.0]]) - std::f64::consts::PI).abs() < 1e-9);
+        // Seen from straight above, or faces that cancel: no direction to follow.
+        assert_eq!(view_yaw(&[[0.0, 0.0, 1.0], [0.005, 0.0, 1.0]]), 0.0);
+        assert_eq!(view_yaw(&[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), 0.0);
+        assert_eq!(view_yaw(&[]), 0.0);
+        // A cloud turned by θ needs θ less to reach the same frame.
+        let (_, normals) = turned_toy_cloud(0.0, [0.0; 3]);
+        let base = view_yaw(&normals);
+        for theta in [0.4, -1.7, 2.9] {
+            let (_, moved) = turned_toy_cloud(theta, [0.3, -0.2, 0.1]);
+            let d = (base - theta - view_yaw(&moved)).rem_euclid(std::f64::consts::TAU);
+            assert!(d.min(std::f64::consts::TAU - d) < 1e-6, "θ {theta}: {d}");
+        }
+    }
+
+    #[test]
+    fn a_view_frame_network_sees_a_turned_and_moved_scene_as_the_same_scene() {
+        let perception = |view_frame, point_level_hidden| {
+            let config = ModelConfig {
+                view_frame,
+                point_level_hidden,
+                ..ModelConfig::tiny()
+            };
+            Perception::from_model(
+                Model::new(config, &Device::Cpu, 3).expect("model"),
+                PerceptionConfig {
+                    min_part_points: 4,
+                    ..Default::default()
+                },
+            )
+        };
+        let labels: Vec<u16> = crate::train::tests::toy_scene(2)
+            .instance
+            .iter()
+            .map(|&i| (i + 1) as u16)
+            .collect();
+        let (p0, n0) = turned_toy_cloud(0.0, [0.0; 3]);
+        let base = CloudView {
+            positions: &p0,
+            normals: &n0,
+        };
+        let viewed = perception(true, 0);
+        let world = perception(false, 0);
+        let seg0 = viewed.segment_with_labels(base, &labels).expect("oracle");
+        assert!(!seg0.parts.is_empty());
+        let aff0 = viewed.affordance(base, &seg0).expect("affordance");
+        let learned0 = viewed.segment(base).expect("segment");
+        let world0 = world.segment(base).expect("segment");
+        let level = perception(true, 8);
+        let level_seg = level.segment_with_labels(base, &labels).expect("oracle");
+        let level0 = level.affordance(base, &level_seg).expect("affordance");
+        let mut world_npcs_moved = 0f32;
+        for (theta, shift) in [
+            (0.9, [0.4, -0.3, 0.2]),
+            (-2.5, [-0.5, 0.1, 0.0]),
+            (3.1, [0.0; 3]),
+        ] {
+            let r = turn_about_z(theta);
+            let (p, n) = turned_toy_cloud(theta, shift);
+            let moved = CloudView {
+                positions: &p,
+                normals: &n,
+            };
+            let seg = viewed.segment_with_labels(moved, &labels).expect("oracle");
+            assert_eq!(seg.point_class, seg0.point_class, "θ {theta}");
+            assert_eq!(seg.point_instance, seg0.point_instance, "θ {theta}");
+            for (a, b) in seg.npcs.iter().zip(&seg0.npcs) {
+                assert!((0..3).all(|k| (a[k] - b[k]).abs() < 1e-4), "θ {theta}");
+            }
+            // The fitted poses move with the scene.
+            for (part, part0) in seg.parts.iter().zip(&seg0.parts) {
+                let (pose, pose0) = (&part.world_from_part, &part0.world_from_part);
+                let t = rotate(&r, pose0.translation);
+                assert!((0..3).all(|a| (pose.translation[a] - t[a] - shift[a]).abs() < 1e-3));
+                for col in 0..3 {
+                    let want = rotate(&r, [0, 1, 2].map(|row| pose0.rotation[row][col]));
+                    assert!((0..3).all(|row| (pose.rotation[row][col] - want[row]).abs() < 1e-3));
+                }
+            }
+            let aff = viewed.affordance(moved, &seg).expect("affordance");
+            for (a, b) in aff.points.iter().zip(&aff0.points) {
+                assert!(
+                    (0..2).all(|k| (a.score[k] - b.score[k]).abs() < 1e-4),
+                    "θ {theta}"
+                );
+                for (d, d0) in a.direction.iter().zip(&b.direction) {
+                    let want = rotate(&r, d0.map(f64::from));
+                    assert!((0..3).all(|k| (f64::from(d[k]) - want[k]).abs() < 1e-3));
+                }
+            }
+            let learned = viewed.segment(moved).expect("segment");
+            assert_eq!(learned.point_class, learned0.point_class, "θ {theta}");
+            assert_eq!(learned.point_instance, learned0.point_instance, "θ {theta}");
+            // The baseline's directions are in world axes: they turn with the scene.
+            let level_seg = level.segment_with_labels(moved, &labels).expect("oracle");
+            let level_aff = level.affordance(moved, &level_seg).expect("affordance");
+            for (a, b) in level_aff.points.iter().zip(&level0.points) {
+                assert!(
+                    (0..2).all(|k| (a.score[k] - b.score[k]).abs() < 1e-4),
+                    "θ {theta}"
+                );
+                for (d, d0) in a.direction.iter().zip(&b.direction) {
+                    let want = rotate(&r, d0.map(f64::from));
+                    assert!((0..3).all(|k| (f64::from(d[k]) - want[k]).abs() < 1e-3));
+                }
+            }
+            // Without the view frame the same network sees another cloud.
+            let w = world.segment(moved).expect("segment");
+            for (a, b) in w.npcs.iter().zip(&world0.npcs) {
+                world_npcs_moved = (0..3).fold(world_npcs_moved, |m, k| m.max((a[k] - b[k]).abs()));
+            }
+        }
+        assert!(world_npcs_moved > 1e-2, "{world_npcs_moved}");
     }
 
     #[test]

@@ -167,6 +167,15 @@ pub struct ModelConfig {
     /// every file written before the field existed.
     #[serde(default)]
     pub residual_from_features: bool,
+    /// Whether the backbone sees each cloud turned about the vertical axis so that its mean
+    /// horizontal normal points along −x ([`crate::infer::view_yaw`]), besides centred. A
+    /// partial view's normals face its camera, so this turn follows the cloud: the backbone's
+    /// input, and with it the classes, instances, NPCS and the affordance, do not change when
+    /// the scene is turned about a vertical axis or moved (`parta eval invariance`), instead
+    /// of holding only over the yaws the augmentation showed. `false` in every file written
+    /// before the field existed.
+    #[serde(default)]
+    pub view_frame: bool,
 }
 
 impl Default for ModelConfig {
@@ -184,6 +193,7 @@ impl Default for ModelConfig {
             k: crate::knn::DEFAULT_K,
             point_level_hidden: 0,
             residual_from_features: false,
+            view_frame: false,
         }
     }
 }
@@ -203,6 +213,7 @@ impl ModelConfig {
             k: 8,
             point_level_hidden: 0,
             residual_from_features: false,
+            view_frame: false,
         }
     }
 
@@ -1152,6 +1163,7 @@ mod tests {
         let config = doc["config"].as_object_mut().expect("config");
         assert!(config.remove("point_level_hidden").is_some());
         assert!(config.remove("residual_from_features").is_some());
+        assert!(config.remove("view_frame").is_some());
         std::fs::write(&sidecar, doc.to_string()).expect("write");
         let loaded = Model::load(&old, &dev).expect("old sidecar");
         assert_eq!(loaded.config(), &ModelConfig::tiny());

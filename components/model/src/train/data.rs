@@ -117,15 +117,28 @@ pub(super) fn augment(
         rng.uniform(-1.0, 1.0) as f32 * config.augment_translation_m,
         0.0,
     ];
-    let (s, c) = yaw.sin_cos();
-    let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
-    let rot = |v: [f32; 3]| [0, 1, 2].map(|i| rz[i][0] * v[0] + rz[i][1] * v[1] + rz[i][2] * v[2]);
     let [lo, hi] = config.augment_scale;
     let scale = if lo < hi {
         (rng.uniform(f64::from(lo.ln()), f64::from(hi.ln()))).exp() as f32
     } else {
         lo
     };
+    moved(scene, yaw, d, scale)
+}
+
+/// The scene as a backbone with [`crate::net::ModelConfig::view_frame`] sees it: turned
+/// about the vertical axis by its [`view_yaw`], with its labels (instance poses; offsets and
+/// world directions follow from them). Not centred: the loss centres every scene.
+pub(super) fn in_view_frame(scene: &TrainScene) -> TrainScene {
+    moved(scene, view_yaw(&scene.normals) as f32, [0.0; 3], 1.0)
+}
+
+/// The scene turned by `yaw` about the vertical axis through the origin, scaled by `scale`
+/// about its (turned) centroid and moved by `d`, with every label that has a world frame.
+fn moved(scene: &TrainScene, yaw: f32, d: [f32; 3], scale: f32) -> TrainScene {
+    let (s, c) = yaw.sin_cos();
+    let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+    let rot = |v: [f32; 3]| [0, 1, 2].map(|i| rz[i][0] * v[0] + rz[i][1] * v[1] + rz[i][2] * v[2]);
     // About the cloud's (turned) centroid, so the scaled scene stays where the camera saw it.
     let pivot = rot(centre(&scene.positions).1);
     let moved = |p: [f32; 3]| {

@@ -218,6 +218,14 @@ pub fn scene_loss_with_knn(
     config: &TrainConfig,
     rng: &mut SplitMix64,
 ) -> Result<(Tensor, Losses), ModelError> {
+    // The backbone's axes are the scene's view frame: the labels are turned with it.
+    let turned;
+    let scene = if model.config().view_frame {
+        turned = in_view_frame(scene);
+        &turned
+    } else {
+        scene
+    };
     let dev = model.device().clone();
     let n = scene.positions.len();
     let w = &config.weights;

@@ -22,7 +22,10 @@
 //!
 //! Augmentation: a rotation about the vertical axis and a translation of the whole scene (with
 //! the instance poses), so the segmentation heads see objects from more sides than the
-//! camera's; the canonical heads do not need it.
+//! camera's; the canonical heads do not need it. A network with
+//! [`ModelConfig::view_frame`] sees each scene turned into its view frame, as inference turns
+//! every cloud, which undoes that augmentation (the normals' mean turns with the scene, the
+//! centring takes the translation): such a network learns from the views the data holds.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -34,7 +37,9 @@ use candle_core::{D, DType, Device, Tensor};
 use candle_nn::Optimizer;
 use parta_schemas::PartClass;
 
-use crate::infer::{CloudView, Perception, PerceptionConfig, Segmentation, centre, input_tensor};
+use crate::infer::{
+    CloudView, Perception, PerceptionConfig, Segmentation, centre, input_tensor, view_yaw,
+};
 use crate::knn::knn;
 use crate::net::{Model, ModelConfig, ModelError};
 use crate::pose::Similarity;
@@ -44,8 +49,8 @@ mod data;
 mod loss;
 mod metrics;
 
-use data::augment;
 pub use data::{TrainInstance, TrainSample, TrainScene, instance_pose, split};
+use data::{augment, in_view_frame};
 pub use loss::{
     LossWeights, Losses, NeighbourCache, scene_loss, scene_loss_with_knn, symmetry_group,
 };
@@ -662,6 +667,74 @@ pub(crate) mod tests {
         // Log-uniform over a log-symmetric range: shrinking as likely as growing.
         let mean_log = factors.iter().map(|k| k.ln()).sum::<f32>() / factors.len() as f32;
         assert!(mean_log.abs() < 0.06, "mean log factor {mean_log}");
+    }
+
+    #[test]
+    fn in_its_view_frame_a_scene_keeps_its_labels_and_the_loss_forgets_the_scenes_yaw() {
+        let scene = toy_scene(5);
+        let config = TrainConfig {
+            augment_yaw_rad: 3.0,
+            augment_translation_m: 0.4,
+            ..TrainConfig::tiny()
+        };
+        let viewed = Model::new(
+            ModelConfig {
+                view_frame: true,
+                ..ModelConfig::tiny()
+            },
+            &Device::Cpu,
+            2,
+        )
+        .expect("model");
+        let world = Model::new(ModelConfig::tiny(), &Device::Cpu, 2).expect("model");
+        let loss = |model: &Model, scene: &TrainScene| {
+            scene_loss(model, scene, &config, &mut SplitMix64::new(9))
+                .expect("loss")
+                .1
+        };
+        let base = in_view_frame(&scene);
+        assert!(canonical_residuals(&base).iter().all(|&r| r < 1e-5));
+        let (viewed0, world0) = (loss(&viewed, &scene), loss(&world, &scene));
+        let mut rng = SplitMix64::new(4);
+        let mut world_changed = 0f32;
+        for _ in 0..6 {
+            let out = augment(&scene, &config, &mut rng);
+            let turned = in_view_frame(&out);
+            let worst = canonical_residuals(&turned)
+                .into_iter()
+                .fold(0f32, f32::max);
+            assert!(
+                worst < 1e-5,
+                "a point is {worst} m from its canonical place"
+            );
+            // Up to the centring, the same scene as the unturned one's view frame.
+            let (a, b) = (centre(&turned.positions).0, centre(&base.positions).0);
+            assert!(
+                a.iter()
+                    .zip(&b)
+                    .all(|(p, q)| (0..3).all(|k| (p[k] - q[k]).abs() < 1e-4))
+            );
+            for (i, i0) in turned.instances.iter().zip(&base.instances) {
+                for (r, r0) in i.rotation.iter().zip(&i0.rotation) {
+                    assert!((0..3).all(|k| (r[k] - r0[k]).abs() < 1e-5));
+                }
+            }
+            let got = loss(&viewed, &out);
+            for (term, a, b) in [
+                ("seg", got.seg, viewed0.seg),
+                ("offset", got.offset, viewed0.offset),
+                ("npcs", got.npcs, viewed0.npcs),
+                ("residual", got.residual, viewed0.residual),
+            ] {
+                assert!((a - b).abs() < 1e-4, "{term}: {a} against {b}");
+            }
+            let w = loss(&world, &out);
+            world_changed = world_changed
+                .max((w.seg - world0.seg).abs())
+                .max((w.npcs - world0.npcs).abs());
+        }
+        // The world-frame network's loss does depend on the turn: the check above can fail.
+        assert!(world_changed > 1e-3, "{world_changed}");
     }
 
     #[test]
