@@ -111,9 +111,16 @@ pub struct InvarianceArgs {
     /// Random transforms per scene.
     #[arg(long, default_value_t = 4)]
     pub transforms: usize,
-    /// Largest rotation about the vertical axis (degrees); the other axes get a tenth of it.
+    /// Largest rotation about the vertical axis (degrees).
     #[arg(long, default_value_t = 180.0)]
     pub max_yaw_deg: f64,
+    /// Largest rotation about each horizontal axis (degrees); default a tenth of
+    /// `--max-yaw-deg`.
+    #[arg(long)]
+    pub max_tilt_deg: Option<f64>,
+    /// Weights that segment each copy (the segmenter process's); default `--weights`.
+    #[arg(long)]
+    pub segmenter: Option<PathBuf>,
     /// Largest translation per axis (m).
     #[arg(long, default_value_t = 0.5)]
     pub max_translation_m: f64,
@@ -473,22 +480,30 @@ pub fn run_eval(cmd: EvalCommand) -> Result<ExitCode> {
 }
 
 fn run_invariance(args: InvarianceArgs) -> Result<ExitCode> {
-    let perception = Perception::load(&args.weights, PerceptionConfig::default())?;
+    let load = |path: &Path| {
+        Perception::load(path, PerceptionConfig::default())
+            .with_context(|| format!("loading {}", path.display()))
+    };
+    let perception = load(&args.weights)?;
+    let segmenter = args.segmenter.as_deref().map(load).transpose()?;
     let scenes = load_scenes(&args.data)?;
     let scenes = &scenes[..args.scenes.min(scenes.len())];
+    let max_tilt_deg = args.max_tilt_deg.unwrap_or(args.max_yaw_deg / 10.0);
     let report = parta_model::invariance::measure(
+        segmenter.as_ref().unwrap_or(&perception),
         &perception,
         scenes,
         &parta_model::invariance::InvarianceConfig {
             transforms: args.transforms,
             max_yaw_rad: args.max_yaw_deg.to_radians(),
+            max_tilt_rad: max_tilt_deg.to_radians(),
             max_translation_m: args.max_translation_m,
             seed: args.seed,
         },
     )?;
     println!(
         "affordance-map correlation with the untransformed scene over {} scenes × {} transforms \
-         (yaw ≤ {}°, translation ≤ {} m):",
+         (yaw ≤ {}°, tilt ≤ {max_tilt_deg}°, translation ≤ {} m):",
         scenes.len(),
         args.transforms,
         args.max_yaw_deg,

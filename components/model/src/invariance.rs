@@ -1,7 +1,9 @@
 //! `parta eval invariance`: the same scenes under random rigid motions. For each transformed
 //! copy, the correlation of its per-point affordance with the untransformed scene's, once with
 //! the part heads in the canonical frame (the method) and once fed world-frame coordinates.
-//! Both runs use the same segmentation of each copy, so the gap measures the frame alone.
+//! Both runs use the same segmentation of each copy, so the gap measures the frame alone. The
+//! segmentation may come from other weights than the affordance (the graph's segmenter and
+//! affordance processes load one file each).
 
 use std::fmt;
 
@@ -15,8 +17,11 @@ use crate::train::TrainScene;
 pub struct InvarianceConfig {
     /// Transformed copies per scene.
     pub transforms: usize,
-    /// Largest rotation about the vertical axis (rad); tilts get a tenth of it.
+    /// Largest rotation about the vertical axis (rad).
     pub max_yaw_rad: f64,
+    /// Largest rotation about each horizontal axis (rad): a camera whose pose is known up to
+    /// this tilt.
+    pub max_tilt_rad: f64,
     /// Largest translation per axis (m).
     pub max_translation_m: f64,
     /// Seed.
@@ -69,12 +74,17 @@ fn pearson(a: &[f64], b: &[f64]) -> Option<f64> {
     (va > 1e-12 && vb > 1e-12).then(|| cov / (va.sqrt() * vb.sqrt()))
 }
 
-/// Runs the measurement.
-pub fn measure<M: std::borrow::Borrow<crate::net::Model>>(
+/// Runs the measurement: `segmenter` segments each copy, `perception` scores it.
+pub fn measure<S, M>(
+    segmenter: &Perception<S>,
     perception: &Perception<M>,
     scenes: &[TrainScene],
     config: &InvarianceConfig,
-) -> Result<InvarianceReport, ModelError> {
+) -> Result<InvarianceReport, ModelError>
+where
+    S: std::borrow::Borrow<crate::net::Model>,
+    M: std::borrow::Borrow<crate::net::Model>,
+{
     let mut rng = SplitMix64::new(config.seed);
     let (mut canon, mut world, mut agree) = (Vec::new(), Vec::new(), Vec::new());
     for scene in scenes {
@@ -82,12 +92,12 @@ pub fn measure<M: std::borrow::Borrow<crate::net::Model>>(
             positions: &scene.positions,
             normals: &scene.normals,
         };
-        let seg0 = perception.segment(base)?;
+        let seg0 = segmenter.segment(base)?;
         let a0c = perception.affordance_in(base, &seg0, PartFrame::Canonical)?;
         let a0w = perception.affordance_in(base, &seg0, PartFrame::World)?;
         for _ in 0..config.transforms {
             let yaw = rng.uniform(-1.0, 1.0) * config.max_yaw_rad;
-            let tilt = [0; 2].map(|_| rng.uniform(-1.0, 1.0) * config.max_yaw_rad * 0.1);
+            let tilt = [0; 2].map(|_| rng.uniform(-1.0, 1.0) * config.max_tilt_rad);
             let t = [0; 3].map(|_| rng.uniform(-1.0, 1.0) * config.max_translation_m);
             let r = rotation_zyx(yaw, tilt[0], tilt[1]);
             let apply = |v: [f32; 3]| {
@@ -111,7 +121,7 @@ pub fn measure<M: std::borrow::Borrow<crate::net::Model>>(
                 positions: &positions,
                 normals: &normals,
             };
-            let seg = perception.segment(moved)?;
+            let seg = segmenter.segment(moved)?;
             let same = seg
                 .point_class
                 .iter()
@@ -162,4 +172,67 @@ fn rotation_zyx(yaw: f64, pitch: f64, roll: f64) -> [[f64; 3]; 3] {
         [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
         [-sy, cy * sx, cy * cx],
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::infer::PerceptionConfig;
+    use crate::net::{Model, ModelConfig};
+    use candle_core::Device;
+
+    fn perception(view_frame: bool) -> Perception {
+        let config = ModelConfig {
+            view_frame,
+            ..ModelConfig::tiny()
+        };
+        Perception::from_model(
+            Model::new(config, &Device::Cpu, 3).expect("model"),
+            PerceptionConfig {
+                min_part_points: 4,
+                ..Default::default()
+            },
+        )
+    }
+
+    #[test]
+    fn a_view_frame_is_invariant_to_any_yaw_and_a_world_frame_is_not() {
+        let mut scene = crate::train::tests::toy_scene(2);
+        for (i, n) in scene.normals.iter_mut().enumerate() {
+            let t = i as f32;
+            let v = [1.0, 0.4 * (0.7 * t).sin(), 0.3 * (1.3 * t).cos()];
+            let l = v.iter().map(|c| c * c).sum::<f32>().sqrt();
+            *n = v.map(|c| c / l);
+        }
+        let scenes = [scene];
+        let config = |max_tilt_rad| InvarianceConfig {
+            transforms: 4,
+            max_yaw_rad: std::f64::consts::PI,
+            max_tilt_rad,
+            max_translation_m: 0.5,
+            seed: 1,
+        };
+        let viewed = perception(true);
+        let world = perception(false);
+        let exact = measure(&viewed, &viewed, &scenes, &config(0.0)).expect("measure");
+        assert_eq!(exact.pairs, 4);
+        assert_eq!(exact.class_agreement, 1.0, "{exact:?}");
+        assert!(exact.canonical_correlation > 0.999, "{exact:?}");
+        let turned = measure(&world, &world, &scenes, &config(0.0)).expect("measure");
+        assert!(turned.canonical_correlation < 0.99, "{turned:?}");
+        // A tilt is not undone by the view frame: the same network sees other clouds.
+        let tilted = measure(&viewed, &viewed, &scenes, &config(0.5)).expect("measure");
+        assert!(
+            tilted.canonical_correlation < exact.canonical_correlation,
+            "{tilted:?}"
+        );
+        // Segmenting with other weights: the view-frame segmenter keeps the copies' parts
+        // and the world-frame scorer's maps inside them, in canonical frames, stay put too.
+        let mixed = measure(&viewed, &world, &scenes, &config(0.0)).expect("measure");
+        assert_eq!(mixed.class_agreement, 1.0, "{mixed:?}");
+        assert!(
+            mixed.canonical_correlation > turned.canonical_correlation,
+            "{mixed:?}"
+        );
+    }
 }
