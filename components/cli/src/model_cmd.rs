@@ -72,6 +72,9 @@ pub struct TrainArgs {
     /// (log-uniform; no preset scales: `1,1`).
     #[arg(long, value_parser = parse_scale_range, value_name = "LO,HI")]
     pub augment_scale: Option<[f32; 2]>,
+    /// Largest tilt of the augmentation about each horizontal axis (rad; every preset's 0).
+    #[arg(long, value_name = "RAD")]
+    pub augment_tilt_rad: Option<f32>,
     /// Exponent β of the segmentation term's class balance: each class's points weigh
     /// `share^-β`, from the training scenes (0: unweighted, every preset's).
     #[arg(long, value_name = "BETA")]
@@ -353,6 +356,9 @@ fn train_config(args: &TrainArgs) -> TrainConfig {
     if let Some(range) = args.augment_scale {
         config.augment_scale = range;
     }
+    if let Some(tilt) = args.augment_tilt_rad {
+        config.augment_tilt_rad = tilt;
+    }
     if let Some(beta) = args.seg_class_balance {
         config.seg_class_balance = beta;
     }
@@ -580,6 +586,10 @@ mod tests {
         assert!(set.model.view_frame);
         set.model.view_frame = false;
         assert_eq!(set, TrainConfig::scenes());
+        let mut tilted = config_of(&["--preset", "scenes", "--augment-tilt-rad", "0.3"]).unwrap();
+        assert_eq!(tilted.augment_tilt_rad, 0.3);
+        tilted.augment_tilt_rad = 0.0;
+        assert_eq!(tilted, TrainConfig::scenes());
     }
 
     #[test]

@@ -123,21 +123,43 @@ pub(super) fn augment(
     } else {
         lo
     };
-    moved(scene, yaw, d, scale)
+    let mut turn = turn_about_z(yaw);
+    if config.augment_tilt_rad > 0.0 {
+        let [a, b] = [0; 2].map(|_| rng.uniform(-1.0, 1.0) as f32 * config.augment_tilt_rad);
+        let (sa, ca) = a.sin_cos();
+        let (sb, cb) = b.sin_cos();
+        // About x by a, then about y by b, then the yaw.
+        let rx = [[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]];
+        let ry = [[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]];
+        turn = product(&turn, &product(&ry, &rx));
+    }
+    moved(scene, &turn, d, scale)
+}
+
+fn turn_about_z(yaw: f32) -> [[f32; 3]; 3] {
+    let (s, c) = yaw.sin_cos();
+    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+}
+
+fn product(a: &[[f32; 3]; 3], b: &[[f32; 3]; 3]) -> [[f32; 3]; 3] {
+    [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
 }
 
 /// The scene as a backbone with [`crate::net::ModelConfig::view_frame`] sees it: turned
 /// about the vertical axis by its [`view_yaw`], with its labels (instance poses; offsets and
 /// world directions follow from them). Not centred: the loss centres every scene.
 pub(super) fn in_view_frame(scene: &TrainScene) -> TrainScene {
-    moved(scene, view_yaw(&scene.normals) as f32, [0.0; 3], 1.0)
+    moved(
+        scene,
+        &turn_about_z(view_yaw(&scene.normals) as f32),
+        [0.0; 3],
+        1.0,
+    )
 }
 
-/// The scene turned by `yaw` about the vertical axis through the origin, scaled by `scale`
-/// about its (turned) centroid and moved by `d`, with every label that has a world frame.
-fn moved(scene: &TrainScene, yaw: f32, d: [f32; 3], scale: f32) -> TrainScene {
-    let (s, c) = yaw.sin_cos();
-    let rz = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+/// The scene turned by `rz` about the origin, scaled by `scale` about its (turned) centroid
+/// and moved by `d`, with every label that has a world frame.
+fn moved(scene: &TrainScene, rz: &[[f32; 3]; 3], d: [f32; 3], scale: f32) -> TrainScene {
     let rot = |v: [f32; 3]| [0, 1, 2].map(|i| rz[i][0] * v[0] + rz[i][1] * v[1] + rz[i][2] * v[2]);
     // About the cloud's (turned) centroid, so the scaled scene stays where the camera saw it.
     let pivot = rot(centre(&scene.positions).1);
@@ -161,8 +183,7 @@ fn moved(scene: &TrainScene, yaw: f32, d: [f32; 3], scale: f32) -> TrainScene {
         inst.translation = moved(inst.translation);
         inst.scale *= scale;
         let r = inst.rotation;
-        inst.rotation =
-            [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| rz[i][k] * r[k][j]).sum()));
+        inst.rotation = product(rz, &r);
     }
     out
 }

@@ -22,7 +22,8 @@
 //!
 //! Augmentation: a rotation about the vertical axis and a translation of the whole scene (with
 //! the instance poses), so the segmentation heads see objects from more sides than the
-//! camera's; the canonical heads do not need it. A network with
+//! camera's; the canonical heads do not need it. Optionally a tilt about the horizontal axes
+//! ([`TrainConfig::augment_tilt_rad`]). A network with
 //! [`ModelConfig::view_frame`] sees each scene turned into its view frame, as inference turns
 //! every cloud, which undoes that augmentation (the normals' mean turns with the scene, the
 //! centring takes the translation): such a network learns from the views the data holds.
@@ -78,6 +79,11 @@ pub struct TrainConfig {
     pub augment_yaw_rad: f32,
     /// Largest translation per horizontal axis of the augmentation (m).
     pub augment_translation_m: f32,
+    /// Largest rotation of the augmentation about each horizontal axis (rad), after the
+    /// yaw: a camera whose tilt is known only this well. 0 draws nothing, so runs without it
+    /// keep their random sequence. The view frame ([`ModelConfig::view_frame`]) undoes a yaw,
+    /// not a tilt: this is what teaches it.
+    pub augment_tilt_rad: f32,
     /// Range `[lo, hi]` of the augmentation's uniform scale about the cloud's centroid, drawn
     /// log-uniformly; `[1, 1]` scales nothing (and draws nothing, so runs without it keep
     /// their random sequence). The networks see clouds in metres: without it they know only
@@ -113,6 +119,7 @@ impl Default for TrainConfig {
             validation_every: 8,
             augment_yaw_rad: 0.5,
             augment_translation_m: 0.1,
+            augment_tilt_rad: 0.0,
             augment_scale: [1.0, 1.0],
             seg_class_balance: 0.0,
             canonical_noise: 0.02,
@@ -286,6 +293,12 @@ pub fn train(
     if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
         return Err(ModelError::InvalidConfig(format!(
             "augment_scale = [{lo}, {hi}] is not a range of positive factors (lo ≤ hi)"
+        )));
+    }
+    let tilt = config.augment_tilt_rad;
+    if !(tilt.is_finite() && (0.0..=std::f32::consts::FRAC_PI_2).contains(&tilt)) {
+        return Err(ModelError::InvalidConfig(format!(
+            "augment_tilt_rad = {tilt} is not an angle in [0, π/2]"
         )));
     }
     let balance = config.seg_class_balance;
@@ -735,6 +748,46 @@ pub(crate) mod tests {
         }
         // The world-frame network's loss does depend on the turn: the check above can fail.
         assert!(world_changed > 1e-3, "{world_changed}");
+    }
+
+    #[test]
+    fn a_tilt_turns_the_scene_off_the_vertical_within_its_bound_and_keeps_its_labels_true() {
+        let scene = toy_scene(6);
+        let config = TrainConfig {
+            augment_tilt_rad: 0.3,
+            ..TrainConfig::tiny()
+        };
+        let mut rng = SplitMix64::new(3);
+        let mut steepest = 0f32;
+        for _ in 0..32 {
+            let out = augment(&scene, &config, &mut rng);
+            let worst = canonical_residuals(&out).into_iter().fold(0f32, f32::max);
+            assert!(
+                worst < 1e-5,
+                "a point is {worst} m from its canonical place"
+            );
+            // The toy's normals are horizontal: their vertical component is the tilt's sine.
+            for n in &out.normals {
+                let off = n[2].abs().asin();
+                assert!(off <= 0.3 * std::f32::consts::SQRT_2 + 1e-4, "{off}");
+                steepest = steepest.max(off);
+            }
+        }
+        assert!(steepest > 0.2, "{steepest}");
+        // Untilted, the turn stays about the vertical.
+        let flat = augment(&scene, &TrainConfig::tiny(), &mut rng);
+        assert!(flat.normals.iter().all(|n| n[2].abs() < 1e-6));
+        for bad in [-0.1, 2.0, f32::NAN] {
+            let config = TrainConfig {
+                augment_tilt_rad: bad,
+                ..TrainConfig::tiny()
+            };
+            let out = std::env::temp_dir().join("parta-tilt-never-written.safetensors");
+            let scenes = [scene.clone(), toy_scene(7)];
+            let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad tilt");
+            assert!(!out.exists());
+            assert!(err.to_string().contains("augment_tilt_rad"), "{err}");
+        }
     }
 
     #[test]
