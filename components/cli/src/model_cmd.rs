@@ -64,7 +64,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub residual_from_features: Option<bool>,
     /// The backbone sees each cloud in its view frame (turned about the vertical axis so its
-    /// mean horizontal normal points along −x): perception that does not change when the
+    /// mean horizontal normal points along +x): perception that does not change when the
     /// scene turns about a vertical axis (overrides the preset; `false` in every preset).
     #[arg(long)]
     pub view_frame: Option<bool>,
@@ -72,6 +72,10 @@ pub struct TrainArgs {
     /// (log-uniform; no preset scales: `1,1`).
     #[arg(long, value_parser = parse_scale_range, value_name = "LO,HI")]
     pub augment_scale: Option<[f32; 2]>,
+    /// AdamW learning rate at the start of the cosine schedule (overrides the preset's 2e-3;
+    /// lower to fine-tune `--init` weights without first undoing them).
+    #[arg(long, value_name = "RATE")]
+    pub learning_rate: Option<f64>,
     /// Largest tilt of the augmentation about each horizontal axis (rad; every preset's 0).
     #[arg(long, value_name = "RAD")]
     pub augment_tilt_rad: Option<f32>,
@@ -359,6 +363,9 @@ fn train_config(args: &TrainArgs) -> TrainConfig {
     if let Some(tilt) = args.augment_tilt_rad {
         config.augment_tilt_rad = tilt;
     }
+    if let Some(rate) = args.learning_rate {
+        config.learning_rate = rate;
+    }
     if let Some(beta) = args.seg_class_balance {
         config.seg_class_balance = beta;
     }
@@ -590,6 +597,10 @@ mod tests {
         assert_eq!(tilted.augment_tilt_rad, 0.3);
         tilted.augment_tilt_rad = 0.0;
         assert_eq!(tilted, TrainConfig::scenes());
+        let mut slow = config_of(&["--preset", "scenes", "--learning-rate", "5e-4"]).unwrap();
+        assert_eq!(slow.learning_rate, 5e-4);
+        slow.learning_rate = TrainConfig::scenes().learning_rate;
+        assert_eq!(slow, TrainConfig::scenes());
     }
 
     #[test]

@@ -736,12 +736,15 @@ pub fn input_tensor(
     crate::net::cloud_tensor(centred, normals, device)
 }
 
-/// The turn about the vertical axis (rad) that brings the mean horizontal component of
-/// `normals` to −x: the view frame of [`crate::net::ModelConfig::view_frame`]. A sensor orients each normal
-/// toward its camera, so in a partial view the mean points back at the camera, and it turns
-/// with the scene: a cloud turned about a vertical axis by θ has this yaw less θ. 0 when the
-/// mean horizontal component is under 0.01 of a unit normal (a cloud seen from straight
-/// above, or whose faces cancel), where its direction would be noise.
+/// The turn about the vertical axis (rad, in [−π, π)) that brings the mean horizontal
+/// component of `normals` to +x: the view frame of [`crate::net::ModelConfig::view_frame`]. A
+/// sensor orients each normal toward its camera, so in a partial view the mean points back at
+/// the camera, and it turns with the scene: a cloud turned about a vertical axis by θ has this
+/// yaw less θ. +x because the sim's cameras look at an object's front from its +x side: there
+/// the turn stays within the views' spread (±48° in 90 % of them), so world-frame weights are
+/// a start for view-frame ones (`parta train --init`). 0 when the mean horizontal component is
+/// under 0.01 of a unit normal (a cloud seen from straight above, or whose faces cancel),
+/// where its direction would be noise.
 pub fn view_yaw(normals: &[[f32; 3]]) -> f64 {
     let (mut x, mut y) = (0f64, 0f64);
     for n in normals {
@@ -752,13 +755,7 @@ pub fn view_yaw(normals: &[[f32; 3]]) -> f64 {
     if x.hypot(y) < 0.01 * count {
         return 0.0;
     }
-    let yaw = std::f64::consts::PI - y.atan2(x);
-    // In (−π, π]: the same turn, stated the short way.
-    if yaw > std::f64::consts::PI {
-        yaw - 2.0 * std::f64::consts::PI
-    } else {
-        yaw
-    }
+    -y.atan2(x)
 }
 
 /// The rotation by `yaw` (rad) about the vertical axis, row-major.
@@ -1097,8 +1094,8 @@ mod tests {
         assert!(err.to_string().contains("point_level_hidden"), "{err}");
     }
 
-    /// The toy scene with normals that differ from point to point (still facing −x's way
-    /// back at a camera on the +x side), turned by `yaw` about the vertical axis through the
+    /// The toy scene with normals that differ from point to point (still facing +x, back at
+    /// a camera on that side), turned by `yaw` about the vertical axis through the
     /// origin and moved by `shift`.
     fn turned_toy_cloud(yaw: f64, shift: [f64; 3]) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
         let scene = crate::train::tests::toy_scene(2);
@@ -1122,19 +1119,19 @@ mod tests {
     }
 
     #[test]
-    fn the_view_yaw_turns_the_mean_horizontal_normal_to_minus_x_and_follows_the_cloud() {
+    fn the_view_yaw_turns_the_mean_horizontal_normal_to_plus_x_and_follows_the_cloud() {
         let turned = |yaw: f64, n: [f64; 3]| rotate(&turn_about_z(yaw), n).map(|v| v as f32);
         let facing_y = vec![[0.0, 1.0, 0.0], [0.2, 0.9, 0.3], [-0.2, 0.9, -0.3]];
         let yaw = view_yaw(&facing_y);
-        assert!((yaw - std::f64::consts::FRAC_PI_2).abs() < 1e-6, "{yaw}");
+        assert!((yaw + std::f64::consts::FRAC_PI_2).abs() < 1e-6, "{yaw}");
         let back = turned(yaw, [0.0, 1.0, 0.0].map(f64::from));
         assert!(
-            (back[0] + 1.0).abs() < 1e-6 && back[1].abs() < 1e-6,
+            (back[0] - 1.0).abs() < 1e-6 && back[1].abs() < 1e-6,
             "{back:?}"
         );
-        // Already along −x: no turn. Along +x: half a turn, stated as +π, not −π.
-        assert!(view_yaw(&[[-1.0, 0.0, 0.0], [-0.8, 0.0, 0.6]]).abs() < 1e-9);
-        assert!((view_yaw(&[[1.0, 0.0, 0.0]]) - std::f64::consts::PI).abs() < 1e-9);
+        // Already along +x: no turn. Along −x: half a turn, stated as −π, not +π.
+        assert!(view_yaw(&[[1.0, 0.0, 0.0], [0.8, 0.0, 0.6]]).abs() < 1e-9);
+        assert!((view_yaw(&[[-1.0, 0.0, 0.0]]) + std::f64::consts::PI).abs() < 1e-9);
         // Seen from straight above, or faces that cancel: no direction to follow.
         assert_eq!(view_yaw(&[[0.0, 0.0, 1.0], [0.005, 0.0, 1.0]]), 0.0);
         assert_eq!(view_yaw(&[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), 0.0);

@@ -168,7 +168,7 @@ pub struct ModelConfig {
     #[serde(default)]
     pub residual_from_features: bool,
     /// Whether the backbone sees each cloud turned about the vertical axis so that its mean
-    /// horizontal normal points along −x ([`crate::infer::view_yaw`]), besides centred. A
+    /// horizontal normal points along +x ([`crate::infer::view_yaw`]), besides centred. A
     /// partial view's normals face its camera, so this turn follows the cloud: the backbone's
     /// input, and with it the classes, instances, NPCS and the affordance, do not change when
     /// the scene is turned about a vertical axis or moved (`parta eval invariance`), instead

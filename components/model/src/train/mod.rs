@@ -295,6 +295,12 @@ pub fn train(
             "augment_scale = [{lo}, {hi}] is not a range of positive factors (lo ≤ hi)"
         )));
     }
+    let rate = config.learning_rate;
+    if !(rate.is_finite() && rate >= 0.0) {
+        return Err(ModelError::InvalidConfig(format!(
+            "learning_rate = {rate} is not a finite rate ≥ 0"
+        )));
+    }
     let tilt = config.augment_tilt_rad;
     if !(tilt.is_finite() && (0.0..=std::f32::consts::FRAC_PI_2).contains(&tilt)) {
         return Err(ModelError::InvalidConfig(format!(
@@ -787,6 +793,17 @@ pub(crate) mod tests {
             let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad tilt");
             assert!(!out.exists());
             assert!(err.to_string().contains("augment_tilt_rad"), "{err}");
+        }
+        for bad in [-1e-3, f64::NAN] {
+            let config = TrainConfig {
+                learning_rate: bad,
+                ..TrainConfig::tiny()
+            };
+            let out = std::env::temp_dir().join("parta-rate-never-written.safetensors");
+            let scenes = [scene.clone(), toy_scene(7)];
+            let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad rate");
+            assert!(!out.exists());
+            assert!(err.to_string().contains("learning_rate"), "{err}");
         }
     }
 
