@@ -853,10 +853,40 @@ pub fn cluster_instances(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::net::ModelConfig;
     use candle_core::DType;
+
+    /// A tiny untrained network, fed in the view frame or not, that keeps parts of 4 points.
+    pub(crate) fn tiny_perception(view_frame: bool, point_level_hidden: usize) -> Perception {
+        let config = ModelConfig {
+            view_frame,
+            point_level_hidden,
+            ..ModelConfig::tiny()
+        };
+        Perception::from_model(
+            Model::new(config, &Device::Cpu, 3).expect("model"),
+            PerceptionConfig {
+                min_part_points: 4,
+                ..Default::default()
+            },
+        )
+    }
+
+    /// Each point's scores equal and its directions turned by `r`, against the unturned map.
+    fn assert_turned(map: &AffordanceMap, map0: &AffordanceMap, r: &[[f64; 3]; 3], theta: f64) {
+        for (a, b) in map.points.iter().zip(&map0.points) {
+            assert!(
+                (0..2).all(|k| (a.score[k] - b.score[k]).abs() < 1e-4),
+                "θ {theta}"
+            );
+            for (d, d0) in a.direction.iter().zip(&b.direction) {
+                let want = rotate(r, d0.map(f64::from));
+                assert!((0..3).all(|k| (f64::from(d[k]) - want[k]).abs() < 1e-3));
+            }
+        }
+    }
 
     #[test]
     fn clustering_separates_instances_and_classes() {
@@ -1148,20 +1178,7 @@ mod tests {
 
     #[test]
     fn a_view_frame_network_sees_a_turned_and_moved_scene_as_the_same_scene() {
-        let perception = |view_frame, point_level_hidden| {
-            let config = ModelConfig {
-                view_frame,
-                point_level_hidden,
-                ..ModelConfig::tiny()
-            };
-            Perception::from_model(
-                Model::new(config, &Device::Cpu, 3).expect("model"),
-                PerceptionConfig {
-                    min_part_points: 4,
-                    ..Default::default()
-                },
-            )
-        };
+        let perception = tiny_perception;
         let labels: Vec<u16> = crate::train::tests::toy_scene(2)
             .instance
             .iter()
@@ -1211,32 +1228,14 @@ mod tests {
                 }
             }
             let aff = viewed.affordance(moved, &seg).expect("affordance");
-            for (a, b) in aff.points.iter().zip(&aff0.points) {
-                assert!(
-                    (0..2).all(|k| (a.score[k] - b.score[k]).abs() < 1e-4),
-                    "θ {theta}"
-                );
-                for (d, d0) in a.direction.iter().zip(&b.direction) {
-                    let want = rotate(&r, d0.map(f64::from));
-                    assert!((0..3).all(|k| (f64::from(d[k]) - want[k]).abs() < 1e-3));
-                }
-            }
+            assert_turned(&aff, &aff0, &r, theta);
             let learned = viewed.segment(moved).expect("segment");
             assert_eq!(learned.point_class, learned0.point_class, "θ {theta}");
             assert_eq!(learned.point_instance, learned0.point_instance, "θ {theta}");
             // The baseline's directions are in world axes: they turn with the scene.
             let level_seg = level.segment_with_labels(moved, &labels).expect("oracle");
             let level_aff = level.affordance(moved, &level_seg).expect("affordance");
-            for (a, b) in level_aff.points.iter().zip(&level0.points) {
-                assert!(
-                    (0..2).all(|k| (a.score[k] - b.score[k]).abs() < 1e-4),
-                    "θ {theta}"
-                );
-                for (d, d0) in a.direction.iter().zip(&b.direction) {
-                    let want = rotate(&r, d0.map(f64::from));
-                    assert!((0..3).all(|k| (f64::from(d[k]) - want[k]).abs() < 1e-3));
-                }
-            }
+            assert_turned(&level_aff, &level0, &r, theta);
             // Without the view frame the same network sees another cloud.
             let w = world.segment(moved).expect("segment");
             for (a, b) in w.npcs.iter().zip(&world0.npcs) {

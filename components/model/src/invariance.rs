@@ -177,22 +177,10 @@ fn rotation_zyx(yaw: f64, pitch: f64, roll: f64) -> [[f64; 3]; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::infer::PerceptionConfig;
-    use crate::net::{Model, ModelConfig};
-    use candle_core::Device;
+    use crate::infer::tests::tiny_perception;
 
     fn perception(view_frame: bool) -> Perception {
-        let config = ModelConfig {
-            view_frame,
-            ..ModelConfig::tiny()
-        };
-        Perception::from_model(
-            Model::new(config, &Device::Cpu, 3).expect("model"),
-            PerceptionConfig {
-                min_part_points: 4,
-                ..Default::default()
-            },
-        )
+        tiny_perception(view_frame, 0)
     }
 
     #[test]

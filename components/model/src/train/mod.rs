@@ -783,27 +783,21 @@ pub(crate) mod tests {
         // Untilted, the turn stays about the vertical.
         let flat = augment(&scene, &TrainConfig::tiny(), &mut rng);
         assert!(flat.normals.iter().all(|n| n[2].abs() < 1e-6));
-        for bad in [-0.1, 2.0, f32::NAN] {
-            let config = TrainConfig {
-                augment_tilt_rad: bad,
-                ..TrainConfig::tiny()
-            };
-            let out = std::env::temp_dir().join("parta-tilt-never-written.safetensors");
-            let scenes = [scene.clone(), toy_scene(7)];
-            let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad tilt");
+        let bad_tilts = [-0.1, 2.0, f32::NAN].map(|augment_tilt_rad| TrainConfig {
+            augment_tilt_rad,
+            ..TrainConfig::tiny()
+        });
+        let bad_rates = [-1e-3, f64::NAN].map(|learning_rate| TrainConfig {
+            learning_rate,
+            ..TrainConfig::tiny()
+        });
+        let bad = bad_tilts.iter().map(|c| (c, "augment_tilt_rad"));
+        let out = std::env::temp_dir().join("parta-bad-settings-never-written.safetensors");
+        let scenes = [scene.clone(), toy_scene(7)];
+        for (config, field) in bad.chain(bad_rates.iter().map(|c| (c, "learning_rate"))) {
+            let err = train(&scenes, config, &out, false, &mut |_| {}).expect_err(field);
             assert!(!out.exists());
-            assert!(err.to_string().contains("augment_tilt_rad"), "{err}");
-        }
-        for bad in [-1e-3, f64::NAN] {
-            let config = TrainConfig {
-                learning_rate: bad,
-                ..TrainConfig::tiny()
-            };
-            let out = std::env::temp_dir().join("parta-rate-never-written.safetensors");
-            let scenes = [scene.clone(), toy_scene(7)];
-            let err = train(&scenes, &config, &out, false, &mut |_| {}).expect_err("bad rate");
-            assert!(!out.exists());
-            assert!(err.to_string().contains("learning_rate"), "{err}");
+            assert!(err.to_string().contains(field), "{err}");
         }
     }
 
