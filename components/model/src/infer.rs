@@ -1163,7 +1163,9 @@ pub(crate) mod tests {
         assert!(view_yaw(&[[1.0, 0.0, 0.0], [0.8, 0.0, 0.6]]).abs() < 1e-9);
         assert!((view_yaw(&[[-1.0, 0.0, 0.0]]) + std::f64::consts::PI).abs() < 1e-9);
         // Seen from straight above, or faces that cancel: no direction to follow.
-        assert_eq!(view_yaw(&[[0.0, 0.0, 1.0], [0.005, 0.0, 1.0]]), 0.0);
+        assert_eq!(view_yaw(&[[0.0, 0.0, 1.0], [0.0, 0.005, 1.0]]), 0.0);
+        // The bound is per point: ten normals 0.005 off the vertical are still no direction.
+        assert_eq!(view_yaw(&[[0.0, 0.005, 1.0]; 10]), 0.0);
         assert_eq!(view_yaw(&[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), 0.0);
         assert_eq!(view_yaw(&[]), 0.0);
         // A cloud turned by θ needs θ less to reach the same frame.
