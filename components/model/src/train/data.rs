@@ -136,6 +136,8 @@ pub(super) fn augment(
     moved(scene, &turn, d, scale)
 }
 
+/// [`crate::infer::turn_about_z`] in f32: the augmentation's turn has always been computed in
+/// f32, and runs without a tilt keep it bit for bit.
 fn turn_about_z(yaw: f32) -> [[f32; 3]; 3] {
     let (s, c) = yaw.sin_cos();
     [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
