@@ -162,6 +162,7 @@ struct CloudCopy {
     origin_stamp_ns: u64,
     positions: Vec<[f32; 3]>,
     normals: Vec<[f32; 3]>,
+    camera: [f32; 3],
 }
 
 struct Core {
@@ -212,6 +213,7 @@ impl Core {
             let m = cloud.header().message;
             copy.sequence = m.sequence;
             copy.origin_stamp_ns = m.origin_stamp_ns;
+            copy.camera = cloud.header().world_from_camera.position.map(|v| v as f32);
             self.newest_cloud_origin_ns = self.newest_cloud_origin_ns.max(m.origin_stamp_ns);
             copy.positions.clear();
             copy.normals.clear();
@@ -328,6 +330,7 @@ impl Core {
         let view = CloudView {
             positions: &self.cloud.positions,
             normals: &self.cloud.normals,
+            camera: self.cloud.camera,
         };
         let perception = &self.perception;
         let map = match guarded(|| perception.affordance(view, &seg)) {

@@ -108,12 +108,23 @@ impl Upstream {
     }
 
     fn cloud(&mut self, points: &[CloudPoint], origin: u64, driver_time_ns: u64) -> u64 {
+        self.cloud_seen_from(points, origin, driver_time_ns, Pose::IDENTITY)
+    }
+
+    /// [`Self::cloud`] seen by a camera at `world_from_camera`.
+    fn cloud_seen_from(
+        &mut self,
+        points: &[CloudPoint],
+        origin: u64,
+        driver_time_ns: u64,
+        world_from_camera: Pose,
+    ) -> u64 {
         let sequence = self.clouds.next_sequence();
         let header = CloudHeader {
             frame_sequence: sequence,
             point_count: points.len() as u32,
             has_labels: 0,
-            world_from_camera: Pose::IDENTITY,
+            world_from_camera,
             driver_time_ns,
             ..CloudHeader::default()
         };
@@ -140,7 +151,15 @@ impl Upstream {
 }
 
 fn start(dir: &TempDir, ns: &str, extra: &str) -> (NodeProcess, Upstream) {
-    let weights = tiny_weights(dir, 3);
+    start_with(dir, ns, extra, tiny_weights(dir, 3))
+}
+
+fn start_with(
+    dir: &TempDir,
+    ns: &str,
+    extra: &str,
+    weights: std::path::PathBuf,
+) -> (NodeProcess, Upstream) {
     let settings = format!(
         "weights = {:?}\nreport_every_s = 0.2\n{extra}",
         path_str(&weights)
@@ -292,6 +311,58 @@ fn affordance_pairs_parts_with_their_cloud_and_drops_unpaired_parts() {
     assert_eq!(report.counts.skipped, 0, "{report}");
     assert!(stderr.contains("not in the ring"), "{stderr}");
     assert!(stderr.contains("affordance summary"), "{stderr}");
+}
+
+#[test]
+fn a_camera_frame_residual_reads_the_camera_from_the_clouds_header() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = TempDir::new("aff-camera");
+    let ns = namespace("camera");
+    let config = parta_model::net::ModelConfig {
+        view_frame: parta_model::net::ViewFrame::Camera,
+        ..parta_model::net::ModelConfig::tiny()
+    };
+    let (mut node, mut up) = start_with(&dir, &ns, "", tiny_weights_with(&dir, 3, config));
+    let cloud = front_cloud(400, false, 6);
+    let (header, items) = parts_for(&cloud);
+    let mut scores_from = |camera: [f64; 3], origin: u64| {
+        let world_from_camera = Pose {
+            position: camera,
+            ..Pose::IDENTITY
+        };
+        let sequence = up.cloud_seen_from(&cloud, origin, 1, world_from_camera);
+        up.parts(header, &items, sequence, origin, 1);
+        let out = poll_until("affordance", WAIT, || up.out.receive().expect("receive"));
+        assert_eq!(out.header().cloud_sequence, sequence);
+        out.payload()
+            .iter()
+            .map(|p| (p.primitive, p.score_pre, p.score))
+            .collect::<Vec<_>>()
+    };
+    let ahead = scores_from([2.0, 0.0, 1.0], 1_000_000);
+    let aside = scores_from([0.0, 2.0, 1.0], 2_000_000);
+    node.assert_running();
+    // The part heads read canonical coordinates, which no camera changes (a point's reported
+    // primitive is the one its final score prefers, so compare where both chose the same);
+    // the residual over the whole cloud reads it in the camera's frame.
+    let same_primitive: Vec<_> = ahead
+        .iter()
+        .zip(&aside)
+        .filter(|(a, b)| a.0 == b.0)
+        .collect();
+    assert!(same_primitive.len() > ahead.len() / 2);
+    assert!(same_primitive.iter().all(|(a, b)| a.1 == b.1));
+    let gap = ahead
+        .iter()
+        .zip(&aside)
+        .map(|(a, b)| (a.2 - b.2).abs())
+        .fold(0f32, f32::max);
+    assert!(
+        gap > 1e-4,
+        "the residual did not see the camera move: {gap}"
+    );
+    let (report, _): (NodeReport, String) = node.stop();
+    assert_eq!(report.published, 2);
 }
 
 #[test]

@@ -161,6 +161,7 @@ pub fn run_perception(args: PerceptionBenchArgs) -> Result<ExitCode> {
     let cloud = CloudView {
         positions: &scene.positions,
         normals: &scene.normals,
+        camera: scene.camera,
     };
     // Warm-up: first calls fault in the weights and candle's buffers.
     for (_, p) in &arms {
@@ -345,6 +346,7 @@ fn rendered_scenes(count: usize) -> Result<Vec<TrainScene>> {
             npcs: data.npcs,
             instances,
             samples,
+            camera: [0, 1, 2].map(|a| data.camera_pose[a]),
         };
         scene.validate()?;
         out.push(scene);

@@ -446,6 +446,7 @@ impl<'m> InProcess<'m> {
         let view = CloudView {
             positions: &positions,
             normals: &normals,
+            camera: header.world_from_camera.position.map(|v| v as f32),
         };
         let models = self.models;
         let seg = if models.oracle {

@@ -7,10 +7,20 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use parta_collect::{Manifest, Shard};
 use parta_model::infer::{Perception, PerceptionConfig};
+use parta_model::net::ViewFrame;
 use parta_model::train::{
     Metrics, Progress, TrainConfig, TrainInstance, TrainSample, TrainScene, evaluate, train,
 };
 use parta_schemas::PartClass;
+
+/// `parta train --view-frame`: [`ViewFrame`] on the command line.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum ViewFrameArg {
+    /// The world's axes.
+    World,
+    /// Turned so that the camera lies along +x.
+    Camera,
+}
 
 /// Training presets.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -63,11 +73,12 @@ pub struct TrainArgs {
     /// over the whole cloud does, instead of the cloud's points (overrides the preset).
     #[arg(long)]
     pub residual_from_features: Option<bool>,
-    /// The backbone sees each cloud in its view frame (turned about the vertical axis so its
-    /// mean horizontal normal points along +x): perception that does not change when the
-    /// scene turns about a vertical axis (overrides the preset; `false` in every preset).
-    #[arg(long)]
-    pub view_frame: Option<bool>,
+    /// The axes the backbone sees each cloud in (overrides the preset; `world` in every
+    /// preset). `camera`: turned about the vertical axis so that the camera lies along +x,
+    /// perception that does not change when the scene and its camera turn about a vertical
+    /// axis.
+    #[arg(long, value_enum)]
+    pub view_frame: Option<ViewFrameArg>,
     /// Range of the augmentation's uniform scale about the cloud's centroid, `LO,HI`
     /// (log-uniform; no preset scales: `1,1`).
     #[arg(long, value_parser = parse_scale_range, value_name = "LO,HI")]
@@ -202,6 +213,7 @@ pub fn shard_scenes(shard: &Shard) -> Result<Vec<TrainScene>> {
         let samples = Shard::range(&shard.sample_offsets, s);
         let mut scene = TrainScene {
             index: shard.scene_index[s] as u64,
+            camera: triple(&shard.camera_pose[7 * s..], 0),
             ..Default::default()
         };
         for i in pts.clone() {
@@ -354,8 +366,11 @@ fn train_config(args: &TrainArgs) -> TrainConfig {
     if let Some(on) = args.residual_from_features {
         config.model.residual_from_features = on;
     }
-    if let Some(on) = args.view_frame {
-        config.model.view_frame = on;
+    if let Some(frame) = args.view_frame {
+        config.model.view_frame = match frame {
+            ViewFrameArg::World => ViewFrame::World,
+            ViewFrameArg::Camera => ViewFrame::Camera,
+        };
     }
     if let Some(range) = args.augment_scale {
         config.augment_scale = range;
@@ -545,6 +560,7 @@ pub(crate) fn synthetic_scene() -> Result<TrainScene> {
     Ok(TrainScene {
         positions: cloud.iter().map(|p| p.position).collect(),
         normals: cloud.iter().map(|p| p.normal).collect(),
+        camera: header.world_from_camera.position.map(|v| v as f32),
         ..Default::default()
     })
 }
@@ -587,12 +603,14 @@ mod tests {
     fn no_preset_turns_clouds_into_their_view_frame_and_the_flag_does_alone() {
         for preset in ["tiny", "small", "scenes", "m-where2act"] {
             let config = config_of(&["--preset", preset]).unwrap();
-            assert!(!config.model.view_frame, "{preset}");
+            assert_eq!(config.model.view_frame, ViewFrame::World, "{preset}");
         }
-        let mut set = config_of(&["--preset", "scenes", "--view-frame", "true"]).unwrap();
-        assert!(set.model.view_frame);
-        set.model.view_frame = false;
+        let mut set = config_of(&["--preset", "scenes", "--view-frame", "camera"]).unwrap();
+        assert_eq!(set.model.view_frame, ViewFrame::Camera);
+        set.model.view_frame = ViewFrame::World;
         assert_eq!(set, TrainConfig::scenes());
+        let err = config_of(&["--view-frame", "true"]).expect_err("a bool");
+        assert!(err.to_string().contains("--view-frame"), "{err}");
         let mut tilted = config_of(&["--preset", "scenes", "--augment-tilt-rad", "0.3"]).unwrap();
         assert_eq!(tilted.augment_tilt_rad, 0.3);
         tilted.augment_tilt_rad = 0.0;

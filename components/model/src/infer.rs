@@ -12,7 +12,7 @@
 //!
 //! Inputs are world-frame positions (m) and unit normals; the API centres the cloud itself
 //! and, for weights trained so ([`crate::net::ModelConfig::view_frame`]), turns it into its
-//! view frame ([`view_yaw`]) before the backbone; what the backbone returns in its axes
+//! camera's view frame ([`view_yaw`]) before the backbone; what the backbone returns in its axes
 //! (offsets, the baseline's directions) is read in those axes or turned back.
 
 use std::path::Path;
@@ -26,16 +26,20 @@ use candle_core::{Device, Tensor};
 use parta_schemas::{PartClass, Primitive};
 
 use crate::knn::knn_into;
-use crate::net::{Model, ModelError, Outputs};
+use crate::net::{Model, ModelError, Outputs, ViewFrame};
 use crate::pose::{RansacConfig, Similarity, fit_ransac};
 
-/// A cloud as the API reads it: positions (m, world frame) and unit normals, same length.
+/// A cloud as the API reads it: positions (m, world frame) and unit normals, same length, and
+/// where the camera that saw it stood.
 #[derive(Debug, Clone, Copy)]
 pub struct CloudView<'a> {
     /// Positions, metres, world frame.
     pub positions: &'a [[f32; 3]],
     /// Unit normals, world frame.
     pub normals: &'a [[f32; 3]],
+    /// The camera's optical centre, metres, world frame (the translation of the cloud's
+    /// `world_from_camera`): weights with [`ViewFrame::Camera`] turn the cloud by it.
+    pub camera: [f32; 3],
 }
 
 /// Knobs of the non-learned steps (clustering, pose fitting). Not part of the weights file.
@@ -480,18 +484,18 @@ impl<M: Borrow<Model>> Perception<M> {
         Ok(AffordanceMap { points, parts })
     }
 
-    /// The cloud as the backbone sees it: centred and, with [`crate::net::ModelConfig::view_frame`],
-    /// turned into its view frame.
+    /// The cloud as the backbone sees it: centred and, with [`ViewFrame::Camera`], turned into
+    /// its camera's view frame.
     fn backbone_cloud<'c>(&self, cloud: CloudView<'c>) -> BackboneCloud<'c> {
-        let (centred, _) = centre(cloud.positions);
-        if !self.model().config().view_frame {
+        let (centred, centroid) = centre(cloud.positions);
+        if self.model().config().view_frame == ViewFrame::World {
             return BackboneCloud {
                 positions: centred,
                 normals: Cow::Borrowed(cloud.normals),
                 yaw: 0.0,
             };
         }
-        let yaw = view_yaw(cloud.normals);
+        let yaw = view_yaw(centroid, cloud.camera);
         let r = turn_about_z(yaw);
         let turn = |v: &[f32; 3]| rotate(&r, v.map(f64::from)).map(|c| c as f32);
         BackboneCloud {
@@ -706,6 +710,12 @@ fn check_cloud(cloud: CloudView<'_>, min_points: usize) -> Result<usize, ModelEr
             )));
         }
     }
+    if !cloud.camera.iter().all(|v| v.is_finite()) {
+        return Err(ModelError::InvalidInput(format!(
+            "the camera position {:?} is not finite",
+            cloud.camera
+        )));
+    }
     Ok(n)
 }
 
@@ -736,23 +746,19 @@ pub fn input_tensor(
     crate::net::cloud_tensor(centred, normals, device)
 }
 
-/// The turn about the vertical axis (rad, in [−π, π)) that brings the mean horizontal
-/// component of `normals` to +x: the view frame of [`crate::net::ModelConfig::view_frame`]. A
-/// sensor orients each normal toward its camera, so in a partial view the mean points back at
-/// the camera, and it turns with the scene: a cloud turned about a vertical axis by θ has this
-/// yaw less θ. +x because the sim's cameras look at an object's front from its +x side: there
-/// the turn stays within the views' spread (±48° in 90 % of them), so world-frame weights are
-/// a start for view-frame ones (`parta train --init`). 0 when the mean horizontal component is
-/// under 0.01 of a unit normal (a cloud seen from straight above, or whose faces cancel),
-/// where its direction would be noise.
-pub fn view_yaw(normals: &[[f32; 3]]) -> f64 {
-    let (mut x, mut y) = (0f64, 0f64);
-    for n in normals {
-        x += f64::from(n[0]);
-        y += f64::from(n[1]);
-    }
-    let count = normals.len().max(1) as f64;
-    if x.hypot(y) < 0.01 * count {
+/// The turn about the vertical axis (rad, in [−π, π]) that brings the horizontal direction
+/// from a cloud's `centroid` to its `camera` to +x: the view frame of [`ViewFrame::Camera`].
+/// It turns with the scene: a scene and its camera turned about a vertical axis by θ have this
+/// yaw less θ. It does not depend on what the camera sees, so it holds still while a door
+/// swings in front of it (the centroid moves a few centimetres at a range of metres). +x
+/// because the sim's cameras look at an object's front from its +x side: there the turn stays
+/// small (under 30° in 90 % of the views), so world-frame weights are a start for camera-frame
+/// ones (`parta train --init`). 0 with the camera less than a millimetre from the vertical
+/// through the centroid (straight above or below it), where the direction would be noise.
+pub fn view_yaw(centroid: [f32; 3], camera: [f32; 3]) -> f64 {
+    let x = f64::from(camera[0]) - f64::from(centroid[0]);
+    let y = f64::from(camera[1]) - f64::from(centroid[1]);
+    if x.hypot(y) < 1e-3 {
         return 0.0;
     }
     -y.atan2(x)
@@ -859,7 +865,7 @@ pub(crate) mod tests {
     use candle_core::DType;
 
     /// A tiny untrained network, fed in the view frame or not, that keeps parts of 4 points.
-    pub(crate) fn tiny_perception(view_frame: bool, point_level_hidden: usize) -> Perception {
+    pub(crate) fn tiny_perception(view_frame: ViewFrame, point_level_hidden: usize) -> Perception {
         let config = ModelConfig {
             view_frame,
             point_level_hidden,
@@ -932,6 +938,7 @@ pub(crate) mod tests {
         let cloud = CloudView {
             positions: &scene.positions,
             normals: &scene.normals,
+            camera: scene.camera,
         };
         let labels: Vec<u16> = scene.instance.iter().map(|&i| (i + 1) as u16).collect();
         let seg = perception
@@ -972,6 +979,7 @@ pub(crate) mod tests {
             .segment(CloudView {
                 positions: &bad,
                 normals: &scene.normals,
+                camera: scene.camera,
             })
             .expect_err("NaN");
         assert!(err.to_string().contains("point 5"), "{err}");
@@ -979,9 +987,22 @@ pub(crate) mod tests {
             .segment(CloudView {
                 positions: &[],
                 normals: &[],
+                camera: scene.camera,
             })
             .expect_err("empty");
         assert!(err.to_string().contains("0 points"), "{err}");
+        // Every frame checks its camera, not only the view frame's: a NaN pose is a broken
+        // sensor either way.
+        let err = perception
+            .affordance(
+                CloudView {
+                    camera: [1.0, f32::INFINITY, 0.0],
+                    ..cloud
+                },
+                &predicted,
+            )
+            .expect_err("camera");
+        assert!(err.to_string().contains("camera position"), "{err}");
     }
 
     #[test]
@@ -990,6 +1011,7 @@ pub(crate) mod tests {
         let cloud = CloudView {
             positions: &scene.positions,
             normals: &scene.normals,
+            camera: scene.camera,
         };
         let labels: Vec<u16> = scene.instance.iter().map(|&i| (i + 1) as u16).collect();
         let with = |part_score, part_score_tau| {
@@ -1071,6 +1093,7 @@ pub(crate) mod tests {
         let cloud = CloudView {
             positions: &scene.positions,
             normals: &scene.normals,
+            camera: scene.camera,
         };
         // The mask it is given: the sim's parts, classed by a part-aware model.
         let labels: Vec<u16> = scene.instance.iter().map(|&i| (i + 1) as u16).collect();
@@ -1125,19 +1148,15 @@ pub(crate) mod tests {
     }
 
     /// The toy scene with normals that differ from point to point (still facing +x, back at
-    /// a camera on that side), turned by `yaw` about the vertical axis through the
-    /// origin and moved by `shift`.
-    fn turned_toy_cloud(yaw: f64, shift: [f64; 3]) -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    /// its camera on that side), turned by `yaw` about the vertical axis through the origin
+    /// and moved by `shift`, camera and all.
+    fn turned_toy_cloud(yaw: f64, shift: [f64; 3]) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, [f32; 3]) {
         let scene = crate::train::tests::toy_scene(2);
         let r = turn_about_z(yaw);
-        let positions = scene
-            .positions
-            .iter()
-            .map(|p| {
-                let q = rotate(&r, p.map(f64::from));
-                [0, 1, 2].map(|a| (q[a] + shift[a]) as f32)
-            })
-            .collect();
+        let moved = |p: &[f32; 3]| {
+            let q = rotate(&r, p.map(f64::from));
+            [0, 1, 2].map(|a| (q[a] + shift[a]) as f32)
+        };
         let normals = (0..scene.normals.len())
             .map(|i| {
                 let t = i as f64;
@@ -1145,35 +1164,47 @@ pub(crate) mod tests {
                 normalized(rotate(&r, n.map(f64::from)))
             })
             .collect();
-        (positions, normals)
+        (
+            scene.positions.iter().map(moved).collect(),
+            normals,
+            moved(&scene.camera),
+        )
     }
 
     #[test]
-    fn the_view_yaw_turns_the_mean_horizontal_normal_to_plus_x_and_follows_the_cloud() {
-        let turned = |yaw: f64, n: [f64; 3]| rotate(&turn_about_z(yaw), n).map(|v| v as f32);
-        let facing_y = vec![[0.0, 1.0, 0.0], [0.2, 0.9, 0.3], [-0.2, 0.9, -0.3]];
-        let yaw = view_yaw(&facing_y);
+    fn the_view_yaw_turns_the_camera_to_plus_x_and_follows_the_scene() {
+        let turned = |yaw: f64, v: [f64; 3]| rotate(&turn_about_z(yaw), v).map(|c| c as f32);
+        let centroid = [0.2, -0.1, 0.5];
+        // A camera on the +y side, higher than the cloud: a quarter turn back.
+        let yaw = view_yaw(centroid, [0.2, 1.9, 1.4]);
         assert!((yaw + std::f64::consts::FRAC_PI_2).abs() < 1e-6, "{yaw}");
-        let back = turned(yaw, [0.0, 1.0, 0.0].map(f64::from));
+        let back = turned(yaw, [0.0, 1.8, 0.9]);
         assert!(
-            (back[0] - 1.0).abs() < 1e-6 && back[1].abs() < 1e-6,
+            (back[0] - 1.8).abs() < 1e-6 && back[1].abs() < 1e-6,
             "{back:?}"
         );
         // Already along +x: no turn. Along −x: half a turn, stated as −π, not +π.
-        assert!(view_yaw(&[[1.0, 0.0, 0.0], [0.8, 0.0, 0.6]]).abs() < 1e-9);
-        assert!((view_yaw(&[[-1.0, 0.0, 0.0]]) + std::f64::consts::PI).abs() < 1e-9);
-        // Seen from straight above, or faces that cancel: no direction to follow.
-        assert_eq!(view_yaw(&[[0.0, 0.0, 1.0], [0.0, 0.005, 1.0]]), 0.0);
-        // The bound is per point: ten normals 0.005 off the vertical are still no direction.
-        assert_eq!(view_yaw(&[[0.0, 0.005, 1.0]; 10]), 0.0);
-        assert_eq!(view_yaw(&[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), 0.0);
-        assert_eq!(view_yaw(&[]), 0.0);
-        // A cloud turned by θ needs θ less to reach the same frame.
-        let (_, normals) = turned_toy_cloud(0.0, [0.0; 3]);
-        let base = view_yaw(&normals);
+        assert!(view_yaw(centroid, [2.0, -0.1, 0.0]).abs() < 1e-9);
+        assert!((view_yaw(centroid, [-1.0, -0.1, 0.5]) + std::f64::consts::PI).abs() < 1e-9);
+        // The direction is taken from the centroid, not from the origin (where this camera
+        // stands): the camera lies at −135° from it, so it is turned by +135°.
+        let off = view_yaw([1.0, 1.0, 0.0], [0.0, 0.0, 0.0]);
+        assert!((off - 0.75 * std::f64::consts::PI).abs() < 1e-6, "{off}");
+        // Straight above (within a millimetre): no direction to follow.
+        assert_eq!(view_yaw(centroid, [0.2, -0.1, 2.0]), 0.0);
+        assert_eq!(view_yaw(centroid, [0.2009, -0.1, 2.0]), 0.0);
+        assert_ne!(view_yaw(centroid, [0.2, -0.1015, 2.0]), 0.0);
+        // A scene turned by θ, camera and all, needs θ less to reach the same frame.
+        let (p, _, camera) = turned_toy_cloud(0.0, [0.0; 3]);
+        let base = view_yaw(centre(&p).1, camera);
+        assert!(
+            base.abs() > 0.1,
+            "the toy camera is off to one side: {base}"
+        );
         for theta in [0.4, -1.7, 2.9] {
-            let (_, moved) = turned_toy_cloud(theta, [0.3, -0.2, 0.1]);
-            let d = (base - theta - view_yaw(&moved)).rem_euclid(std::f64::consts::TAU);
+            let (p, _, camera) = turned_toy_cloud(theta, [0.3, -0.2, 0.1]);
+            let d =
+                (base - theta - view_yaw(centre(&p).1, camera)).rem_euclid(std::f64::consts::TAU);
             assert!(d.min(std::f64::consts::TAU - d) < 1e-6, "θ {theta}: {d}");
         }
     }
@@ -1186,19 +1217,20 @@ pub(crate) mod tests {
             .iter()
             .map(|&i| (i + 1) as u16)
             .collect();
-        let (p0, n0) = turned_toy_cloud(0.0, [0.0; 3]);
+        let (p0, n0, camera0) = turned_toy_cloud(0.0, [0.0; 3]);
         let base = CloudView {
             positions: &p0,
             normals: &n0,
+            camera: camera0,
         };
-        let viewed = perception(true, 0);
-        let world = perception(false, 0);
+        let viewed = perception(ViewFrame::Camera, 0);
+        let world = perception(ViewFrame::World, 0);
         let seg0 = viewed.segment_with_labels(base, &labels).expect("oracle");
         assert!(!seg0.parts.is_empty());
         let aff0 = viewed.affordance(base, &seg0).expect("affordance");
         let learned0 = viewed.segment(base).expect("segment");
         let world0 = world.segment(base).expect("segment");
-        let level = perception(true, 8);
+        let level = perception(ViewFrame::Camera, 8);
         let level_seg = level.segment_with_labels(base, &labels).expect("oracle");
         let level0 = level.affordance(base, &level_seg).expect("affordance");
         let mut world_npcs_moved = 0f32;
@@ -1208,10 +1240,11 @@ pub(crate) mod tests {
             (3.1, [0.0; 3]),
         ] {
             let r = turn_about_z(theta);
-            let (p, n) = turned_toy_cloud(theta, shift);
+            let (p, n, camera) = turned_toy_cloud(theta, shift);
             let moved = CloudView {
                 positions: &p,
                 normals: &n,
+                camera,
             };
             let seg = viewed.segment_with_labels(moved, &labels).expect("oracle");
             assert_eq!(seg.point_class, seg0.point_class, "θ {theta}");
@@ -1258,6 +1291,7 @@ pub(crate) mod tests {
         let cloud = CloudView {
             positions: &scene.positions,
             normals: &scene.normals,
+            camera: scene.camera,
         };
         let (centred, _) = centre(&scene.positions);
         let idx = crate::knn::knn(&centred, model.config().k).expect("knn");

@@ -91,6 +91,7 @@ where
         let base = CloudView {
             positions: &scene.positions,
             normals: &scene.normals,
+            camera: scene.camera,
         };
         let seg0 = segmenter.segment(base)?;
         let a0c = perception.affordance_in(base, &seg0, PartFrame::Canonical)?;
@@ -117,9 +118,12 @@ where
                 .iter()
                 .map(|&n| apply(n).map(|v| v as f32))
                 .collect();
+            // The camera moves with the scene: the same view of a scene standing elsewhere.
+            let camera = apply(scene.camera);
             let moved = CloudView {
                 positions: &positions,
                 normals: &normals,
+                camera: [0, 1, 2].map(|i| (camera[i] + t[i]) as f32),
             };
             let seg = segmenter.segment(moved)?;
             let same = seg
@@ -178,21 +182,15 @@ fn rotation_zyx(yaw: f64, pitch: f64, roll: f64) -> [[f64; 3]; 3] {
 mod tests {
     use super::*;
     use crate::infer::tests::tiny_perception;
+    use crate::net::ViewFrame;
 
-    fn perception(view_frame: bool) -> Perception {
+    fn perception(view_frame: ViewFrame) -> Perception {
         tiny_perception(view_frame, 0)
     }
 
     #[test]
     fn a_view_frame_is_invariant_to_any_yaw_and_a_world_frame_is_not() {
-        let mut scene = crate::train::tests::toy_scene(2);
-        for (i, n) in scene.normals.iter_mut().enumerate() {
-            let t = i as f32;
-            let v = [1.0, 0.4 * (0.7 * t).sin(), 0.3 * (1.3 * t).cos()];
-            let l = v.iter().map(|c| c * c).sum::<f32>().sqrt();
-            *n = v.map(|c| c / l);
-        }
-        let scenes = [scene];
+        let scenes = [crate::train::tests::toy_scene(2)];
         let config = |max_tilt_rad| InvarianceConfig {
             transforms: 4,
             max_yaw_rad: std::f64::consts::PI,
@@ -200,8 +198,8 @@ mod tests {
             max_translation_m: 0.5,
             seed: 1,
         };
-        let viewed = perception(true);
-        let world = perception(false);
+        let viewed = perception(ViewFrame::Camera);
+        let world = perception(ViewFrame::World);
         let exact = measure(&viewed, &viewed, &scenes, &config(0.0)).expect("measure");
         assert_eq!(exact.pairs, 4);
         assert_eq!(exact.class_agreement, 1.0, "{exact:?}");

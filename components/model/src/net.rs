@@ -167,15 +167,28 @@ pub struct ModelConfig {
     /// every file written before the field existed.
     #[serde(default)]
     pub residual_from_features: bool,
-    /// Whether the backbone sees each cloud turned about the vertical axis so that its mean
-    /// horizontal normal points along +x ([`crate::infer::view_yaw`]), besides centred. A
-    /// partial view's normals face its camera, so this turn follows the cloud: the backbone's
-    /// input, and with it the classes, instances, NPCS and the affordance, do not change when
-    /// the scene is turned about a vertical axis or moved (`parta eval invariance`), instead
-    /// of holding only over the yaws the augmentation showed. `false` in every file written
-    /// before the field existed.
+    /// The axes the backbone sees each (centred) cloud in ([`ViewFrame`]). `world` in every
+    /// file written before the field existed.
     #[serde(default)]
-    pub view_frame: bool,
+    pub view_frame: ViewFrame,
+}
+
+/// The axes the backbone reads a cloud in, besides centred on its centroid.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ViewFrame {
+    /// The world's: the object's orientation in the world is part of the input, so the heads
+    /// hold only over the yaws the training showed.
+    #[default]
+    World,
+    /// Turned about the vertical axis so that the camera lies along +x of the cloud's centroid
+    /// ([`crate::infer::view_yaw`]): a scene turned about any vertical axis and moved, seen by
+    /// the camera moved along with it, gives the backbone the same input (`parta eval
+    /// invariance`). The turn comes from the camera's position, not from the cloud's surfaces,
+    /// so a door that swings open during an episode does not turn the frame (a turn read from
+    /// the mean normal swung a median 44° between closed and wide-open views of the same
+    /// kind of scene: docs/benchmarks.md "A view frame").
+    Camera,
 }
 
 impl Default for ModelConfig {
@@ -193,7 +206,7 @@ impl Default for ModelConfig {
             k: crate::knn::DEFAULT_K,
             point_level_hidden: 0,
             residual_from_features: false,
-            view_frame: false,
+            view_frame: ViewFrame::World,
         }
     }
 }
@@ -213,7 +226,7 @@ impl ModelConfig {
             k: 8,
             point_level_hidden: 0,
             residual_from_features: false,
-            view_frame: false,
+            view_frame: ViewFrame::World,
         }
     }
 

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use parta_model::infer::{CloudView, Perception, PerceptionConfig};
 
 mod common;
-use common::cabinet_cloud;
+use common::{CABINET_CAMERA, cabinet_cloud};
 
 fn shipped_weights() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../weights/parta-small.safetensors")
@@ -33,6 +33,7 @@ fn perception_is_bit_identical_across_runs_and_under_load() {
     let cloud = CloudView {
         positions: &positions,
         normals: &normals,
+        camera: CABINET_CAMERA,
     };
     let (other_positions, other_normals) = {
         let (mut p, n) = cabinet_cloud();
@@ -42,6 +43,7 @@ fn perception_is_bit_identical_across_runs_and_under_load() {
     let other = CloudView {
         positions: &other_positions,
         normals: &other_normals,
+        camera: CABINET_CAMERA,
     };
     let parts = perception.segment(cloud).expect("segment").parts.len();
     assert!(

@@ -89,6 +89,7 @@ fn shipped_weights_give_the_same_outputs_with_fused_and_stock_kernels() {
     let view = CloudView {
         positions: &xyz,
         normals: &normals,
+        camera: [2.0, 0.0, 1.0],
     };
     let (pf, ps) = (
         Perception::from_model(fused, PerceptionConfig::default()),

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use parta_model::infer::{CloudView, Perception, PerceptionConfig};
 
 mod common;
-use common::cabinet_cloud;
+use common::{CABINET_CAMERA, cabinet_cloud};
 
 fn weights_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../weights")
@@ -39,6 +39,7 @@ fn every_shipped_weights_file_loads_and_scores_every_point() {
     let cloud = CloudView {
         positions: &positions,
         normals: &normals,
+        camera: CABINET_CAMERA,
     };
     for file in &files {
         let perception = Perception::load(file, PerceptionConfig::default())

@@ -190,6 +190,7 @@ impl Core {
         let view = CloudView {
             positions: &self.positions,
             normals: &self.normals,
+            camera: header.world_from_camera.position.map(|v| v as f32),
         };
         let perception = &self.perception;
         let labels = &self.labels;

@@ -10,7 +10,7 @@ use std::time::Duration;
 use common::*;
 use parta_runtime::{Publisher, Runtime, Subscriber};
 use parta_schemas::topics::{CloudTopic, HealthTopic, PartsTopic};
-use parta_schemas::{CloudHeader, CloudPoint, HealthKind, Pose, Topic, name_from_wire};
+use parta_schemas::{CloudHeader, CloudPoint, HealthKind, PointPart, Pose, Topic, name_from_wire};
 use parta_segmenter::node::NodeReport;
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -44,12 +44,23 @@ impl Sensor {
 
     /// Publishes a cloud; returns the sequence it carries.
     fn publish(&mut self, points: &[CloudPoint], origin: u64, driver_time_ns: u64) -> u64 {
+        self.publish_seen_from(points, origin, driver_time_ns, Pose::IDENTITY)
+    }
+
+    /// [`Self::publish`] of a cloud seen by a camera at `world_from_camera`.
+    fn publish_seen_from(
+        &mut self,
+        points: &[CloudPoint],
+        origin: u64,
+        driver_time_ns: u64,
+        world_from_camera: Pose,
+    ) -> u64 {
         let sequence = self.clouds.next_sequence();
         let header = CloudHeader {
             frame_sequence: 1000 + sequence,
             point_count: points.len() as u32,
             has_labels: points.iter().any(|p| p.label != 0) as u32,
-            world_from_camera: Pose::IDENTITY,
+            world_from_camera,
             driver_time_ns,
             ..CloudHeader::default()
         };
@@ -71,7 +82,15 @@ impl Sensor {
 }
 
 fn start(dir: &TempDir, ns: &str, extra: &str) -> (NodeProcess, Sensor) {
-    let weights = tiny_weights(dir, 7);
+    start_with(dir, ns, extra, tiny_weights(dir, 7))
+}
+
+fn start_with(
+    dir: &TempDir,
+    ns: &str,
+    extra: &str,
+    weights: std::path::PathBuf,
+) -> (NodeProcess, Sensor) {
     let settings = format!(
         "weights = {:?}\nreport_every_s = 0.2\n{extra}",
         path_str(&weights)
@@ -146,6 +165,57 @@ fn parts_carry_the_clouds_stamps_and_validate() {
     assert_eq!(report.counts.invalid, 2);
     assert!(!report.oracle);
     assert!(stderr.contains("segmenter summary"), "{stderr}");
+}
+
+#[test]
+fn a_camera_frame_segmenter_reads_the_camera_from_the_clouds_header() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = TempDir::new("seg-camera");
+    let ns = namespace("camera");
+    let config = parta_model::net::ModelConfig {
+        view_frame: parta_model::net::ViewFrame::Camera,
+        ..parta_model::net::ModelConfig::tiny()
+    };
+    let (mut node, mut sensor) = start_with(&dir, &ns, "", tiny_weights_with(&dir, 7, config));
+    let camera_at = |position: [f64; 3]| Pose {
+        position,
+        ..Pose::IDENTITY
+    };
+    let mut segment = |points: &[CloudPoint], camera: [f64; 3], origin: u64| {
+        let sequence = sensor.publish_seen_from(points, origin, 1, camera_at(camera));
+        let parts = poll_until("parts", WAIT, || sensor.parts.receive().expect("receive"));
+        assert_eq!(parts.header().cloud_sequence, sequence);
+        parts.payload().to_vec()
+    };
+    let front = front_cloud(400, false, 5);
+    // A quarter turn about the vertical axis, camera and all: (x, y) → (−y, x).
+    let quarter = |v: [f32; 3]| [-v[1], v[0], v[2]];
+    let turned: Vec<CloudPoint> = front
+        .iter()
+        .map(|p| CloudPoint {
+            position: quarter(p.position),
+            normal: quarter(p.normal),
+            ..*p
+        })
+        .collect();
+    let seen = segment(&front, [2.0, 0.0, 1.0], 1_000_000);
+    let seen_turned = segment(&turned, [0.0, 2.0, 1.0], 2_000_000);
+    let seen_from_aside = segment(&front, [0.0, 2.0, 1.0], 3_000_000);
+    node.assert_running();
+    let npcs_gap = |a: &[PointPart], b: &[PointPart]| {
+        a.iter()
+            .zip(b)
+            .flat_map(|(p, q)| (0..3).map(move |k| (p.npcs[k] - q.npcs[k]).abs()))
+            .fold(0f32, f32::max)
+    };
+    for (p, q) in seen.iter().zip(&seen_turned) {
+        assert_eq!((p.class, p.instance), (q.class, q.instance));
+    }
+    assert!(npcs_gap(&seen, &seen_turned) < 1e-4);
+    // The same cloud from a camera a quarter turn away is another view of it.
+    assert!(npcs_gap(&seen, &seen_from_aside) > 1e-3);
+    let (report, _): (NodeReport, String) = node.stop();
+    assert_eq!(report.published, 3);
 }
 
 #[test]

@@ -50,6 +50,9 @@ pub struct TrainScene {
     pub instances: Vec<TrainInstance>,
     /// Sampled points.
     pub samples: Vec<TrainSample>,
+    /// The camera's optical centre (m, world): where [`crate::net::ViewFrame::Camera`] turns
+    /// the scene from.
+    pub camera: [f32; 3],
 }
 
 impl TrainScene {
@@ -86,6 +89,9 @@ impl TrainScene {
             .position(|s| s.point as usize >= n || s.instance as usize >= self.instances.len())
         {
             return bad(format!("sample {s} is out of range"));
+        }
+        if !self.camera.iter().all(|v| v.is_finite()) {
+            return bad(format!("camera position {:?} is not finite", self.camera));
         }
         Ok(())
     }
@@ -147,20 +153,16 @@ fn product(a: &[[f32; 3]; 3], b: &[[f32; 3]; 3]) -> [[f32; 3]; 3] {
     [0, 1, 2].map(|i| [0, 1, 2].map(|j| (0..3).map(|k| a[i][k] * b[k][j]).sum()))
 }
 
-/// The scene as a backbone with [`crate::net::ModelConfig::view_frame`] sees it: turned
-/// about the vertical axis by its [`view_yaw`], with its labels (instance poses; offsets and
-/// world directions follow from them). Not centred: the loss centres every scene.
+/// The scene as a backbone with [`crate::net::ViewFrame::Camera`] sees it: turned about the
+/// vertical axis by its [`view_yaw`], with its labels (instance poses; offsets and world
+/// directions follow from them). Not centred: the loss centres every scene.
 pub(super) fn in_view_frame(scene: &TrainScene) -> TrainScene {
-    moved(
-        scene,
-        &turn_about_z(view_yaw(&scene.normals) as f32),
-        [0.0; 3],
-        1.0,
-    )
+    let yaw = view_yaw(centre(&scene.positions).1, scene.camera);
+    moved(scene, &turn_about_z(yaw as f32), [0.0; 3], 1.0)
 }
 
 /// The scene turned by `rz` about the origin, scaled by `scale` about its (turned) centroid
-/// and moved by `d`, with every label that has a world frame.
+/// and moved by `d`, with every label that has a world frame and its camera.
 fn moved(scene: &TrainScene, rz: &[[f32; 3]; 3], d: [f32; 3], scale: f32) -> TrainScene {
     let rot = |v: [f32; 3]| [0, 1, 2].map(|i| rz[i][0] * v[0] + rz[i][1] * v[1] + rz[i][2] * v[2]);
     // About the cloud's (turned) centroid, so the scaled scene stays where the camera saw it.
@@ -181,6 +183,7 @@ fn moved(scene: &TrainScene, rz: &[[f32; 3]; 3], d: [f32; 3], scale: f32) -> Tra
     for n in &mut out.normals {
         *n = rot(*n);
     }
+    out.camera = moved(scene.camera);
     for inst in &mut out.instances {
         inst.translation = moved(inst.translation);
         inst.scale *= scale;

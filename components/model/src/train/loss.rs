@@ -220,7 +220,7 @@ pub fn scene_loss_with_knn(
 ) -> Result<(Tensor, Losses), ModelError> {
     // The backbone's axes are the scene's view frame: the labels are turned with it.
     let turned;
-    let scene = if model.config().view_frame {
+    let scene = if model.config().view_frame == ViewFrame::Camera {
         turned = in_view_frame(scene);
         &turned
     } else {

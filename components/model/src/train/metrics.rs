@@ -90,6 +90,7 @@ fn evaluate_segmented(
         let cloud = CloudView {
             positions: &scene.positions,
             normals: &scene.normals,
+            camera: scene.camera,
         };
         let seg: Segmentation = segment(&perception, scene, cloud)?;
         let aff = perception.affordance(cloud, &seg)?;

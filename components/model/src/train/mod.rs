@@ -24,9 +24,10 @@
 //! the instance poses), so the segmentation heads see objects from more sides than the
 //! camera's; the canonical heads do not need it. Optionally a tilt about the horizontal axes
 //! ([`TrainConfig::augment_tilt_rad`]). A network with
-//! [`ModelConfig::view_frame`] sees each scene turned into its view frame, as inference turns
-//! every cloud, which undoes that augmentation (the normals' mean turns with the scene, the
-//! centring takes the translation): such a network learns from the views the data holds.
+//! [`crate::net::ViewFrame::Camera`] sees each scene turned into its camera's view frame, as
+//! inference turns every cloud, which undoes that augmentation (the camera turns with the
+//! scene, the centring takes the translation): such a network learns from the views the data
+//! holds.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -42,7 +43,7 @@ use crate::infer::{
     CloudView, Perception, PerceptionConfig, Segmentation, centre, input_tensor, view_yaw,
 };
 use crate::knn::knn;
-use crate::net::{Model, ModelConfig, ModelError};
+use crate::net::{Model, ModelConfig, ModelError, ViewFrame};
 use crate::pose::Similarity;
 use crate::rng::SplitMix64;
 
@@ -533,6 +534,8 @@ pub(crate) mod tests {
         let mut rng = SplitMix64::new(seed);
         let mut s = TrainScene {
             index: seed,
+            // In front of the door and off to one side: the view frame turns it.
+            camera: [1.6, 0.3, 1.2],
             ..Default::default()
         };
         let id = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
@@ -698,7 +701,7 @@ pub(crate) mod tests {
         };
         let viewed = Model::new(
             ModelConfig {
-                view_frame: true,
+                view_frame: ViewFrame::Camera,
                 ..ModelConfig::tiny()
             },
             &Device::Cpu,

@@ -1,5 +1,8 @@
 //! What the model's integration tests share.
 
+/// Where the camera that sees [`cabinet_cloud`] stands (m): in front and a little to the side.
+pub const CABINET_CAMERA: [f32; 3] = [1.8, -0.4, 1.1];
+
 /// A cabinet front seen from +x: a door panel, a bar handle on it and a side wall, with a
 /// little deterministic jitter (2048 points).
 pub fn cabinet_cloud() -> (Vec<[f32; 3]>, Vec<[f32; 3]>) {

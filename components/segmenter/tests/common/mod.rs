@@ -35,9 +35,17 @@ impl Drop for TempDir {
 
 /// Saves a tiny random model (and its sidecar) as `dir/model.safetensors`.
 pub fn tiny_weights(dir: &TempDir, seed: u64) -> PathBuf {
-    use parta_model::net::{Model, ModelConfig};
+    tiny_weights_with(dir, seed, parta_model::net::ModelConfig::tiny())
+}
+
+/// [`tiny_weights`] of another configuration.
+pub fn tiny_weights_with(
+    dir: &TempDir,
+    seed: u64,
+    config: parta_model::net::ModelConfig,
+) -> PathBuf {
     let path = dir.path("model.safetensors");
-    Model::new(ModelConfig::tiny(), &candle_core::Device::Cpu, seed)
+    parta_model::net::Model::new(config, &candle_core::Device::Cpu, seed)
         .expect("tiny model")
         .save(&path)
         .expect("save tiny model");
