@@ -201,6 +201,12 @@ pub enum DatasetCommand {
         /// Dataset directory.
         dir: PathBuf,
     },
+    /// Where the cameras stand and look, seen from each cloud, and how far the clouds' mean
+    /// normals stray from the camera's bearing as the joints open (degrees).
+    Views {
+        /// Dataset directory.
+        dir: PathBuf,
+    },
     /// One scene's labels as PNG (affordance over the depth image, segmentation) and PLY.
     Show {
         /// Dataset directory.
@@ -219,6 +225,9 @@ pub fn run_dataset(args: &DatasetArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
         DatasetCommand::Stats { dir } => {
             print!("{}", dataset_stats(dir)?);
+        }
+        DatasetCommand::Views { dir } => {
+            print!("{}", crate::views::dataset_views(dir)?);
         }
         DatasetCommand::Show { dir, scene, out } => {
             for f in show_scene(dir, *scene, out)? {

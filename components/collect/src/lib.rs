@@ -8,8 +8,8 @@
 //! per-point success ratio and best direction, per-part truncated-mean score, plus
 //! segmentation, NPCS and pose ground truth. Runs use every core, are deterministic for a seed
 //! and resumable ([`mod@collect`]); data go to safetensors shards with a JSON manifest ([`shard`],
-//! [`collect::Manifest`]). [`stats`], [`show`] and [`mod@bench`] read, draw and time datasets;
-//! [`cli`] holds the `parta collect | dataset | bench collect` entry points.
+//! [`collect::Manifest`]). [`stats`], [`views`], [`show`] and [`mod@bench`] read, draw and time
+//! datasets; [`cli`] holds the `parta collect | dataset | bench collect` entry points.
 //!
 //! The success criterion is one function, [`trial::is_success`]; its definition is in the
 //! [`trial`] module docs.
@@ -36,6 +36,7 @@ pub mod shard;
 pub mod show;
 pub mod stats;
 pub mod trial;
+pub mod views;
 
 pub use collect::{
     CollectConfig, CollectSummary, DATASET_SCHEMA_VERSION, Manifest, Preset, RunOptions,
