@@ -159,7 +159,9 @@ impl Verdict {
 }
 
 /// The settings of one episode: `base` with this object and camera seed; the random order
-/// draws from the seed too. A URDF keeps the base's object settings but for the file.
+/// draws from the seed too. A URDF keeps the base's object settings but for the file; a
+/// generated object keeps only the base's yaw (`--set sim.object.yaw=…`: the same objects
+/// turned).
 pub fn episode_settings(base: &GraphSettings, object: &EvalObject, seed: u64) -> GraphSettings {
     let mut s = base.clone();
     s.sim.seed = seed;
@@ -168,6 +170,7 @@ pub fn episode_settings(base: &GraphSettings, object: &EvalObject, seed: u64) ->
             category: *category,
             split: *split,
             seed,
+            yaw: base.sim.object.yaw,
             ..ObjectSettings::default()
         },
         EvalObject::Urdf { file } => ObjectSettings {
@@ -810,6 +813,7 @@ mod tests {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let (_, mut base) = launch_document(&root.join("launch/mesh-cabinet.toml"), &[]).unwrap();
         base.sim.object.scale = 0.5;
+        base.sim.object.yaw = 0.7;
         // A base that names an object spec file: a URDF episode must not load it instead.
         base.sim.object.spec_file = Some("/x/spec.json".into());
         let generated = EvalObject::Generated {
@@ -823,9 +827,9 @@ mod tests {
             (Category::Oven, Split::Test, 17)
         );
         assert_eq!(
-            (o.urdf_file.as_ref(), o.scale),
-            (None, 1.0),
-            "a generated object: no URDF"
+            (o.urdf_file.as_ref(), o.scale, o.yaw),
+            (None, 1.0, 0.7),
+            "a generated object: no URDF, the base's turn"
         );
         assert_eq!((s.sim.seed, s.policy.seed), (17, 17));
         assert!(s.policy.summary_file.is_empty());

@@ -6,8 +6,8 @@ use parta_schemas::topics::MAX_DEPTH_PIXELS;
 use parta_world::mesh::AssetAxis;
 use parta_world::rng::Rng;
 use parta_world::{
-    AssetOptions, Camera, Category, Generator, GeneratorConfig, Intrinsics, ObjectSpec, Split,
-    ViewSampler, World, WorldConfig,
+    AssetOptions, Camera, Category, Generator, GeneratorConfig, GripperConfig, Intrinsics,
+    ObjectSpec, Rotation, Split, Vector, ViewSampler, World, WorldConfig,
 };
 use serde::{Deserialize, Serialize};
 
@@ -43,6 +43,12 @@ pub struct ObjectSettings {
     /// ...and seed. The defaults (storage furniture, train, seed 0) are the embedded default
     /// object.
     pub seed: u64,
+    /// Turn of the object about the world's vertical axis (rad): its front looks along this
+    /// azimuth instead of +x, and the camera's viewpoint and the gripper's start turn with it
+    /// about the world origin, so the scene is the same seen from a world frame turned by
+    /// −yaw. Default 0. Perception whose weights read world axes sees it as another scene
+    /// (docs/driver-contract.md "Frames and conventions").
+    pub yaw: f32,
     /// Where the generated object's doors, drawers and lids start, as fractions of their
     /// range, drawn per joint from the object seed. Default `[0, 0.3]` (closed to ajar, the
     /// episodes' tasks); perception data wants open parts too (`[0, 1]`), since a policy sees
@@ -64,6 +70,7 @@ impl Default for ObjectSettings {
             category: Category::StorageFurniture,
             split: Split::Train,
             seed: 0,
+            yaw: 0.0,
             initial_open: GeneratorConfig::default().initial_open,
         }
     }
@@ -245,6 +252,12 @@ impl SimSettings {
                 format!("[{lo}, {hi}] must be fractions with 0 ≤ low ≤ high ≤ 1"),
             ));
         }
+        if !self.object.yaw.is_finite() {
+            return Err(invalid(
+                "object.yaw",
+                format!("{} must be finite", self.object.yaw),
+            ));
+        }
         if !(self.object.scale.is_finite() && self.object.scale > 0.0) {
             return Err(invalid(
                 "object.scale",
@@ -281,11 +294,18 @@ impl Scene {
     /// Builds the object, the world and the camera that `settings` describe.
     pub fn build(settings: &SimSettings) -> Result<Scene, SimError> {
         settings.validate()?;
+        let object = &settings.object;
+        let turn = Rotation::from_rotation_z(object.yaw);
+        let mut gripper = GripperConfig::default();
+        gripper.initial_position = (turn * Vector::from_array(gripper.initial_position)).to_array();
+        gripper.initial_orientation =
+            (turn * Rotation::from_array(gripper.initial_orientation)).to_array();
         let world_config = WorldConfig {
             dt: (1.0 / settings.physics_hz) as f32,
+            object_yaw: object.yaw,
+            gripper,
             ..WorldConfig::default()
         };
-        let object = &settings.object;
         let (world, spec, object_name) = match (&object.spec_file, &object.urdf_file) {
             (Some(path), _) => {
                 let spec = ObjectSpec::load(path)?;
@@ -423,6 +443,81 @@ mod tests {
             let err = settings.validate().expect_err(field).to_string();
             assert!(err.starts_with(&format!("settings.{field}:")), "{err}");
         }
+    }
+
+    #[test]
+    fn a_turned_object_is_the_same_scene_seen_from_a_turned_world() {
+        let yaw = 1.2;
+        let build = |yaw| {
+            let settings = SimSettings {
+                object: ObjectSettings {
+                    yaw,
+                    ..Default::default()
+                },
+                ..Default::default()
+            };
+            Scene::build(&settings).expect("scene")
+        };
+        let (base, turned) = (build(0.0), build(yaw));
+        // Unturned, the viewpoint is drawn as it always was, bit for bit.
+        let (lo, hi) = base.world.object_bounds();
+        let before = ViewSampler::default().sample_around(
+            &mut Rng::new_mixed(SimSettings::default().seed),
+            0.5 * (lo + hi),
+            0.0,
+            0.5 * (hi - lo).length(),
+        );
+        assert_eq!(before.translation, base.camera.pose.translation);
+        assert_eq!(before.rotation, base.camera.pose.rotation);
+        let turn = Rotation::from_rotation_z(yaw);
+        for (what, a, b) in [
+            ("camera", base.camera.pose, turned.camera.pose),
+            (
+                "gripper",
+                base.world.gripper_state().pose,
+                turned.world.gripper_state().pose,
+            ),
+        ] {
+            let gap = (turn * a.translation - b.translation).length();
+            assert!(gap < 1e-4, "{what}: {gap} m");
+            let angle = (turn * a.rotation).angle_between(b.rotation);
+            assert!(angle < 1e-3, "{what}: {angle} rad");
+        }
+        // The same picture, depth and labels.
+        let render = |scene: &Scene| {
+            let k = scene.camera.intrinsics;
+            let n = k.width as usize * k.height as usize;
+            let (mut depth, mut labels) = (vec![0f32; n], vec![0u16; n]);
+            scene
+                .camera
+                .render_into(&scene.world, &mut depth, &mut labels);
+            (depth, labels)
+        };
+        let ((d0, l0), (d1, l1)) = (render(&base), render(&turned));
+        // Within 5 m: the floor runs out to the 10 m cutoff, where a grazing ray's rounding
+        // decides whether it returns at all.
+        let near = |d: f32| d > 0.0 && d < 5.0;
+        let seen = d0.iter().filter(|d| near(**d)).count();
+        assert!(seen > d0.len() / 10, "the scene fills the image: {seen}");
+        let differ = (0..d0.len())
+            .filter(|&i| {
+                (near(d0[i]) || near(d1[i]))
+                    && (!(near(d0[i]) && near(d1[i]))
+                        || (d0[i] - d1[i]).abs() > 1e-3
+                        || l0[i] != l1[i])
+            })
+            .count();
+        // Rays that graze an edge may land on either side of it under the turned rounding.
+        assert!(differ * 1000 < seen, "{differ} of {seen} pixels differ");
+        let bad = SimSettings {
+            object: ObjectSettings {
+                yaw: f32::INFINITY,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let err = bad.validate().expect_err("infinite yaw").to_string();
+        assert!(err.starts_with("settings.object.yaw:"), "{err}");
     }
 
     #[test]

@@ -429,9 +429,14 @@ impl ViewSampler {
     }
 
     /// A camera pose in front of `world`'s object, looking at the centre of its bounds.
+    /// Drawn in the world turned back by the object's yaw ([`crate::WorldConfig::object_yaw`])
+    /// and turned with it, so a turned object is seen as the same scene (its bounding box, the
+    /// target's jitter and all) from a turned world. At yaw 0 the turn is the identity and
+    /// leaves every earlier viewpoint as it was.
     pub fn sample(&self, rng: &mut Rng, world: &World) -> Pose {
-        let (lo, hi) = world.object_bounds();
+        let turn = Pose::from_rotation(Rotation::from_rotation_z(world.config().object_yaw));
+        let (lo, hi) = world.object_bounds_in(&turn);
         let radius = 0.5 * (hi - lo).length();
-        self.sample_around(rng, 0.5 * (lo + hi), world.config().object_yaw, radius)
+        turn * self.sample_around(rng, 0.5 * (lo + hi), 0.0, radius)
     }
 }

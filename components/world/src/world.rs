@@ -923,6 +923,18 @@ impl World {
 
     /// World-space bounds `(min, max)` of the object's colliders in their current pose (m).
     pub fn object_bounds(&self) -> (Vector, Vector) {
+        self.bounds_seen_by(|pose| pose)
+    }
+
+    /// Bounds `(min, max)` of the object's colliders in their current pose, in the axes of
+    /// `frame` (world-from-frame; m): the box [`Self::object_bounds`] would give were the
+    /// world turned into `frame`.
+    pub fn object_bounds_in(&self, frame: &Pose) -> (Vector, Vector) {
+        let frame_from_world = frame.inverse();
+        self.bounds_seen_by(|pose| frame_from_world * pose)
+    }
+
+    fn bounds_seen_by(&self, seen: impl Fn(Pose) -> Pose) -> (Vector, Vector) {
         let mut lo = Vector::splat(f32::INFINITY);
         let mut hi = Vector::splat(f32::NEG_INFINITY);
         for l in &self.links {
@@ -932,14 +944,14 @@ impl World {
             for ch in body.colliders() {
                 if let Some(co) = self.phys.colliders.get(*ch) {
                     let local = co.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
-                    let aabb = co.shape().compute_aabb(&(body.position() * local));
+                    let aabb = co.shape().compute_aabb(&seen(body.position() * local));
                     lo = lo.min(aabb.mins);
                     hi = hi.max(aabb.maxs);
                 }
             }
         }
         if lo.x > hi.x {
-            let p = self.object_pose.translation;
+            let p = seen(self.object_pose).translation;
             return (p, p);
         }
         (lo, hi)
