@@ -73,6 +73,27 @@ fn in_process_episode_decides_as_the_launched_graph_on_the_main_jobs_object() {
     assert!(last >= 0.5, "{episode}");
 }
 
+/// The main job's object turned a quarter about the vertical axis (its front along +y, the
+/// camera and the gripper turned with it) with the camera-frame weights, which turn each
+/// cloud by the camera's bearing from it: the door opens, and the launched graph, whose
+/// segmenter and affordance processes read the camera from each cloud's header, decides the
+/// same. (The world-frame weights of the launch file open 73 of 224 test episodes so turned,
+/// against 193 unturned: docs/benchmarks.md "The frame from the camera".)
+#[test]
+fn camera_frame_weights_open_the_main_jobs_object_turned_a_quarter() {
+    let episode = one_object_both_ways(
+        "turned",
+        "train",
+        "storage_furniture",
+        &[
+            "segmenter.weights=\"weights/parta-scenes-camera.safetensors\"",
+            "affordance.weights=\"weights/parta-affordance-camera.safetensors\"",
+            "sim.object.yaw=1.5707964",
+        ],
+    );
+    assert_eq!(episode["success"], true, "{episode}");
+}
+
 /// The first shipped weights (`parta-small`) in place of the launch file's: with them the table
 /// below takes the steps these tests are about (a park between two steps, a hook on a drawer
 /// whose handle the segmentation misses), where the newer weights see the handle and open the

@@ -160,11 +160,7 @@ fn start_with(
     extra: &str,
     weights: std::path::PathBuf,
 ) -> (NodeProcess, Upstream) {
-    let settings = format!(
-        "weights = {:?}\nreport_every_s = 0.2\n{extra}",
-        path_str(&weights)
-    );
-    let mut node = NodeProcess::start(EXE, dir, ns, "affordance", &settings);
+    let mut node = start_perception_node(EXE, dir, ns, "affordance", extra, &weights);
     let up = Upstream::new(ns);
     wait_for_subscribers::<CloudTopic>(&up.rt, 1, &mut node);
     wait_for_subscribers::<PartsTopic>(&up.rt, 1, &mut node);
@@ -318,11 +314,8 @@ fn a_camera_frame_residual_reads_the_camera_from_the_clouds_header() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = TempDir::new("aff-camera");
     let ns = namespace("camera");
-    let config = parta_model::net::ModelConfig {
-        view_frame: parta_model::net::ViewFrame::Camera,
-        ..parta_model::net::ModelConfig::tiny()
-    };
-    let (mut node, mut up) = start_with(&dir, &ns, "", tiny_weights_with(&dir, 3, config));
+    let weights = tiny_camera_frame_weights(&dir, 3);
+    let (mut node, mut up) = start_with(&dir, &ns, "", weights);
     let cloud = front_cloud(400, false, 6);
     let (header, items) = parts_for(&cloud);
     let mut scores_from = |camera: [f64; 3], origin: u64| {

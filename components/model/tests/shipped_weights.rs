@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use parta_model::infer::{CloudView, Perception, PerceptionConfig};
+use parta_model::net::ViewFrame;
 
 mod common;
 use common::{CABINET_CAMERA, cabinet_cloud};
@@ -31,6 +32,8 @@ fn every_shipped_weights_file_loads_and_scores_every_point() {
         "parta-open-mixed",
         "parta-scenes",
         "parta-affordance",
+        "parta-scenes-camera",
+        "parta-affordance-camera",
         "m-where2act",
     ] {
         assert!(names.iter().any(|n| n == shipped), "{shipped} in {names:?}");
@@ -44,6 +47,17 @@ fn every_shipped_weights_file_loads_and_scores_every_point() {
     for file in &files {
         let perception = Perception::load(file, PerceptionConfig::default())
             .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        // The name says the axes: the launch file's world frame, or the camera's.
+        let camera_named = file
+            .file_stem()
+            .is_some_and(|s| s.to_string_lossy().ends_with("-camera"));
+        let frame = perception.model().config().view_frame;
+        assert_eq!(
+            frame == ViewFrame::Camera,
+            camera_named,
+            "{}: {frame:?}",
+            file.display()
+        );
         let segmentation = perception.segment(cloud).expect("segment");
         assert_eq!(segmentation.point_class.len(), positions.len());
         let affordance = perception

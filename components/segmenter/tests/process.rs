@@ -91,11 +91,7 @@ fn start_with(
     extra: &str,
     weights: std::path::PathBuf,
 ) -> (NodeProcess, Sensor) {
-    let settings = format!(
-        "weights = {:?}\nreport_every_s = 0.2\n{extra}",
-        path_str(&weights)
-    );
-    let mut node = NodeProcess::start(EXE, dir, ns, "segmenter", &settings);
+    let mut node = start_perception_node(EXE, dir, ns, "segmenter", extra, &weights);
     let sensor = Sensor::new(ns);
     wait_for_subscribers::<CloudTopic>(&sensor.rt, 1, &mut node);
     (node, sensor)
@@ -172,11 +168,8 @@ fn a_camera_frame_segmenter_reads_the_camera_from_the_clouds_header() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = TempDir::new("seg-camera");
     let ns = namespace("camera");
-    let config = parta_model::net::ModelConfig {
-        view_frame: parta_model::net::ViewFrame::Camera,
-        ..parta_model::net::ModelConfig::tiny()
-    };
-    let (mut node, mut sensor) = start_with(&dir, &ns, "", tiny_weights_with(&dir, 7, config));
+    let weights = tiny_camera_frame_weights(&dir, 7);
+    let (mut node, mut sensor) = start_with(&dir, &ns, "", weights);
     let camera_at = |position: [f64; 3]| Pose {
         position,
         ..Pose::IDENTITY

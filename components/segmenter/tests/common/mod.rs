@@ -38,12 +38,34 @@ pub fn tiny_weights(dir: &TempDir, seed: u64) -> PathBuf {
     tiny_weights_with(dir, seed, parta_model::net::ModelConfig::tiny())
 }
 
-/// [`tiny_weights`] of another configuration.
-pub fn tiny_weights_with(
+/// A perception node's binary `exe` as `node` on `weights`, reporting every 0.2 s, with
+/// `extra` settings lines.
+pub fn start_perception_node(
+    exe: &str,
     dir: &TempDir,
-    seed: u64,
-    config: parta_model::net::ModelConfig,
-) -> PathBuf {
+    ns: &str,
+    node: &str,
+    extra: &str,
+    weights: &Path,
+) -> NodeProcess {
+    let settings = format!(
+        "weights = {:?}\nreport_every_s = 0.2\n{extra}",
+        path_str(weights)
+    );
+    NodeProcess::start(exe, dir, ns, node, &settings)
+}
+
+/// [`tiny_weights`] whose backbone sees each cloud in its camera's view frame.
+pub fn tiny_camera_frame_weights(dir: &TempDir, seed: u64) -> PathBuf {
+    let config = parta_model::net::ModelConfig {
+        view_frame: parta_model::net::ViewFrame::Camera,
+        ..parta_model::net::ModelConfig::tiny()
+    };
+    tiny_weights_with(dir, seed, config)
+}
+
+/// [`tiny_weights`] of another configuration.
+fn tiny_weights_with(dir: &TempDir, seed: u64, config: parta_model::net::ModelConfig) -> PathBuf {
     let path = dir.path("model.safetensors");
     parta_model::net::Model::new(config, &candle_core::Device::Cpu, seed)
         .expect("tiny model")
