@@ -1192,7 +1192,7 @@ pub(crate) mod tests {
         assert!((off - 0.75 * std::f64::consts::PI).abs() < 1e-6, "{off}");
         // Straight above (within a millimetre): no direction to follow.
         assert_eq!(view_yaw(centroid, [0.2, -0.1, 2.0]), 0.0);
-        assert_eq!(view_yaw(centroid, [0.2009, -0.1, 2.0]), 0.0);
+        assert_eq!(view_yaw(centroid, [0.2, -0.1009, 2.0]), 0.0);
         assert_ne!(view_yaw(centroid, [0.2, -0.1015, 2.0]), 0.0);
         // A scene turned by θ, camera and all, needs θ less to reach the same frame.
         let (p, _, camera) = turned_toy_cloud(0.0, [0.0; 3]);
